@@ -1,0 +1,91 @@
+"""Grid specification: the one place that maps world metres to array cells.
+
+Axis convention (used everywhere in m4jax):
+
+* World frame: x forward/east, y left/north, z up; metres.
+* A 2-D layer is an array ``layer[row, col]`` of shape ``(H, W)``: **axis 0 is y (row), axis 1 is x (col)**.
+  Row 0 is the smallest y. ``origin`` is the world (x, y) of the *corner* of cell (0, 0), so the centre of
+  cell (row, col) is ``(origin_x + (col + 0.5) * res, origin_y + (row + 0.5) * res)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+
+@dataclasses.dataclass(frozen=True)
+class GridSpec:
+    """A regular 2-D grid in the world's x-y plane. Hashable, so it can be a static jit argument."""
+
+    resolution: float
+    """Cell edge length in metres."""
+    shape: tuple[int, int]
+    """``(H, W)``: number of rows (along y) and columns (along x)."""
+    origin: tuple[float, float] = (0.0, 0.0)
+    """World ``(x, y)`` of the outer corner of cell (0, 0), metres."""
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.resolution) and self.resolution > 0):
+            raise ValueError(f"GridSpec.resolution must be a positive finite number of metres, got {self.resolution!r}")
+        if len(self.shape) != 2 or min(self.shape) < 1:
+            raise ValueError(f"GridSpec.shape must be (H, W) with H, W >= 1, got {self.shape!r}")
+        object.__setattr__(self, "shape", (int(self.shape[0]), int(self.shape[1])))
+        object.__setattr__(self, "origin", (float(self.origin[0]), float(self.origin[1])))
+        object.__setattr__(self, "resolution", float(self.resolution))
+
+    @classmethod
+    def centered(cls, resolution: float, shape: tuple[int, int], center: tuple[float, float] = (0.0, 0.0)) -> GridSpec:
+        """A grid whose centre sits at world ``center``."""
+        h, w = shape
+        return cls(resolution, (h, w), (center[0] - w * resolution / 2, center[1] - h * resolution / 2))
+
+    @property
+    def size(self) -> tuple[float, float]:
+        """World extent ``(size_x, size_y)`` in metres."""
+        return (self.shape[1] * self.resolution, self.shape[0] * self.resolution)
+
+    @property
+    def center(self) -> tuple[float, float]:
+        return (self.origin[0] + self.size[0] / 2, self.origin[1] + self.size[1] / 2)
+
+    def world_to_cell(self, xy):
+        """World ``(..., 2)`` x-y -> integer ``(..., 2)`` (row, col). No bounds check; see :meth:`contains`."""
+        xy = np.asarray(xy, dtype=np.float64)
+        col = np.floor((xy[..., 0] - self.origin[0]) / self.resolution).astype(np.int64)
+        row = np.floor((xy[..., 1] - self.origin[1]) / self.resolution).astype(np.int64)
+        return np.stack([row, col], axis=-1)
+
+    def cell_to_world(self, rc):
+        """Integer or fractional ``(..., 2)`` (row, col) -> world ``(..., 2)`` x-y of the cell centre."""
+        rc = np.asarray(rc, dtype=np.float64)
+        x = self.origin[0] + (rc[..., 1] + 0.5) * self.resolution
+        y = self.origin[1] + (rc[..., 0] + 0.5) * self.resolution
+        return np.stack([x, y], axis=-1)
+
+    def contains(self, xy) -> np.ndarray:
+        """Whether world x-y points fall inside the grid."""
+        rc = self.world_to_cell(xy)
+        return (rc[..., 0] >= 0) & (rc[..., 0] < self.shape[0]) & (rc[..., 1] >= 0) & (rc[..., 1] < self.shape[1])
+
+    def cell_centers(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(X, Y)`` arrays of shape ``(H, W)`` with the world coordinates of every cell centre."""
+        xs = self.origin[0] + (np.arange(self.shape[1]) + 0.5) * self.resolution
+        ys = self.origin[1] + (np.arange(self.shape[0]) + 0.5) * self.resolution
+        return np.meshgrid(xs, ys)
+
+    def check_layer(self, layer, name: str = "layer") -> np.ndarray:
+        """Validate a user-supplied ``(H, W)`` layer: right shape, finite. Returns it as float32."""
+        arr = np.asarray(layer)
+        if arr.shape != self.shape:
+            raise ValueError(f"{name} has shape {arr.shape}, expected {self.shape} (rows=y, cols=x) for this grid")
+        arr = arr.astype(np.float32)
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            r, c = np.argwhere(bad)[0]
+            raise ValueError(
+                f"{name} has {int(bad.sum())} non-finite value(s) (first at row {r}, col {c}); "
+                "fill holes first, e.g. m4jax.mapping post-processing or np.nan_to_num"
+            )
+        return arr

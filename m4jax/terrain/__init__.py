@@ -1,0 +1,5 @@
+"""Terrains: the thesis scenarios, a seeded procedural generator, and loaders for user height maps."""
+
+from m4jax.terrain._types import Terrain
+
+__all__ = ["Terrain"]
