@@ -1,0 +1,115 @@
+"""Locomotion modes and mode switches as data: adding a mode means adding a row, not editing the planner.
+
+Units: watts, metres per second, seconds, joules, metres. Defaults are the thesis's assumptions (ch. 4):
+1 m/s in every mode, driving 1 W, flying 60 W, morphing 30 W for 5 s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+G = 9.81  # m/s^2
+
+
+@dataclasses.dataclass(frozen=True)
+class Mode:
+    """One locomotion mode."""
+
+    name: str
+    """Identifier used in plans and tables, e.g. ``"drive"``."""
+    power_W: float
+    """Mean electrical power while moving in this mode."""
+    speed_mps: float
+    """Cruise speed; energy per metre is ``power_W / speed_mps``."""
+    traversability: str | None
+    """Name of the traversability layer that gates this mode (cells scoring below the threshold are
+    forbidden), or ``None`` for a mode that ignores the ground (flight)."""
+    ground: bool
+    """Whether the mode needs ground contact: ground modes move on the terrain surface, the others at
+    flight altitude (max terrain over the footprint + clearance)."""
+    climb_efficiency: float = 0.0
+    """For aerial modes: fraction of climbing work ``m g dz`` that the motors turn into height
+    (``0`` = climbing is free beyond the cruise power). Descending recovers nothing."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Switch:
+    """A morph from one mode to another, done in place at a cell."""
+
+    src: str
+    dst: str
+    time_s: float
+    power_W: float
+
+    @property
+    def energy_J(self) -> float:
+        return self.time_s * self.power_W
+
+
+@dataclasses.dataclass(frozen=True)
+class EnergyModel:
+    """Everything the costmap needs to turn terrain into per-mode energy costs."""
+
+    modes: tuple[Mode, ...]
+    switches: tuple[Switch, ...]
+    mass_kg: float = 6.0
+    """Robot mass, for the energy of climbing in flight."""
+    robot_radius_m: float = 0.35
+    """Ground modes keep this far from forbidden cells (inflation); the flight footprint has this radius."""
+    clearance_m: float = 0.5
+    """Flight altitude above the highest terrain under the footprint."""
+    traversability_threshold: float = 0.5
+    """Cells whose traversability score is below this are forbidden to the gated mode."""
+    ground_goal: bool = True
+    """Require a ground mode at the goal (the robot lands)."""
+
+    def __post_init__(self) -> None:
+        names = [m.name for m in self.modes]
+        if len(set(names)) != len(names) or not names:
+            raise ValueError(f"EnergyModel needs at least one mode and unique mode names, got {names}")
+        for m in self.modes:
+            if not (m.power_W >= 0 and m.speed_mps > 0):
+                raise ValueError(f"mode {m.name!r}: power_W must be >= 0 and speed_mps > 0")
+        for s in self.switches:
+            if s.src not in names or s.dst not in names or s.src == s.dst:
+                raise ValueError(f"switch {s.src!r}->{s.dst!r} must join two different known modes {names}")
+            if s.time_s < 0 or s.power_W < 0:
+                raise ValueError(f"switch {s.src!r}->{s.dst!r}: time_s and power_W must be >= 0")
+        if self.ground_goal and not any(m.ground for m in self.modes):
+            raise ValueError("ground_goal=True needs at least one ground mode")
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(m.name for m in self.modes)
+
+    def index(self, name: str) -> int:
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise KeyError(f"unknown mode {name!r}; modes are {self.names}") from None
+
+    def replace(self, **changes) -> EnergyModel:
+        return dataclasses.replace(self, **changes)
+
+    def restrict(self, names: tuple[str, ...], ground_goal: bool | None = None) -> EnergyModel:
+        """The same model with only ``names`` (e.g. the drone baseline: ``("fly",)``)."""
+        keep = set(names)
+        return dataclasses.replace(
+            self,
+            modes=tuple(m for m in self.modes if m.name in keep),
+            switches=tuple(s for s in self.switches if s.src in keep and s.dst in keep),
+            ground_goal=self.ground_goal if ground_goal is None else ground_goal,
+        )
+
+
+def thesis_modes(
+    drive_W: float = 1.0, fly_W: float = 60.0, speed_mps: float = 1.0, morph_W: float = 30.0, morph_s: float = 5.0
+) -> EnergyModel:
+    """The thesis's two-mode M4: drive and fly, 1 m/s, 1 W vs 60 W, morph 30 W for 5 s each way."""
+    return EnergyModel(
+        modes=(
+            Mode("drive", drive_W, speed_mps, traversability="drive", ground=True),
+            Mode("fly", fly_W, speed_mps, traversability=None, ground=False, climb_efficiency=0.5),
+        ),
+        switches=(Switch("drive", "fly", morph_s, morph_W), Switch("fly", "drive", morph_s, morph_W)),
+    )
