@@ -1,0 +1,53 @@
+"""Small jitted window filters shared by traversability, costmaps and mapping post-processing."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def disc_offsets(radius_cells: float) -> np.ndarray:
+    """Integer (drow, dcol) offsets inside a disc of the given radius in cells (always includes (0, 0))."""
+    k = int(np.floor(radius_cells))
+    dr, dc = np.mgrid[-k : k + 1, -k : k + 1]
+    inside = dr**2 + dc**2 <= radius_cells**2 + 1e-9
+    return np.stack([dr[inside], dc[inside]], axis=-1)
+
+
+def _window(x: jax.Array, k: int, op, init) -> jax.Array:
+    """Separable (2k+1)^2 square window reduction with edge padding by ``init`` (max/min)."""
+    if k <= 0:
+        return x
+    return jax.lax.reduce_window(x, init, op, (2 * k + 1, 2 * k + 1), (1, 1), "SAME")
+
+
+def max_filter(x: jax.Array, k: int) -> jax.Array:
+    """Max over a (2k+1)^2 square window; cells outside the map do not count."""
+    return _window(x, k, jax.lax.max, -jnp.inf)
+
+
+def min_filter(x: jax.Array, k: int) -> jax.Array:
+    return _window(x, k, jax.lax.min, jnp.inf)
+
+
+def disc_max(x: jax.Array, radius_cells: float) -> jax.Array:
+    """Max over a disc footprint (cells outside the map do not count)."""
+    offs = disc_offsets(radius_cells)
+    k = int(np.abs(offs).max()) if len(offs) else 0
+    pad = jnp.pad(x, k, constant_values=-jnp.inf)
+    h, w = x.shape
+    out = jnp.full_like(x, -jnp.inf)
+    for dr, dc in offs:
+        out = jnp.maximum(out, jax.lax.dynamic_slice(pad, (k + dr, k + dc), (h, w)))
+    return out
+
+
+def box_mean(x: jax.Array, k: int) -> jax.Array:
+    """Mean over a (2k+1)^2 window, normalised by the number of in-map cells."""
+    if k <= 0:
+        return x
+    ones = jnp.ones_like(x)
+    s = jax.lax.reduce_window(x, 0.0, jax.lax.add, (2 * k + 1, 2 * k + 1), (1, 1), "SAME")
+    n = jax.lax.reduce_window(ones, 0.0, jax.lax.add, (2 * k + 1, 2 * k + 1), (1, 1), "SAME")
+    return s / n

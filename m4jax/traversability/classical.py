@@ -1,0 +1,62 @@
+"""Geometric traversability: slope, step height and roughness around each cell.
+
+Each criterion x_i is compared to the physical limit L_i of the robot and the score is
+``clip(1 - 0.5 * max_i(x_i / L_i), 0, 1)``: flat ground scores 1, a cell exactly at a limit scores 0.5 (the
+planner's default threshold), twice a limit scores 0. The robot's body is accounted for by the costmap's
+inflation, so the window here is small (the wheel contact patch), not the whole footprint.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from m4jax._filters import box_mean, max_filter, min_filter
+
+
+@dataclasses.dataclass(frozen=True)
+class ClassicalParams:
+    max_slope_deg: float = 25.0
+    """Steepest slope the wheels climb."""
+    max_step_m: float = 0.12
+    """Tallest step the wheels mount (about a wheel radius)."""
+    max_roughness_m: float = 0.05
+    """Largest RMS deviation from the local mean surface."""
+    window_m: float = 0.15
+    """Half-width of the square window the criteria look at."""
+
+
+@partial(jax.jit, static_argnames=("resolution", "params"))
+def _classical(height: jax.Array, resolution: float, params: ClassicalParams) -> jax.Array:
+    k = max(1, int(round(params.window_m / resolution)))
+    smooth = box_mean(height, 1)
+    # Slope from central differences of the 3x3-smoothed surface (edges: one-sided via edge padding).
+    pad = jnp.pad(smooth, 1, mode="edge")
+    gx = (pad[1:-1, 2:] - pad[1:-1, :-2]) / (2 * resolution)
+    gy = (pad[2:, 1:-1] - pad[:-2, 1:-1]) / (2 * resolution)
+    slope = jnp.arctan(jnp.sqrt(gx**2 + gy**2))
+    slope = max_filter(slope, k)
+    # Step: the largest height difference inside the window (a sharp edge shows up here, a ramp in slope).
+    step = max_filter(height, k) - min_filter(height, k)
+    # Subtract what the slope alone explains across the window so a smooth ramp is not called a step.
+    step = jnp.maximum(step - jnp.tan(slope) * (2 * k) * resolution, 0.0)
+    rough = jnp.sqrt(jnp.maximum(box_mean((height - box_mean(height, k)) ** 2, k), 0.0))
+    ratio = jnp.maximum(
+        jnp.maximum(slope / np.deg2rad(params.max_slope_deg), step / params.max_step_m),
+        rough / params.max_roughness_m,
+    )
+    return jnp.clip(1.0 - 0.5 * ratio, 0.0, 1.0)
+
+
+def classical_traversability(height, resolution: float, params: ClassicalParams = ClassicalParams()) -> jax.Array:
+    """Score ``(H, W)`` heights (metres, cell size ``resolution``) in [0, 1]; NaN heights score 0."""
+    h = jnp.asarray(height, dtype=jnp.float32)
+    if h.ndim != 2:
+        raise ValueError(f"height must be a 2-D (H, W) array, got shape {h.shape}")
+    finite = jnp.isfinite(h)
+    score = _classical(jnp.where(finite, h, 0.0), float(resolution), params)
+    return jnp.where(finite, score, 0.0)
