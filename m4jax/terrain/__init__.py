@@ -1,5 +1,6 @@
 """Terrains: the thesis scenarios, a seeded procedural generator, and loaders for user height maps."""
 
 from m4jax.terrain._types import Terrain
+from m4jax.terrain.scenarios import SCENARIOS, scenario
 
-__all__ = ["Terrain"]
+__all__ = ["SCENARIOS", "Terrain", "scenario"]
