@@ -1,0 +1,118 @@
+"""The label recipe (after Chavez-Garcia et al. 2018, "Learning ground traversability from simulations").
+
+A robot is dropped at a pose with its heading along +x of the crop, the mode's forward command is held for
+``settle_s + window_s``, and the rollout is summarised by:
+
+* ``advance_m``  = x(T) - x(settle_s): advance along the commanded heading over the label window;
+* ``tail_m``     = x(T) - x(T - stuck_s): advance over the last ``stuck_s`` (a robot that made progress and
+  then hit something is *stuck*);
+* ``min_up``     = min over the window of the chassis z axis' world z component (1 upright, 0 on its side);
+* ``energy_J``   = integral over the window of sum_j |tau_j * qdot_j| over the hip and wheel joints (mechanical
+  actuator power, no regeneration).
+
+label = advance_m > advance_frac * v * window_s  and  min_up > cos(tip_deg)  and
+        tail_m > stuck_frac * v * stuck_s.
+
+The peer (0.15 m/s, 20 s runs, a label every 0.75 s window, threshold 0.10 m) labels many windows per long
+run; we run one short rollout per label from a fresh drop, which vmaps over independent terrain crops and
+keeps every label's patch centred on its own start.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from m4jax.sim.model import ModelConfig
+from m4jax.sim.modes import GroundMode, get_mode
+
+
+@dataclasses.dataclass(frozen=True)
+class LabelConfig:
+    """Everything that decides a label. Hashable (static under jit); stored in the dataset manifest."""
+
+    mode: str = "drive"
+    """Ground mode (see :data:`m4jax.sim.modes.MODES`)."""
+    settle_s: float = 0.5
+    """Time after the drop before the label window starts (the command is already held)."""
+    window_s: float = 1.0
+    """Label window."""
+    advance_frac: float = 0.5
+    """Traversable needs an advance above this fraction of ``speed * window_s``."""
+    stuck_s: float = 0.3
+    """Tail over which progress must continue."""
+    stuck_frac: float = 0.25
+    """Stuck if the tail advance is below this fraction of ``speed * stuck_s``."""
+    tip_deg: float = 60.0
+    """Tipped if the chassis tilts more than this at any time in the window."""
+    patch_cells: int = 32
+    """Patch side P in the dataset (same spacing as the height field)."""
+    model: ModelConfig = ModelConfig()
+
+    def __post_init__(self) -> None:
+        get_mode(self.mode)
+        if self.settle_s < 0 or self.window_s <= 0 or not (0 < self.stuck_s <= self.window_s):
+            raise ValueError(f"LabelConfig: need settle_s >= 0, window_s > 0, 0 < stuck_s <= window_s; got {self}")
+        n = self.model.hfield_cells
+        if self.patch_cells > n or (n - self.patch_cells) % 2:
+            raise ValueError(f"patch_cells={self.patch_cells} must be <= hfield_cells={n} with the same parity")
+
+    @property
+    def ground_mode(self) -> GroundMode:
+        return get_mode(self.mode)
+
+    @property
+    def dt(self) -> float:
+        return self.model.timestep_s
+
+    @property
+    def n_settle(self) -> int:
+        return int(round(self.settle_s / self.dt))
+
+    @property
+    def n_steps(self) -> int:
+        """Env steps per rollout (= per label)."""
+        return self.n_settle + int(round(self.window_s / self.dt))
+
+    @property
+    def n_stuck(self) -> int:
+        """Step index at which the stuck tail starts."""
+        return self.n_steps - int(round(self.stuck_s / self.dt))
+
+    @property
+    def advance_threshold_m(self) -> float:
+        return self.advance_frac * self.ground_mode.speed_mps * self.window_s
+
+    @property
+    def tail_threshold_m(self) -> float:
+        return self.stuck_frac * self.ground_mode.speed_mps * self.stuck_s
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> LabelConfig:
+        d = dict(d)
+        d["model"] = ModelConfig(**d["model"])
+        return cls(**d)
+
+
+@dataclasses.dataclass(frozen=True)
+class LabelResult:
+    """Per-rollout summary arrays (numpy, leading axis = rollout)."""
+
+    label: np.ndarray
+    advance_m: np.ndarray
+    tail_m: np.ndarray
+    min_up: np.ndarray
+    energy_J: np.ndarray
+    final_pos: np.ndarray
+    """``(N, 3)`` chassis position at the end, height-field frame (x = heading)."""
+
+
+def apply_recipe(cfg: LabelConfig, advance, tail, min_up, xp=np):
+    """The boolean label from the rollout summary (works on numpy or jax arrays)."""
+    ok = (advance > cfg.advance_threshold_m) & (min_up > np.cos(np.deg2rad(cfg.tip_deg)))
+    ok = ok & (tail > cfg.tail_threshold_m)
+    return ok & xp.isfinite(advance)
