@@ -27,9 +27,8 @@ class Mode:
     ground: bool
     """Whether the mode needs ground contact: ground modes move on the terrain surface, the others at
     flight altitude (max terrain over the footprint + clearance)."""
-    climb_efficiency: float = 0.0
-    """For aerial modes: fraction of climbing work ``m g dz`` that the motors turn into height
-    (``0`` = climbing is free beyond the cruise power). Descending recovers nothing."""
+    climb_J_per_m: float = 0.0
+    """Extra energy per metre of height gained (``m g / efficiency``); descending recovers nothing."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,8 +51,6 @@ class EnergyModel:
 
     modes: tuple[Mode, ...]
     switches: tuple[Switch, ...]
-    mass_kg: float = 6.0
-    """Robot mass, for the energy of climbing in flight."""
     robot_radius_m: float = 0.35
     """Ground modes keep this far from forbidden cells (inflation); the flight footprint has this radius."""
     clearance_m: float = 0.5
@@ -103,13 +100,26 @@ class EnergyModel:
 
 
 def thesis_modes(
-    drive_W: float = 1.0, fly_W: float = 60.0, speed_mps: float = 1.0, morph_W: float = 30.0, morph_s: float = 5.0
+    drive_W: float = 1.0,
+    fly_W: float = 60.0,
+    speed_mps: float = 1.0,
+    morph_W: float = 30.0,
+    morph_s: float = 5.0,
+    mass_kg: float = 6.0,
+    climb_efficiency: float = 0.5,
+    **overrides,
 ) -> EnergyModel:
-    """The thesis's two-mode M4: drive and fly, 1 m/s, 1 W vs 60 W, morph 30 W for 5 s each way."""
+    """The thesis's two-mode M4: drive and fly, 1 m/s, 1 W vs 60 W, morph 30 W for 5 s each way.
+
+    The thesis ignores height; we add the work of climbing, ``m g dz / climb_efficiency`` (6 kg, 50 %), in
+    both modes, since a plan that climbs a hill or rises to fly over a wall really pays for it.
+    """
+    climb = mass_kg * G / climb_efficiency if climb_efficiency > 0 else 0.0
     return EnergyModel(
         modes=(
-            Mode("drive", drive_W, speed_mps, traversability="drive", ground=True),
-            Mode("fly", fly_W, speed_mps, traversability=None, ground=False, climb_efficiency=0.5),
+            Mode("drive", drive_W, speed_mps, traversability="drive", ground=True, climb_J_per_m=climb),
+            Mode("fly", fly_W, speed_mps, traversability=None, ground=False, climb_J_per_m=climb),
         ),
         switches=(Switch("drive", "fly", morph_s, morph_W), Switch("fly", "drive", morph_s, morph_W)),
+        **overrides,
     )

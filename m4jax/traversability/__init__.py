@@ -7,3 +7,26 @@
 from m4jax.traversability.classical import ClassicalParams, classical_traversability
 
 __all__ = ["ClassicalParams", "classical_traversability"]
+
+
+def default_traversability(height, grid, layers) -> dict:
+    """Score each named layer with the shipped net where its weights exist, else with the classical score."""
+    import jax.numpy as jnp
+
+    out = {}
+    classical = None
+    for name in dict.fromkeys(layers):
+        model = None
+        try:
+            from m4jax.traversability import net
+        except ImportError:
+            net = None
+        if net is not None and hasattr(net, "default_model"):
+            model = net.default_model(name)
+        if model is not None:
+            out[name] = jnp.asarray(net.predict(model, height, grid.resolution))
+        else:
+            if classical is None:
+                classical = classical_traversability(height, grid.resolution)
+            out[name] = classical
+    return out

@@ -1,0 +1,156 @@
+"""Multimodal costmap: terrain + traversability + energy model -> the exact graph the planner solves.
+
+The graph over states (mode, cell) is exposed as two dense arrays so anyone can check it (e.g. against
+Dijkstra, see :mod:`m4jax.planning.reference`):
+
+* ``move[m, d, r, c]``: joules to go from cell (r, c) to (r + DIRS[d][0], c + DIRS[d][1]) in mode m
+  (``inf`` where forbidden: either cell not allowed for the mode, or the neighbour off the map);
+* ``switch[a, b, r, c]``: joules to morph from mode a to mode b at cell (r, c), including the vertical
+  take-off climb or landing descent between the ground and the flight altitude (``inf`` where no such
+  switch exists or a ground mode is not allowed there; 0 on the diagonal).
+
+Presets:
+
+* ``"energy"`` (default): physical joules. Ground move = P/v x 3-D length + climb_J_per_m x ascent, on the
+  terrain surface, allowed where the mode's traversability >= threshold, eroded by the robot radius
+  (inflation). Flight move = the same at the flight altitude (max terrain over the footprint disc +
+  clearance), allowed everywhere on the map.
+* ``"thesis"``: the thesis's Algorithm 1. cost = 60 + 0.01 h where traversability < 0.5 (tagged fly), else
+  1 - traversability; cells above 60 spread their cost over the inflation radius (max filter). Ground moves
+  are allowed where the inflated cost < 60 and weigh length x (P_d/v_d) x (1 + cost); flight moves weigh
+  length x (P_f/v_f) x cost_fly / 60 with cost_fly = 60 + 0.01 z_fly, so one flown metre ~ 60 driven metres.
+  Plans made with it are still *reported* in physical joules.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from m4jax._filters import disc_max
+from m4jax.grid import GridSpec
+from m4jax.planning.modes import EnergyModel
+
+DIRS: tuple[tuple[int, int], ...] = ((0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1))
+"""The 8 moves as (d_row, d_col): E, NE, N, NW, W, SW, S, SE in world terms (row = +y)."""
+
+
+class Graph(NamedTuple):
+    """The state graph of one map, as dense arrays (see the module docstring)."""
+
+    move: jax.Array
+    """``(M, 8, H, W)`` move energy, J; inf = forbidden."""
+    switch: jax.Array
+    """``(M, M, H, W)`` switch energy, J; inf = forbidden; 0 on the diagonal."""
+    z: jax.Array
+    """``(M, H, W)`` height of the robot's path in each mode: terrain for ground modes, flight altitude else."""
+    allowed: jax.Array
+    """``(M, H, W)`` bool: where each mode may be."""
+
+
+def shift(x: jax.Array, dr: int, dc: int, fill) -> jax.Array:
+    """``out[..., r, c] = x[..., r + dr, c + dc]``, ``fill`` where that falls off the map."""
+    h, w = x.shape[-2:]
+    pad = [(0, 0)] * (x.ndim - 2) + [(1, 1), (1, 1)]
+    xp = jnp.pad(x, pad, constant_values=fill)
+    return xp[..., 1 + dr : 1 + dr + h, 1 + dc : 1 + dc + w]
+
+
+def _mode_layers(height, trav, resolution, energy: EnergyModel, preset: str):
+    """Per mode: allowed mask, path height z, and a per-cell weight multiplier (1 for the energy preset)."""
+    radius_cells = energy.robot_radius_m / resolution
+    foot_max = disc_max(height, radius_cells)
+    allowed, z, weight = [], [], []
+    for m in energy.modes:
+        if m.ground:
+            score = trav[m.traversability]
+            if preset == "thesis":
+                cost = jnp.where(score < energy.traversability_threshold, 60.0 + 0.01 * height, 1.0 - score)
+                high = jnp.where(cost > 60.0, cost, 0.0)
+                cost = jnp.maximum(cost, disc_max(high, radius_cells))
+                ok = cost < 60.0
+                weight.append(1.0 + cost)
+            else:
+                bad = (score < energy.traversability_threshold).astype(jnp.float32)
+                ok = disc_max(bad, radius_cells) < 0.5  # inflation: keep the robot radius off bad cells
+                weight.append(jnp.ones_like(height))
+            allowed.append(ok)
+            z.append(height)
+        else:
+            zf = foot_max + energy.clearance_m
+            allowed.append(jnp.ones(height.shape, bool))
+            z.append(zf)
+            weight.append((60.0 + 0.01 * zf) / 60.0 if preset == "thesis" else jnp.ones_like(height))
+    return jnp.stack(allowed), jnp.stack(z), jnp.stack(weight)
+
+
+@partial(jax.jit, static_argnames=("resolution", "energy", "preset"))
+def _build(height, trav: dict, resolution: float, energy: EnergyModel, preset: str) -> Graph:
+    allowed, z, weight = _mode_layers(height, trav, resolution, energy, preset)
+    per_m = jnp.array([m.power_W / m.speed_mps for m in energy.modes], jnp.float32)[:, None, None]
+    climb = jnp.array([m.climb_J_per_m for m in energy.modes], jnp.float32)[:, None, None]
+    moves = []
+    for dr, dc in DIRS:
+        z2 = shift(z, dr, dc, 0.0)
+        ok2 = shift(allowed, dr, dc, False)
+        w2 = shift(weight, dr, dc, 1.0)
+        dz = z2 - z
+        length = jnp.sqrt((resolution * np.hypot(dr, dc)) ** 2 + dz**2)
+        e = per_m * length * 0.5 * (weight + w2) + climb * jnp.maximum(dz, 0.0)
+        moves.append(jnp.where(allowed & ok2, e, jnp.inf))
+    move = jnp.stack(moves, axis=1)
+
+    n = len(energy.modes)
+    inf = jnp.full(height.shape, jnp.inf, jnp.float32)
+    rows = []
+    for a, ma in enumerate(energy.modes):
+        row = []
+        for b, mb in enumerate(energy.modes):
+            sw = [s for s in energy.switches if s.src == ma.name and s.dst == mb.name]
+            if a == b:
+                row.append(jnp.zeros(height.shape, jnp.float32))
+                continue
+            if not sw:
+                row.append(inf)
+                continue
+            e = sw[0].energy_J + jnp.zeros(height.shape, jnp.float32)
+            dz = z[b] - z[a]
+            if ma.ground and not mb.ground:  # take off: climb from the ground to flight altitude
+                e = e + (mb.power_W / mb.speed_mps + mb.climb_J_per_m) * jnp.maximum(dz, 0.0)
+            elif mb.ground and not ma.ground:  # land: descend at the aerial mode's cruise power
+                e = e + ma.power_W / ma.speed_mps * jnp.maximum(-dz, 0.0)
+            row.append(jnp.where(allowed[a] & allowed[b], e, jnp.inf))
+        rows.append(jnp.stack(row))
+    switch = jnp.stack(rows) if n else jnp.zeros((0, 0) + height.shape)
+    return Graph(move=move, switch=switch, z=z, allowed=allowed)
+
+
+def build_graph(
+    height,
+    grid: GridSpec,
+    energy: EnergyModel,
+    traversability: dict,
+    preset: str = "energy",
+) -> Graph:
+    """Build the exact (mode, cell) graph for ``height`` on ``grid``.
+
+    Args:
+        height: ``(H, W)`` finite terrain heights, metres.
+        grid: the grid the layers live on.
+        energy: modes, switches and robot geometry.
+        traversability: layer name -> ``(H, W)`` score in [0, 1], one for every ground mode's layer.
+        preset: ``"energy"`` (physical joules) or ``"thesis"`` (Algorithm 1 weights).
+    """
+    if preset not in ("energy", "thesis"):
+        raise ValueError(f"unknown costmap preset {preset!r}; use 'energy' or 'thesis'")
+    h = jnp.asarray(grid.check_layer(height, "height"))
+    needed = {m.traversability for m in energy.modes if m.ground}
+    missing = needed - set(traversability)
+    if missing:
+        raise ValueError(f"traversability layers {sorted(missing)} are needed by the energy model's ground modes")
+    trav = {k: jnp.asarray(grid.check_layer(traversability[k], f"traversability[{k!r}]")) for k in needed}
+    return _build(h, trav, grid.resolution, energy, preset)

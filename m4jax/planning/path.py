@@ -1,0 +1,178 @@
+"""From a value array to a 3-D, mode-tagged, pruned path with its energy, time and length.
+
+Extraction follows the cost-to-go greedily: from the start state take the successor (move or switch) with
+the least ``edge + V[next]``; on an exact value array that sum equals ``V[here]`` at every step, so the
+extracted path's graph cost equals the start's value.
+
+Pruning is the thesis's (§3.3): within each same-mode partition, waypoints are dropped while the straight
+segment from the last kept waypoint stays clear for that mode and costs no more energy than the grid path
+it replaces; switch points are never removed. For flight, "clear" means the straight 3-D line stays at or
+above the flight altitude (terrain max over the footprint + clearance) everywhere beneath it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from m4jax.grid import GridSpec
+from m4jax.planning.costmap import DIRS
+from m4jax.planning.modes import EnergyModel
+
+
+@dataclasses.dataclass(frozen=True)
+class Segment:
+    """A run of waypoints in one mode (a switch happens between consecutive segments)."""
+
+    mode: str
+    waypoints: np.ndarray
+    """``(k, 3)`` world x, y, z, metres."""
+    energy_J: float
+    time_s: float
+    length_m: float
+
+
+def extract_states(value: np.ndarray, move: np.ndarray, switch: np.ndarray, start: tuple[int, int, int],
+                   goal_states: set[tuple[int, int, int]]) -> tuple[list[tuple[int, int, int]], float]:
+    """Greedy descent of the value array: the list of (mode, row, col) states and the summed edge cost."""
+    m_count, h, w = value.shape
+    state = start
+    states = [state]
+    total = 0.0
+    seen = {state}
+    limit = m_count * h * w
+    while state not in goal_states:
+        m, r, c = state
+        best, best_next, best_cost = np.inf, None, 0.0
+        for d, (dr, dc) in enumerate(DIRS):
+            rr, cc = r + dr, c + dc
+            if 0 <= rr < h and 0 <= cc < w:
+                e = float(move[m, d, r, c])
+                tot = e + float(value[m, rr, cc])
+                if tot < best:
+                    best, best_next, best_cost = tot, (m, rr, cc), e
+        for b in range(m_count):
+            if b != m:
+                e = float(switch[m, b, r, c])
+                tot = e + float(value[b, r, c])
+                if tot < best:
+                    best, best_next, best_cost = tot, (b, r, c), e
+        if best_next is None or not np.isfinite(best) or best_next in seen or len(states) > limit:
+            raise RuntimeError(f"path extraction stalled at state {state}: the value array is not a fixed point")
+        state = best_next
+        seen.add(state)
+        states.append(state)
+        total += best_cost
+    return states, total
+
+
+def _cells_on_segment(grid: GridSpec, p0, p1):
+    """Cells under the straight x-y segment p0 -> p1, sampled at a quarter cell, with their parameter t."""
+    d = np.hypot(p1[0] - p0[0], p1[1] - p0[1])
+    n = max(2, int(np.ceil(d / (grid.resolution * 0.25))) + 1)
+    t = np.linspace(0.0, 1.0, n)
+    xy = p0[None, :2] + t[:, None] * (p1[None, :2] - p0[None, :2])
+    rc = grid.world_to_cell(xy)
+    rc[:, 0] = np.clip(rc[:, 0], 0, grid.shape[0] - 1)
+    rc[:, 1] = np.clip(rc[:, 1], 0, grid.shape[1] - 1)
+    return rc, t, xy
+
+
+def _bilinear(z: np.ndarray, grid: GridSpec, xy: np.ndarray) -> np.ndarray:
+    """Bilinear interpolation of a cell-centred layer at world points (edge-clamped). Along a grid edge
+    between two cell centres this is the straight line the graph's move cost assumes."""
+    f = (xy - np.asarray(grid.origin)) / grid.resolution - 0.5  # fractional (col, row)
+    h, w = z.shape
+    c = np.clip(f[:, 0], 0, w - 1)
+    r = np.clip(f[:, 1], 0, h - 1)
+    c0, r0 = np.minimum(np.floor(c).astype(int), w - 2 if w > 1 else 0), np.minimum(np.floor(r).astype(int), h - 2 if h > 1 else 0)
+    c1, r1 = np.minimum(c0 + 1, w - 1), np.minimum(r0 + 1, h - 1)
+    tc, tr = c - c0, r - r0
+    top = z[r0, c0] * (1 - tc) + z[r0, c1] * tc
+    bot = z[r1, c0] * (1 - tc) + z[r1, c1] * tc
+    return (top * (1 - tr) + bot * tr).astype(np.float64)
+
+
+class _ModeGeometry:
+    """Energy of straight segments and clearance checks for one mode on one map."""
+
+    def __init__(self, grid, mode, z, allowed):
+        self.grid, self.mode, self.z, self.allowed = grid, mode, z, allowed
+        self.per_m = mode.power_W / mode.speed_mps
+
+    def segment(self, p0, p1):
+        """(energy, time, length, clear) of flying/driving straight from p0 to p1 (world x, y, z)."""
+        rc, t, xy = _cells_on_segment(self.grid, p0, p1)
+        ok = bool(self.allowed[rc[:, 0], rc[:, 1]].all())
+        if self.mode.ground:
+            zs = _bilinear(self.z, self.grid, xy)
+            zs[0], zs[-1] = p0[2], p1[2]
+        else:
+            zs = p0[2] + t * (p1[2] - p0[2])
+            ok = ok and bool((zs >= self.z[rc[:, 0], rc[:, 1]] - 1e-4).all())
+        steps = np.sqrt(np.sum(np.diff(xy, axis=0) ** 2, axis=1) + np.diff(zs) ** 2)
+        length = float(steps.sum())
+        climb = float(np.maximum(np.diff(zs), 0.0).sum())
+        energy = self.per_m * length + self.mode.climb_J_per_m * climb
+        return energy, length / self.mode.speed_mps, length, ok
+
+
+def _prune(points: np.ndarray, geo: _ModeGeometry) -> np.ndarray:
+    """Keep a waypoint only where the straight shot from the last kept one stops being clear or cheaper."""
+    if len(points) <= 2:
+        return points
+    step_e = np.array([geo.segment(points[i], points[i + 1])[0] for i in range(len(points) - 1)])
+    cum = np.concatenate([[0.0], np.cumsum(step_e)])
+    kept = [0]
+    i = 0
+    while i < len(points) - 1:
+        j = i + 1
+        while j + 1 < len(points):
+            e, _, _, ok = geo.segment(points[i], points[j + 1])
+            if not ok or e > cum[j + 1] - cum[i] + 1e-6:
+                break
+            j += 1
+        kept.append(j)
+        i = j
+    return points[kept]
+
+
+def build_segments(states, grid: GridSpec, energy: EnergyModel, z: np.ndarray, allowed: np.ndarray,
+                   switch: np.ndarray, prune: bool = True):
+    """Split extracted states into per-mode segments (pruned), and the switch costs between them.
+
+    Returns ``(segments, switch_events)``; a switch event is ``(src, dst, energy_J, time_s, vertical_m)``.
+    """
+    segments, events = [], []
+    run = [states[0]]
+
+    def close(run):
+        mode_i = run[0][0]
+        mode = energy.modes[mode_i]
+        rc = np.array([[r, c] for _, r, c in run])
+        xy = grid.cell_to_world(rc)
+        pts = np.column_stack([xy, z[mode_i, rc[:, 0], rc[:, 1]]])
+        geo = _ModeGeometry(grid, mode, z[mode_i], allowed[mode_i])
+        if prune:
+            pts = _prune(pts, geo)
+        e = t = length = 0.0
+        for a, b in zip(pts[:-1], pts[1:]):
+            de, dt, dl, _ = geo.segment(a, b)
+            e, t, length = e + de, t + dt, length + dl
+        segments.append(Segment(mode.name, pts, e, t, length))
+
+    for prev, cur in zip(states[:-1], states[1:]):
+        if cur[0] != prev[0]:
+            close(run)
+            a, b, r, c = prev[0], cur[0], cur[1], cur[2]
+            sw = next(s for s in energy.switches if s.src == energy.modes[a].name and s.dst == energy.modes[b].name)
+            vertical = abs(float(z[b, r, c] - z[a, r, c]))
+            air = energy.modes[b] if not energy.modes[b].ground else energy.modes[a]
+            vt = vertical / air.speed_mps if energy.modes[a].ground != energy.modes[b].ground else 0.0
+            events.append((sw.src, sw.dst, float(switch[a, b, r, c]), sw.time_s + vt, vertical))
+            run = [cur]
+        else:
+            run.append(cur)
+    close(run)
+    return segments, events

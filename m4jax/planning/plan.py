@@ -1,0 +1,205 @@
+"""User-facing planning: height map + start + goal -> an energy-optimal multimodal plan (and the drone's)."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import jax.numpy as jnp
+import numpy as np
+
+from m4jax.grid import GridSpec
+from m4jax.planning.costmap import Graph, build_graph
+from m4jax.planning.modes import EnergyModel, thesis_modes
+from m4jax.planning.path import Segment, build_segments, extract_states
+from m4jax.planning.solve import default_method, goal_values, solve_value
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """A solved plan. Energies in J, times in s, lengths in m (3-D, vertical moves included)."""
+
+    reachable: bool
+    energy_J: float
+    """Energy of the pruned path under the energy model (<= graph_cost_J)."""
+    time_s: float
+    length_m: float
+    mode_switches: int
+    waypoints: np.ndarray
+    """``(N, 3)`` world x, y, z; at a switch the same x-y appears twice (ground, then flight altitude)."""
+    modes: tuple[str, ...]
+    """Mode of each waypoint."""
+    segments: tuple[Segment, ...]
+    graph_cost_J: float
+    """Value of the start state: the exact optimum of the (unpruned) grid graph."""
+    value: np.ndarray
+    """``(M, H, W)`` cost-to-go."""
+    graph: Graph
+    mode_names: tuple[str, ...]
+    start_rc: tuple[int, int]
+    goal_rc: tuple[int, int]
+    rounds: int
+    solve_s: float
+    snapped: dict = dataclasses.field(default_factory=dict)
+    """``{"start": metres, "goal": metres}`` for endpoints moved to the nearest allowed cell."""
+    events: tuple = ()
+    """Switches along the path: (src, dst, energy_J, time_s, vertical_m)."""
+
+    def summary(self) -> dict:
+        return {
+            "reachable": self.reachable,
+            "energy_J": round(self.energy_J, 3) if self.reachable else None,
+            "time_s": round(self.time_s, 3) if self.reachable else None,
+            "length_m": round(self.length_m, 3) if self.reachable else None,
+            "mode_switches": self.mode_switches,
+            "modes": sorted({s.mode for s in self.segments}),
+            "graph_cost_J": round(self.graph_cost_J, 3) if self.reachable else None,
+            "segments": [
+                {"mode": s.mode, "energy_J": round(s.energy_J, 3), "time_s": round(s.time_s, 3),
+                 "length_m": round(s.length_m, 3), "waypoints": len(s.waypoints)}
+                for s in self.segments
+            ],
+            "snapped_m": self.snapped,
+            "rounds": self.rounds,
+        }
+
+
+def _cell(grid: GridSpec, xy, label: str) -> tuple[int, int]:
+    xy = np.asarray(xy, dtype=float)
+    if xy.shape != (2,) or not np.isfinite(xy).all():
+        raise ValueError(f"{label} must be a finite world (x, y) pair in metres, got {xy.tolist()}")
+    if not bool(grid.contains(xy)):
+        lo, (sx, sy) = grid.origin, grid.size
+        raise ValueError(
+            f"{label} {tuple(xy)} is off the map: x must be in [{lo[0]}, {lo[0] + sx}), y in [{lo[1]}, {lo[1] + sy})"
+        )
+    r, c = grid.world_to_cell(xy)
+    return int(r), int(c)
+
+
+def _snap(ok: np.ndarray, rc, grid: GridSpec, tol_m: float, label: str):
+    """Return rc if allowed, else the nearest allowed cell within tol_m, else raise."""
+    if ok[rc]:
+        return rc, 0.0
+    cand = np.argwhere(ok)
+    if tol_m > 0 and len(cand):
+        d = np.hypot(cand[:, 0] - rc[0], cand[:, 1] - rc[1]) * grid.resolution
+        i = int(np.argmin(d))
+        if d[i] <= tol_m:
+            return (int(cand[i, 0]), int(cand[i, 1])), float(d[i])
+    raise ValueError(
+        f"{label} cell {rc} is not allowed for any ground mode (obstacle, too steep, or within the robot radius "
+        f"of one); move it, or pass snap_tolerance_m > 0 to snap to the nearest allowed cell"
+    )
+
+
+def _traversability(height, grid, energy, traversability):
+    if traversability is not None:
+        if not isinstance(traversability, dict):
+            traversability = {m.traversability: traversability for m in energy.modes if m.ground}
+        return traversability
+    from m4jax.traversability import default_traversability
+
+    return default_traversability(height, grid, [m.traversability for m in energy.modes if m.ground])
+
+
+def _solve(graph: Graph, goal_rc, goal_mask, method):
+    m, _, h, w = graph.move.shape
+    gv = goal_values((m, h, w), jnp.asarray(goal_rc), jnp.asarray(goal_mask))
+    t0 = time.perf_counter()
+    v, rounds = solve_value(graph.move, graph.switch, gv, method=method or default_method())
+    v = np.asarray(v)
+    return v, int(rounds), time.perf_counter() - t0
+
+
+def _assemble(value, graph, energy, grid, states, graph_cost, prune, **meta) -> Plan:
+    z, allowed = np.asarray(graph.z), np.asarray(graph.allowed)
+    segments, events = build_segments(states, grid, energy, z, allowed, np.asarray(graph.switch), prune=prune)
+    energy_J = sum(s.energy_J for s in segments) + sum(e[2] for e in events)
+    time_s = sum(s.time_s for s in segments) + sum(e[3] for e in events)
+    length = sum(s.length_m for s in segments) + sum(e[4] for e in events)
+    wps = np.concatenate([s.waypoints for s in segments])
+    modes = tuple(s.mode for s in segments for _ in range(len(s.waypoints)))
+    return Plan(True, float(energy_J), float(time_s), float(length), len(events), wps, modes, tuple(segments),
+                float(graph_cost), value, graph, energy.names, events=tuple(events), **meta)
+
+
+def _unreachable(value, graph, energy, **meta) -> Plan:
+    return Plan(False, float("inf"), float("inf"), float("inf"), 0, np.zeros((0, 3)), (), (), float("inf"), value,
+                graph, energy.names, **meta)
+
+
+def plan(height, grid: GridSpec, start_xy, goal_xy, *, energy: EnergyModel | None = None, traversability=None,
+         costmap: str = "energy", snap_tolerance_m: float = 0.0, prune: bool = True,
+         method: str | None = None) -> Plan:
+    """Plan the least-energy drive-and-fly path from ``start_xy`` to ``goal_xy`` (world metres).
+
+    Args:
+        height: ``(H, W)`` finite terrain heights on ``grid``.
+        energy: modes and switches (default: the thesis's M4, :func:`thesis_modes`).
+        traversability: dict layer -> ``(H, W)`` score, or one array for every ground mode; ``None`` uses
+            the shipped net where one exists for the layer, else the classical score.
+        costmap: ``"energy"`` (physical joules) or ``"thesis"`` (Algorithm 1 weights).
+        snap_tolerance_m: move a start/goal that lies in a forbidden cell to the nearest allowed cell within
+            this distance (reported in ``Plan.snapped``); 0 = raise instead.
+        method: solver schedule, ``"lines"`` or ``"scan"`` (default by backend).
+    The robot starts on the ground (best ground mode at the start) and, with ``energy.ground_goal``, ends on
+    the ground.
+    """
+    energy = energy or thesis_modes()
+    height = grid.check_layer(height, "height")
+    s_rc, g_rc = _cell(grid, start_xy, "start"), _cell(grid, goal_xy, "goal")
+    trav = _traversability(height, grid, energy, traversability)
+    graph = build_graph(height, grid, energy, trav, preset=costmap)
+    allowed = np.asarray(graph.allowed)
+    ground = np.array([m.ground for m in energy.modes])
+    ground_ok = allowed[ground].any(axis=0)
+    snapped = {}
+    s_rc, d = _snap(ground_ok, s_rc, grid, snap_tolerance_m, "start")
+    if d:
+        snapped["start"] = d
+    goal_mask = ground if energy.ground_goal else np.ones(len(energy.modes), bool)
+    goal_ok = allowed[goal_mask].any(axis=0)
+    g_rc, d = _snap(goal_ok, g_rc, grid, snap_tolerance_m, "goal")
+    if d:
+        snapped["goal"] = d
+    value, rounds, solve_s = _solve(graph, g_rc, goal_mask, method)
+    meta = dict(start_rc=s_rc, goal_rc=g_rc, rounds=rounds, solve_s=solve_s, snapped=snapped)
+    start_vals = np.where(ground & allowed[:, s_rc[0], s_rc[1]], value[:, s_rc[0], s_rc[1]], np.inf)
+    m0 = int(np.argmin(start_vals))
+    if not np.isfinite(start_vals[m0]):
+        return _unreachable(value, graph, energy, **meta)
+    goals = {(int(m), *g_rc) for m in np.flatnonzero(goal_mask)}
+    states, cost = extract_states(value, np.asarray(graph.move), np.asarray(graph.switch), (m0, *s_rc), goals)
+    return _assemble(value, graph, energy, grid, states, cost, prune, **meta)
+
+
+def drone_plan(height, grid: GridSpec, start_xy, goal_xy, *, energy: EnergyModel | None = None,
+               fly_mode: str = "fly", prune: bool = True, method: str | None = None, **_ignored) -> Plan:
+    """The thesis's comparison: the same planner restricted to flight. The drone takes off vertically at the
+    start, flies at altitude (terrain max over its footprint + clearance), and lands vertically at the goal."""
+    energy = energy or thesis_modes()
+    mode = energy.modes[energy.index(fly_mode)]
+    if mode.ground:
+        raise ValueError(f"drone_plan needs an aerial mode, {fly_mode!r} is a ground mode")
+    drone = energy.restrict((fly_mode,), ground_goal=False)
+    height = grid.check_layer(height, "height")
+    s_rc, g_rc = _cell(grid, start_xy, "start"), _cell(grid, goal_xy, "goal")
+    graph = build_graph(height, grid, drone, {}, preset="energy")
+    value, rounds, solve_s = _solve(graph, g_rc, np.ones(1, bool), method)
+    meta = dict(start_rc=s_rc, goal_rc=g_rc, rounds=rounds, solve_s=solve_s)
+    states, cost = extract_states(value, np.asarray(graph.move), np.asarray(graph.switch), (0, *s_rc), {(0, *g_rc)})
+    p = _assemble(value, graph, drone, grid, states, cost, prune, **meta)
+    # Vertical take-off and landing between the ground and the cruise altitude.
+    z = np.asarray(graph.z)[0]
+    up = max(float(z[s_rc] - height[s_rc]), 0.0)
+    down = max(float(z[g_rc] - height[g_rc]), 0.0)
+    per_m = mode.power_W / mode.speed_mps
+    e_extra = (per_m + mode.climb_J_per_m) * up + per_m * down
+    wps = np.concatenate([[[*p.waypoints[0, :2], height[s_rc]]], p.waypoints, [[*p.waypoints[-1, :2], height[g_rc]]]])
+    seg = Segment(mode.name, wps, p.energy_J + e_extra, p.time_s + (up + down) / mode.speed_mps,
+                  p.length_m + up + down)
+    return dataclasses.replace(
+        p, energy_J=seg.energy_J, time_s=seg.time_s, length_m=seg.length_m, waypoints=wps,
+        modes=(mode.name,) * len(wps), segments=(seg,), graph_cost_J=p.graph_cost_J + e_extra,
+    )
