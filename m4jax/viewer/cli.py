@@ -1,0 +1,78 @@
+"""``m4jax view``: open the web viewer on a scenario, a height-map file, a saved plan or a run log."""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+
+import tyro
+
+
+@dataclasses.dataclass
+class ViewConfig:
+    """Serve the m4jax viewer (open the printed URL in a browser)."""
+
+    scenario: str | None = None
+    """Thesis scenario to show and plan on: hilly, step, enclosure, maze."""
+    map: Path | None = None
+    """Height-map file (.npz with height + resolution [+ origin, variance, start, goal], .npy/.png need --resolution)."""
+    resolution: float | None = None
+    """Metres per cell for a --map that stores none (.npy, .png)."""
+    plan: Path | None = None
+    """Plan file written by m4jax.viewer.save_plan (map + waypoints + modes)."""
+    run: Path | None = None
+    """Closed-loop run log (.npz: times, poses, modes [, cloud_points, cloud_frame, height, ...])."""
+    host: str = "127.0.0.1"
+    """Bind address. The default serves this machine only; pass 0.0.0.0 to expose the viewer on the network."""
+    port: int = 8080
+    """TCP port (0 = any free port)."""
+
+
+def build_app(cfg: ViewConfig):
+    """The app ``main`` serves. A file that fails to load still gives a running page with the error shown."""
+    from m4jax.viewer import io
+    from m4jax.viewer.app import ViewerApp
+
+    chosen = [k for k in ("scenario", "map", "plan") if getattr(cfg, k) is not None]
+    if len(chosen) > 1:
+        raise SystemExit(f"m4jax view: pass one of --scenario, --map, --plan (got {', '.join(chosen)})")
+    if not chosen and cfg.run is None:
+        raise SystemExit("m4jax view: pass --scenario NAME, --map FILE, --plan FILE or --run LOG")
+    m = plan = run = None
+    error = None
+    try:
+        if cfg.scenario is not None:
+            from m4jax.terrain.scenarios import SCENARIOS, scenario
+
+            if cfg.scenario not in SCENARIOS:
+                raise SystemExit(f"m4jax view: unknown scenario {cfg.scenario!r}; choose from {', '.join(SCENARIOS)}")
+            t = scenario(cfg.scenario)
+            m = io.MapData(t.height, t.grid, t.start, t.goal, None, t.name)
+        elif cfg.map is not None:
+            m = io.load_map(cfg.map, resolution=cfg.resolution)
+        elif cfg.plan is not None:
+            m, plan = io.load_plan(cfg.plan)
+        if cfg.run is not None:
+            run = io.load_run(cfg.run)
+            if m is None:
+                m = run.map
+            if m is None:
+                raise ValueError(f"{cfg.run}: the run log carries no map (height + resolution); add --scenario or --map")
+    except (ValueError, FileNotFoundError) as err:
+        error = f"could not open the input: {err}"
+        print(f"m4jax view: {error}", file=sys.stderr)
+        run = None if m is None else run
+    return ViewerApp(m, plan=plan, run=run, host=cfg.host, port=cfg.port, error=error,
+                     plan_on_start=plan is None and run is None)
+
+
+def main(argv: list[str]) -> int:
+    cfg = tyro.cli(ViewConfig, args=argv, prog="m4jax view")
+    app = build_app(cfg)
+    print(f"m4jax viewer: {app.url}  (Ctrl-C to stop)")
+    try:
+        app.server.sleep_forever()
+    except KeyboardInterrupt:
+        app.stop()
+    return 0
