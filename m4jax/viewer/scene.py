@@ -224,8 +224,9 @@ def ray_heightmap(origin, direction, height: np.ndarray, grid: GridSpec, step_fr
     # Slab test: the ray's parameter interval inside the box.
     with np.errstate(divide="ignore", invalid="ignore"):
         t1, t2 = (lo - o) / d, (hi - o) / d
-    t1 = np.where(d == 0, np.where((o >= lo) & (o <= hi), -np.inf, np.inf), t1)
-    t2 = np.where(d == 0, np.where((o >= lo) & (o <= hi), np.inf, -np.inf), t2)
+    if ((d == 0) & ((o < lo) | (o > hi))).any():  # parallel to a slab and outside it
+        return None
+    t1, t2 = np.where(d == 0, -np.inf, t1), np.where(d == 0, np.inf, t2)
     t_in = max(float(np.max(np.minimum(t1, t2))), 0.0)
     t_out = float(np.min(np.maximum(t1, t2)))
     if not t_in <= t_out:

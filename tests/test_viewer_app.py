@@ -1,0 +1,180 @@
+"""The viewer server without a browser: what it holds after GUI events (sliders, Plan, clicks, bad input)."""
+
+import urllib.request
+
+import numpy as np
+import pytest
+
+from m4jax.planning import plan as plan_fn
+from m4jax.planning.modes import thesis_modes
+from m4jax.terrain.scenarios import scenario
+from m4jax.viewer import io, show
+from m4jax.viewer import scene as sc
+from m4jax.viewer.cli import ViewConfig, build_app, main
+
+
+@pytest.fixture(scope="module")
+def step():
+    return scenario("step")
+
+
+@pytest.fixture(scope="module")
+def app(step):
+    a = show(step)
+    yield a
+    a.stop()
+
+
+def _reset(app, step):
+    for handle, v in ((app.gui_fly, 60.0), (app.gui_drive, 1.0), (app.gui_morph, 150.0), (app.gui_clear, 0.5)):
+        handle.value = v
+    app.set_endpoint("start", step.start, replan=False)
+    app.set_endpoint("goal", step.goal)
+
+
+def _drawn_length(app, mode):
+    seg = app.path.get(mode, np.zeros((0, 2, 3)))
+    return float(np.linalg.norm(seg[:, 1] - seg[:, 0], axis=-1).sum())
+
+
+def test_path_per_mode_matches_the_plan_waypoints(app, step):
+    _reset(app, step)
+    p = app.plan
+    assert p.reachable and set(app.path) == {"drive", "fly"}
+    # Brute force over the plan's waypoints: the drawn length per mode is the length of consecutive pairs
+    # inside each same-mode segment.
+    wps, modes = np.asarray(p.waypoints), p.modes
+    seg_id = np.concatenate([[i] * len(s.waypoints) for i, s in enumerate(p.segments)])
+    for mode in ("drive", "fly"):
+        ref = sum(np.linalg.norm(wps[i + 1] - wps[i]) for i in range(len(wps) - 1)
+                  if seg_id[i] == seg_id[i + 1] and modes[i] == mode)
+        assert _drawn_length(app, mode) == pytest.approx(ref, rel=1e-5)
+    # One marker per mode change, placed where the next mode's first waypoint is.
+    changes = [i for i in range(1, len(modes)) if modes[i] != modes[i - 1]]
+    assert len(app.switches) == len(changes) == p.mode_switches
+    np.testing.assert_allclose(app.switches[:, :2], wps[changes, :2], atol=1e-5)
+
+
+def test_sliders_replan_with_the_energy_model_they_show(app, step):
+    _reset(app, step)
+    before = {m: s.copy() for m, s in app.path.items()}
+    count = app.plan_count
+    app.gui_fly.value = 5.0  # cheap flight: fly over the whole plateau instead of driving on top
+    assert app.plan_count == count + 1 and app.plan_ms is not None
+    ref = plan_fn(step.height, step.grid, step.start, step.goal, energy=thesis_modes(fly_W=5.0), traversability=app.traversability)
+    assert app.plan.energy_J == pytest.approx(ref.energy_J, rel=1e-9)
+    assert any(m not in before or before[m].shape != s.shape or not np.allclose(before[m], s) for m, s in app.path.items())
+    app.gui_morph.value = 400.0  # 80 W for the thesis's 5 s morph
+    app.gui_clear.value = 1.0
+    ref = plan_fn(step.height, step.grid, step.start, step.goal,
+                  energy=thesis_modes(fly_W=5.0, morph_W=80.0).replace(clearance_m=1.0), traversability=app.traversability)
+    assert app.plan.energy_J == pytest.approx(ref.energy_J, rel=1e-9)
+    assert app.energy.clearance_m == 1.0 and {s.energy_J for s in app.energy.switches} == {400.0}
+    _reset(app, step)
+
+
+def test_layers_elevation_cost_value(app, step):
+    _reset(app, step)
+    assert {"elevation", "variance", "traversability/drive", "cost/drive", "cost/fly", "value/drive", "value/fly"} <= set(app.layers)
+    assert set(app.gui_layer.options) == set(app.layers)
+    app.gui_layer.value = "elevation"
+    np.testing.assert_array_equal(app.mesh_colors.rgb, sc.layer_colors(step.height, "elevation").rgb)
+    app.gui_layer.value = "cost/drive"
+    move = np.asarray(app.plan.graph.move)
+    np.testing.assert_array_equal(np.isinf(app.layers["cost/drive"]), np.isinf(move[0]).all(axis=0))
+    assert app.mesh_colors.forbidden == int(np.isinf(move[0]).all(axis=0).sum()) > 0
+    # Flat open ground: the cheapest drive edge costs drive power / speed = 1 J per metre.
+    r, c = step.grid.world_to_cell(np.array(step.start))
+    assert app.layers["cost/drive"][r, c] == pytest.approx(1.0, rel=1e-5)
+    np.testing.assert_array_equal(app.layers["value/fly"], np.asarray(app.plan.value)[1].astype(np.float32))
+    app.gui_layer.value = "elevation"
+
+
+def test_click_on_terrain_sets_goal_and_replans(app, step):
+    _reset(app, step)
+    target = np.array([20.0, 3.0, 0.0])  # flat ground past the plateau
+    origin = np.array([15.0, -6.0, 9.0])
+    app._clicked(tuple(origin), tuple(target - origin))
+    np.testing.assert_allclose(app.goal, target[:2], atol=1e-3)
+    assert app.plan.reachable and "planned in" in app.messages[0]
+    np.testing.assert_allclose(app.plan.waypoints[-1, :2], target[:2], atol=step.grid.resolution)
+
+
+def test_click_off_map_and_goal_in_obstacle_show_messages(app, step):
+    _reset(app, step)
+    goal = app.goal
+    app._clicked((12.0, 6.0, 5.0), (0.0, 0.3, 1.0))  # into the sky
+    assert app.goal == goal and "missed the terrain" in app.messages[0]
+    assert "missed the terrain" in app.gui_messages.content
+    app.set_endpoint("goal", (50.0, 6.0))  # dragged off the map
+    assert app.goal == goal and "off the map" in app.messages[0]
+    app.set_endpoint("goal", (7.0, 6.0))  # on the plateau's riser: no ground mode may stop there
+    assert app.path == {} and app.plan is None
+    assert "not allowed for any ground mode" in app.gui_messages.content
+    app.set_endpoint("goal", step.goal)  # the server is still alive and plans again
+    assert app.plan.reachable and app.path
+
+
+def test_bad_map_file_from_the_page(app, step, tmp_path):
+    _reset(app, step)
+    bad = tmp_path / "cube.npz"
+    np.savez(bad, height=np.zeros((5, 6, 7)), resolution=0.1)
+    app.gui_map_path.value = str(bad)
+    app.gui_load.value = True  # what pressing "Load map" does
+    assert "dimension" in app.messages[0] and app.messages[0].startswith("⚠")
+    assert app.map.name == "step" and app.plan.reachable  # the old map stays
+    good = tmp_path / "flat.npz"
+    np.savez(good, height=np.zeros((30, 40), np.float32), resolution=0.1)
+    app.gui_map_path.value = str(good)
+    app.gui_load.value = True
+    assert app.map.grid.shape == (30, 40) and app.plan.reachable and set(app.path) == {"drive"}
+    app.set_map(io.MapData(step.height, step.grid, step.start, step.goal, None, "step"))
+
+
+def test_cli_serves_a_page_even_when_the_map_is_bad(tmp_path):
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, height=np.zeros(10), resolution=0.1)
+    app = build_app(ViewConfig(map=bad, port=0))
+    try:
+        assert app.map is None and "could not open the input" in app.messages[0] and "dimension" in app.messages[0]
+        assert app.server.get_host() == "127.0.0.1"
+        with urllib.request.urlopen(app.url, timeout=10) as r:
+            assert r.status == 200
+        app.replan()
+        assert "no map loaded" in app.messages[0]
+    finally:
+        app.stop()
+    with pytest.raises(SystemExit):
+        build_app(ViewConfig(scenario="nope", port=0))
+    with pytest.raises(SystemExit):
+        build_app(ViewConfig(scenario="step", map=bad, port=0))
+    with pytest.raises(SystemExit) as e:
+        main(["--help"])
+    assert e.value.code == 0
+
+
+def test_plan_file_and_run_playback(step, tmp_path):
+    p = plan_fn(step.height, step.grid, step.start, step.goal)
+    path = tmp_path / "plan.npz"
+    io.save_plan(path, p, step.height, step.grid, step.start, step.goal)
+    t = 30
+    poses = np.zeros((t, 7))
+    poses[:, 0] = np.linspace(step.start[0], step.goal[0], t)
+    poses[:, 1], poses[:, 3] = step.start[1], 1.0
+    run = io.RunLog(np.linspace(0, 29, t), poses, tuple(["drive"] * 10 + ["fly"] * 20),
+                    cloud_points=np.random.default_rng(0).uniform(0, 5, (3 * t, 3)).astype(np.float32),
+                    cloud_frame=np.repeat(np.arange(t), 3), map=io.MapData(step.height, step.grid, step.start, step.goal))
+    io.save_run(tmp_path / "run.npz", run)
+    app = show(plan=path, run=tmp_path / "run.npz")
+    try:
+        assert app.plan_count == 0  # shown from the file, not replanned
+        for mode in ("drive", "fly"):
+            ref = sum(np.linalg.norm(np.diff(s.waypoints, axis=0), axis=1).sum() for s in p.segments if s.mode == mode)
+            assert _drawn_length(app, mode) == pytest.approx(ref, rel=1e-5)
+        app.playback.gui_frame.value = 17
+        f = app.playback.frame
+        assert f.index == 17 and f.mode == "fly"
+        np.testing.assert_allclose(f.position, poses[17, :3])
+        assert len(f.cloud) == 3 and "frame 18/30" in app.playback.gui_info.content
+    finally:
+        app.stop()
