@@ -47,7 +47,13 @@ def box_mean(x: jax.Array, k: int) -> jax.Array:
     """Mean over a (2k+1)^2 window, normalised by the number of in-map cells."""
     if k <= 0:
         return x
-    ones = jnp.ones_like(x)
     s = jax.lax.reduce_window(x, 0.0, jax.lax.add, (2 * k + 1, 2 * k + 1), (1, 1), "SAME")
-    n = jax.lax.reduce_window(ones, 0.0, jax.lax.add, (2 * k + 1, 2 * k + 1), (1, 1), "SAME")
-    return s / n
+    return s / _window_counts(x.shape[-2:], k)
+
+
+def _window_counts(shape, k: int) -> np.ndarray:
+    """In-map cell count of each (2k+1)^2 window, computed on the host (shapes are static)."""
+    h, w = shape
+    rows = np.minimum(np.arange(h) + k, h - 1) - np.maximum(np.arange(h) - k, 0) + 1
+    cols = np.minimum(np.arange(w) + k, w - 1) - np.maximum(np.arange(w) - k, 0) + 1
+    return (rows[:, None] * cols[None, :]).astype(np.float32)

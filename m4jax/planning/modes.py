@@ -90,6 +90,9 @@ class EnergyModel:
 
     def restrict(self, names: tuple[str, ...], ground_goal: bool | None = None) -> EnergyModel:
         """The same model with only ``names`` (e.g. the drone baseline: ``("fly",)``)."""
+        unknown = set(names) - set(self.names)
+        if unknown:
+            raise ValueError(f"unknown mode(s) {sorted(unknown)}; this model has {self.names}")
         keep = set(names)
         return dataclasses.replace(
             self,

@@ -1,0 +1,216 @@
+"""``m4jax plan`` and ``m4jax scenarios``: thin shells over :func:`m4jax.planning.plan`."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import tyro
+
+from m4jax.grid import GridSpec
+from m4jax.planning.modes import thesis_modes
+from m4jax.planning.plan import Plan, drone_plan, plan
+from m4jax.terrain import SCENARIOS, scenario
+
+# Thesis table 4.1 (M4 vs drone): energy J, time s, length m. The hilly case has no row.
+THESIS_TABLE = {
+    "step": {"m4": (994, 21.67, 42), "drone": (1151, 19.18, 20)},
+    "enclosure": {"m4": (475, 10.6, 21), "drone": (600, 10.0, 10)},
+    "maze": {"m4": (60, 29.37, 30), "drone": (734, 20.22, 21)},
+}
+
+
+@dataclasses.dataclass
+class EnergyArgs:
+    """Energy model (defaults: the thesis's assumptions)."""
+
+    drive_power_W: float = 1.0
+    fly_power_W: float = 60.0
+    speed_mps: float = 1.0
+    morph_power_W: float = 30.0
+    morph_time_s: float = 5.0
+    climb_efficiency: float = 0.5
+    """Fraction of m g dz the motors turn into height; 0 makes climbing free (the thesis's assumption)."""
+    clearance_m: float = 0.5
+    robot_radius_m: float = 0.35
+
+    def model(self):
+        return thesis_modes(self.drive_power_W, self.fly_power_W, self.speed_mps, self.morph_power_W,
+                            self.morph_time_s, climb_efficiency=self.climb_efficiency,
+                            clearance_m=self.clearance_m, robot_radius_m=self.robot_radius_m)
+
+
+@dataclasses.dataclass
+class PlanArgs:
+    """Plan an energy-optimal drive-and-fly path and compare it with a drone."""
+
+    scenario: Literal["hilly", "step", "enclosure", "maze"] = "step"
+    """Built-in scenario (ignored with --heightmap)."""
+    heightmap: Path | None = None
+    """Your own map: .npz (array 'height' + 'resolution') or .png (+ --resolution, --scale)."""
+    resolution: float | None = None
+    """Metres per cell for --heightmap (required for .png)."""
+    scale: float | None = None
+    """Metres for the brightest pixel of a .png."""
+    start: str | None = None
+    """Start as X,Y metres (default: the scenario's)."""
+    goal: str | None = None
+    """Goal as X,Y metres (default: the scenario's)."""
+    costmap: Literal["energy", "thesis"] = "energy"
+    modes: str = "drive,fly"
+    """Comma-separated modes the robot may use, e.g. 'drive' for a ground-only robot."""
+    snap_tolerance_m: float = 0.0
+    """Snap a start/goal in a forbidden cell to the nearest allowed cell within this distance."""
+    energy: EnergyArgs = dataclasses.field(default_factory=EnergyArgs)
+    json: bool = False
+    """Print one JSON object instead of tables."""
+    png: Path | None = None
+    """Draw terrain, costmap and paths to this PNG."""
+    save: Path | None = None
+    """Write elevation, traversability, move/switch costs, value and path to this .npz."""
+
+
+def _xy(text: str, label: str) -> tuple[float, float]:
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"--{label} must be X,Y in metres, e.g. --{label} 2.0,3.5; got {text!r}") from None
+    return x, y
+
+
+def load_task(args: PlanArgs):
+    """(name, height, grid, start, goal) from the scenario or the user's height map."""
+    if args.heightmap is not None:
+        from m4jax.terrain.io import load_heightmap
+
+        height, grid = load_heightmap(args.heightmap, resolution=args.resolution, scale=args.scale)
+        if args.start is None or args.goal is None:
+            raise ValueError("--heightmap needs --start X,Y and --goal X,Y")
+        return args.heightmap.stem, height, grid, _xy(args.start, "start"), _xy(args.goal, "goal")
+    t = scenario(args.scenario)
+    start = _xy(args.start, "start") if args.start else t.start
+    goal = _xy(args.goal, "goal") if args.goal else t.goal
+    return t.name, t.height, t.grid, start, goal
+
+
+def run_pair(height, grid: GridSpec, start, goal, energy, costmap="energy", snap=0.0) -> tuple[Plan, Plan | None]:
+    m4 = plan(height, grid, start, goal, energy=energy, costmap=costmap, snap_tolerance_m=snap)
+    has_fly = any(not m.ground for m in energy.modes)
+    drone = drone_plan(height, grid, start, goal, energy=energy) if has_fly else None
+    return m4, drone
+
+
+def _metrics(p: Plan) -> dict:
+    s = p.summary()
+    return {k: s[k] for k in ("energy_J", "time_s", "length_m", "mode_switches", "modes", "graph_cost_J", "segments")}
+
+
+def _table(rows, header) -> str:
+    widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
+    fmt = "  ".join(f"{{:<{w}}}" for w in widths)
+    return "\n".join([fmt.format(*header), fmt.format(*("-" * w for w in widths))] + [fmt.format(*r) for r in rows])
+
+
+def _print_tables(name, m4: Plan, drone: Plan) -> None:
+    print(f"scenario {name}: M4 segments")
+    rows = [(i, s.mode, f"{s.energy_J:.1f}", f"{s.time_s:.2f}", f"{s.length_m:.2f}", len(s.waypoints))
+            for i, s in enumerate(m4.segments)]
+    print(_table(rows, ("#", "mode", "energy J", "time s", "length m", "waypoints")))
+    for src, dst, e, t, dz in m4.events:
+        print(f"  switch {src}->{dst}: {e:.1f} J, {t:.2f} s, vertical {dz:.2f} m")
+    print()
+    rows = [(lbl, f"{p.energy_J:.1f}", f"{p.time_s:.2f}", f"{p.length_m:.2f}", p.mode_switches, ",".join(sorted({s.mode for s in p.segments})))
+            for lbl, p in (("M4", m4), ("drone", drone)) if p is not None]
+    print(_table(rows, ("robot", "energy J", "time s", "length m", "switches", "modes")))
+    print(f"\nsolver: {m4.rounds} rounds, {m4.solve_s * 1e3:.1f} ms (first call includes jit compile)")
+
+
+def _save(path: Path, height, trav, m4: Plan) -> None:
+    import os
+
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez_compressed(
+        tmp, elevation=height, traversability=np.asarray(trav), move=np.asarray(m4.graph.move),
+        switch=np.asarray(m4.graph.switch), value=m4.value, path=m4.waypoints,
+        path_modes=np.array([m4.mode_names.index(m) for m in m4.modes], np.int32), mode_names=np.array(m4.mode_names),
+    )
+    os.replace(tmp, path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = tyro.cli(PlanArgs, args=argv)
+    try:
+        name, height, grid, start, goal = load_task(args)
+        energy = args.energy.model()
+        energy = energy.restrict(tuple(m.strip() for m in args.modes.split(",")))
+        m4, drone = run_pair(height, grid, start, goal, energy, args.costmap, args.snap_tolerance_m)
+    except (ValueError, KeyError, FileNotFoundError, OSError) as err:
+        print(f"m4jax plan: error: {err}", file=sys.stderr)
+        return 1
+    if args.json:
+        out = {"scenario": name, "reachable": m4.reachable, "m4": _metrics(m4),
+               "drone": _metrics(drone) if drone is not None else None, "start": list(start), "goal": list(goal), "snapped_m": m4.snapped}
+        print(json.dumps(out))
+    elif m4.reachable:
+        _print_tables(name, m4, drone)
+    else:
+        print(f"scenario {name}: goal unreachable for M4 from {start} (no path on the ground or in the air)")
+    if args.png is not None:
+        from m4jax.planning.figure import draw_plan
+
+        draw_plan(args.png, height, grid, m4, drone, title=name)
+    if args.save is not None:
+        from m4jax.traversability import default_traversability
+
+        trav = default_traversability(height, grid, ["drive"])["drive"]
+        _save(args.save, height, trav, m4)
+    return 0 if m4.reachable else 2
+
+
+@dataclasses.dataclass
+class ScenariosArgs:
+    """Plan all thesis scenarios and print them beside the thesis's table 4.1."""
+
+    energy: EnergyArgs = dataclasses.field(default_factory=EnergyArgs)
+    json: bool = False
+
+
+WHY = {
+    "hilly": "no thesis row; M4 drives round the steep hills since climbing costs m g dz / 0.5 = 118 J per metre",
+    "step": "the thesis's own row is inconsistent with its assumptions: 42 m at 1 m/s takes 42 s plus 4 x 5 s of "
+            "morphs, not 21.67 s. Ours also charges the work of climbing and the vertical take-off and landing",
+    "enclosure": "the thesis's 21 m in 10.6 s is impossible at 1 m/s, and 475 J leaves 175 J after two 150 J morphs "
+                 "for 21 m; ours climbs 1.5 m over a 1 m wall (M4 and drone both pay it)",
+    "maze": "thesis: 60 J for 30 m is 2 J/m at 1 W and 1 m/s, and the drone's 734 J is 12 s of flight, not 20.22 s. "
+            "Our maze is our own rebuild (longer ground route); both plans drive or fly the whole way as in the thesis",
+}
+
+
+def scenarios_main(argv: list[str] | None = None) -> int:
+    args = tyro.cli(ScenariosArgs, args=argv)
+    energy = args.energy.model()
+    rows, out = [], {}
+    for name in SCENARIOS:
+        t = scenario(name)
+        m4, drone = run_pair(t.height, t.grid, t.start, t.goal, energy)
+        th = THESIS_TABLE.get(name)
+        out[name] = {"m4": _metrics(m4), "drone": _metrics(drone), "thesis": th, "why": WHY[name]}
+        fmt = lambda v: "-" if v is None else str(v)  # noqa: E731
+        rows.append((name, f"{m4.energy_J:.0f}", fmt(th and th["m4"][0]), f"{drone.energy_J:.0f}", fmt(th and th["drone"][0]),
+                     f"{m4.time_s:.1f}", fmt(th and th["m4"][1]), f"{drone.time_s:.1f}", fmt(th and th["drone"][1]),
+                     f"{m4.length_m:.1f}", fmt(th and th["m4"][2]), f"{drone.length_m:.1f}", fmt(th and th["drone"][2]),
+                     ",".join(sorted({s.mode for s in m4.segments}))))
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    header = ("scenario", "M4 J", "thesis", "drone J", "thesis", "M4 s", "thesis", "drone s", "thesis",
+              "M4 m", "thesis", "drone m", "thesis", "M4 modes")
+    print(_table(rows, header))
+    print()
+    for name in SCENARIOS:
+        print(f"{name}: {WHY[name]}")
+    return 0

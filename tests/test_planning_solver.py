@@ -1,0 +1,103 @@
+"""The solver's value array equals scipy's Dijkstra on the exposed graph; paths cost what the value says."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from m4jax.grid import GridSpec
+from m4jax.planning import EnergyModel, Mode, Switch, build_graph, goal_values, solve_value, thesis_modes
+from m4jax.planning.path import extract_states
+from m4jax.planning.reference import dijkstra_value
+from m4jax.terrain import SCENARIOS, scenario
+from m4jax.traversability import classical_traversability
+
+
+def _check(graph, goal_rc, goal_modes, method):
+    m, _, h, w = graph.move.shape
+    mask = np.zeros(m, bool)
+    mask[list(goal_modes)] = True
+    v, rounds = solve_value(graph.move, graph.switch, goal_values((m, h, w), jnp.array(goal_rc), jnp.array(mask)),
+                            method=method)
+    v = np.asarray(v)
+    ref = dijkstra_value(graph.move, graph.switch, goal_rc, list(goal_modes))
+    fin = np.isfinite(ref)
+    assert (np.isfinite(v) == fin).all(), "reachability differs from Dijkstra"
+    rel = np.abs(v[fin] - ref[fin]) / np.maximum(ref[fin], 1e-6)
+    assert rel.max() <= 1e-5, f"max relative error {rel.max():.2e}"
+    return v, int(rounds)
+
+
+def _random_graph(seed, shape=(24, 30)):
+    rng = np.random.default_rng(seed)
+    h = np.cumsum(rng.normal(0, 0.03, shape), axis=1).astype(np.float32)
+    h[rng.random(shape) < 0.12] += 1.0  # clutter the ground mode can't cross
+    trav = np.clip(rng.random(shape) * 1.2, 0, 1).astype(np.float32)
+    grid = GridSpec(0.1, shape)
+    energy = thesis_modes(robot_radius_m=0.1)
+    return build_graph(h, grid, energy, {"drive": np.minimum(trav, classical_traversability(h, 0.1))}), shape
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("method", ["lines", "scan"])
+def test_value_matches_dijkstra_random(seed, method):
+    graph, (h, w) = _random_graph(seed)
+    rng = np.random.default_rng(100 + seed)
+    goal = (int(rng.integers(h)), int(rng.integers(w)))
+    v, rounds = _check(graph, goal, [0, 1], method)
+    assert rounds < h * w  # far fewer than one round per cell
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_value_matches_dijkstra_scenarios(name):
+    t = scenario(name)
+    graph = build_graph(t.height, t.grid, thesis_modes(), {"drive": classical_traversability(t.height, 0.1)})
+    goal = tuple(int(i) for i in t.grid.world_to_cell(t.goal))
+    v, rounds = _check(graph, goal, [0], "lines")
+    assert rounds <= 10, rounds
+    # The greedily extracted path costs exactly the start's value.
+    s = tuple(int(i) for i in t.grid.world_to_cell(t.start))
+    states, cost = extract_states(v, np.asarray(graph.move), np.asarray(graph.switch), (0, *s), {(0, *goal)})
+    assert cost == pytest.approx(v[0][s], rel=1e-5)
+    assert states[-1] == (0, *goal)
+
+
+def test_thesis_preset_graph_is_solved_exactly():
+    t = scenario("step")
+    graph = build_graph(t.height, t.grid, thesis_modes(), {"drive": classical_traversability(t.height, 0.1)},
+                        preset="thesis")
+    _check(graph, tuple(int(i) for i in t.grid.world_to_cell(t.goal)), [0], "lines")
+
+
+def test_third_mode_needs_no_planner_change():
+    """A segway posture: faster, costlier per metre, gated by its own layer. Only the tables change."""
+    base = thesis_modes()
+    segway = Mode("segway", power_W=4.0, speed_mps=2.0, traversability="segway", ground=True)
+    energy = EnergyModel(
+        modes=base.modes + (segway,),
+        switches=base.switches + (Switch("drive", "segway", 1.0, 10.0), Switch("segway", "drive", 1.0, 10.0)),
+    )
+    graph, (h, w) = _random_graph(3)
+    hgt = np.zeros((h, w), np.float32)
+    trav = np.ones((h, w), np.float32)
+    trav_seg = trav.copy()
+    trav_seg[:, 10:12] = 0.0  # segway can't cross this strip, drive can
+    grid = GridSpec(0.1, (h, w))
+    g3 = build_graph(hgt, grid, energy.replace(robot_radius_m=0.05), {"drive": trav, "segway": trav_seg})
+    assert g3.move.shape == (3, 8, h, w) and g3.switch.shape == (3, 3, h, w)
+    _check(g3, (5, 25), [0, 2], "lines")
+    from m4jax.planning import plan
+
+    p = plan(hgt, grid, (0.25, 0.55), (2.55, 0.55), energy=energy.replace(robot_radius_m=0.05),
+             traversability={"drive": trav, "segway": trav_seg})
+    assert p.reachable and p.graph_cost_J == pytest.approx(float(p.value[0, 5, 2]), rel=1e-6)
+
+
+def test_vmap_over_goals_matches_single_solves():
+    graph, (h, w) = _random_graph(4, shape=(16, 20))
+    goals = jnp.array([[2, 3], [10, 15], [15, 0]])
+    mask = jnp.array([True, False])
+    batched = jax.vmap(lambda g: solve_value(graph.move, graph.switch, goal_values((2, h, w), g, mask))[0])(goals)
+    for i, g in enumerate(np.asarray(goals)):
+        single, _ = solve_value(graph.move, graph.switch, goal_values((2, h, w), jnp.asarray(g), mask))
+        np.testing.assert_array_equal(np.asarray(batched[i]), np.asarray(single))
