@@ -1,0 +1,142 @@
+"""Visibility clearing without marching every ray: a polar table of the lowest ray per direction.
+
+The peer marches each point's ray from the sensor in steps of ``res/sqrt(2)`` and, at every step, compares
+the ray height with the map (O(points x steps) scattered writes, which contend near the sensor). Here every
+ray is a straight line from the sensor, so at horizontal distance ``r`` along azimuth ``theta`` its height is
+``z_s + s * r`` with slope ``s = (z_p - z_s) / r_p``. The lowest ray over a cell at ``(r_c, theta_c)`` is the
+one of least slope among the rays of that azimuth that end beyond the cell. So:
+
+1. scatter-min each ray's slope into a polar table ``[azimuth bin, range bin of its end point]``;
+2. a reverse cumulative min along range gives, per bin, the least slope of rays ending at or beyond it;
+3. every map cell reads the least slope over the azimuth bins its width spans (a sparse table over azimuth
+   answers that range-min in two reads), two range bins further out (rays must pass the cell, not end in
+   it), and gets the lowest ray height over its centre.
+
+Cost O(points + table + cells), all order-independent integer min operations. Approximations: a cell is
+treated as the arc of its centre's range and angular width (capped at 31 bins, i.e. within ~0.3 m of the
+sensor a cell sees fewer rays than cross it: conservative); the ray height is taken at the cell centre.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+
+INT_MAX = jnp.iinfo(jnp.int32).max
+INT_MIN = jnp.iinfo(jnp.int32).min
+
+
+def float_key(x: jax.Array) -> jax.Array:
+    """Order-preserving map float32 -> int32 (so integer max/min, which are exact, order float values)."""
+    bits = jax.lax.bitcast_convert_type(x.astype(jnp.float32), jnp.int32)
+    return jnp.where(bits < 0, bits ^ jnp.int32(0x7FFFFFFF), bits)
+
+
+def key_float(k: jax.Array) -> jax.Array:
+    """Inverse of :func:`float_key`."""
+    bits = jnp.where(k < 0, k ^ jnp.int32(0x7FFFFFFF), k)
+    return jax.lax.bitcast_convert_type(bits, jnp.float32)
+
+
+RMQ_LEVELS = 5
+"""Sparse-table levels over azimuth: a cell reads up to ``2**RMQ_LEVELS - 1`` azimuth bins (its angular width)."""
+
+
+def ray_table(rel: jax.Array, ray_ok: jax.Array, resolution: float, n_azimuth: int, n_range: int) -> jax.Array:
+    """Least ray slope per polar bin, suffix-minimised along range, as a sparse table over azimuth.
+
+    Args:
+      rel: ``(N, 3)`` point minus sensor position (map frame, metres).
+      ray_ok: ``(N,)`` which points cast a ray.
+    Returns:
+      ``(RMQ_LEVELS + 1, n_azimuth, n_range)`` int32: level ``l``, bin ``(a, k)`` holds the :func:`float_key`
+      of the least slope of rays with azimuth bin in ``[a, a + 2**l)`` (cyclic) that end in range bin ``>= k``;
+      ``INT_MAX`` where there is none.
+    """
+    r = jnp.sqrt(rel[:, 0] ** 2 + rel[:, 1] ** 2)
+    slope = jnp.clip(rel[:, 2] / jnp.maximum(r, 1e-6), -1e6, 1e6)
+    az = _azimuth_bin(rel[:, 0], rel[:, 1], n_azimuth)
+    kr = jnp.floor(jnp.clip(r / resolution, 0, n_range)).astype(jnp.int32)
+    ok = ray_ok & (kr < n_range)
+    idx = jnp.where(ok, az * n_range + kr, n_azimuth * n_range)
+    table = jnp.full((n_azimuth * n_range + 1,), INT_MAX, jnp.int32).at[idx].min(float_key(slope), mode="promise_in_bounds")
+    level = jax.lax.cummin(table[:-1].reshape(n_azimuth, n_range), axis=1, reverse=True)
+    levels = [level]
+    for lv in range(RMQ_LEVELS):
+        level = jnp.minimum(level, jnp.roll(level, -(1 << lv), axis=0))
+        levels.append(level)
+    return jnp.stack(levels)
+
+
+def _azimuth_bin(dx: jax.Array, dy: jax.Array, n_azimuth: int) -> jax.Array:
+    a = (jnp.arctan2(dy, dx) + math.pi) * (n_azimuth / (2 * math.pi))
+    return jnp.clip(jnp.floor(a), 0, n_azimuth - 1).astype(jnp.int32)
+
+
+def cell_half_width_bins(r: jax.Array, resolution: float, n_azimuth: int) -> jax.Array:
+    """Half the angular width of a cell at range ``r``, in azimuth bins, capped by the sparse table."""
+    m = jnp.floor(resolution / (2 * jnp.maximum(r, 1e-6)) * (n_azimuth / (2 * math.pi)))
+    return jnp.clip(m, 0, (1 << (RMQ_LEVELS - 1)) - 1).astype(jnp.int32)
+
+
+def lowest_ray(
+    table: jax.Array, sensor_xy: jax.Array, sensor_z: jax.Array, shape: tuple[int, int], resolution: float
+) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array]:
+    """Per map cell: the height of the lowest ray passing over its centre.
+
+    A cell at range ``r`` and azimuth bin ``a`` takes the rays of the bins ``a - m .. a + m`` that its width
+    spans (``m`` from :func:`cell_half_width_bins`) and that end at least two range bins beyond it.
+    ``sensor_xy`` is relative to the window centre. Returns ``(has_ray, z_ray, slope, ux, uy)`` as ``(H, W)``
+    arrays, where ``(ux, uy)`` is the horizontal unit direction from the sensor to the cell.
+    """
+    _, n_azimuth, n_range = table.shape
+    h, w = shape
+    xs = (jnp.arange(w, dtype=jnp.float32) + 0.5 - w / 2) * resolution - sensor_xy[0]
+    ys = (jnp.arange(h, dtype=jnp.float32) + 0.5 - h / 2) * resolution - sensor_xy[1]
+    dx = jnp.broadcast_to(xs[None, :], (h, w))
+    dy = jnp.broadcast_to(ys[:, None], (h, w))
+    r = jnp.sqrt(dx * dx + dy * dy)
+    az = _azimuth_bin(dx, dy, n_azimuth)
+    m = cell_half_width_bins(r, resolution, n_azimuth)
+    n = 2 * m + 1
+    lv = jnp.floor(jnp.log2(n.astype(jnp.float32)) + 1e-4).astype(jnp.int32)
+    lv = jnp.where((1 << (lv + 1)) <= n, lv + 1, lv)  # guard log2 rounding
+    lv = jnp.where((1 << lv) > n, lv - 1, lv)
+    lo = (az - m) % n_azimuth
+    hi = (az + m - (1 << lv) + 1) % n_azimuth
+    kr = jnp.floor(jnp.clip(r / resolution, 0, n_range)).astype(jnp.int32) + 2
+    inside = kr < n_range
+    k = jnp.minimum(kr, n_range - 1)
+    key = jnp.minimum(table[lv, lo, k], table[lv, hi, k])
+    has_ray = inside & (key != INT_MAX)
+    slope = jnp.where(has_ray, key_float(key), 0.0)
+    z_ray = sensor_z + slope * r
+    rs = jnp.maximum(r, 1e-6)
+    return has_ray, z_ray, slope, dx / rs, dy / rs
+
+
+def surface_cos(
+    elevation: jax.Array, valid: jax.Array, slope: jax.Array, ux: jax.Array, uy: jax.Array, resolution: float
+) -> jax.Array:
+    """``|cos|`` of the angle between a ray (horizontal direction ``(ux, uy)``, slope) and the cell normal.
+
+    The normal comes from min-mod differences of the elevation (per axis the smaller one-sided slope, 0 where
+    they disagree in sign), so a plateau's edge cell or a lone spike reads as flat and can be cleared, while
+    a real slope keeps its normal; an invalid neighbour counts as level with the cell."""
+    hp = jnp.pad(elevation, 1, mode="edge")
+    vp = jnp.pad(valid, 1, mode="edge")
+
+    def nb(dr: int, dc: int) -> jax.Array:
+        h_n = hp[1 + dr : hp.shape[0] - 1 + dr, 1 + dc : hp.shape[1] - 1 + dc]
+        v_n = vp[1 + dr : vp.shape[0] - 1 + dr, 1 + dc : vp.shape[1] - 1 + dc]
+        return jnp.where(v_n, h_n, elevation)
+
+    def minmod(a: jax.Array, b: jax.Array) -> jax.Array:
+        return jnp.where(a * b > 0, jnp.sign(a) * jnp.minimum(jnp.abs(a), jnp.abs(b)), 0.0)
+
+    gx = minmod(nb(0, 1) - elevation, elevation - nb(0, -1)) / resolution
+    gy = minmod(nb(1, 0) - elevation, elevation - nb(-1, 0)) / resolution
+    dot = -gx * ux - gy * uy + slope
+    return jnp.abs(dot) / (jnp.sqrt(1 + slope * slope) * jnp.sqrt(1 + gx * gx + gy * gy))

@@ -1,0 +1,254 @@
+"""Map state and parameters: a robot-centric window of named float32 layers over a regular grid.
+
+The window is aligned to a world lattice of cells (cell ``i`` spans ``[i*res, (i+1)*res)`` in x and y), so
+moving it shifts every layer by whole cells and nothing is resampled. Heights are stored relative to
+``center_z`` (the robot's height when the window last moved), which keeps float32 precise far from the world
+origin, as in elevation_mapping_cupy.
+
+Layer arrays follow the repo convention ``layer[row=y, col=x]`` (see :mod:`m4jax.grid`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import jax_dataclasses as jdc
+import numpy as np
+
+from m4jax.grid import GridSpec
+
+LAYERS = ("elevation", "variance", "is_valid", "time", "upper_bound", "is_upper_bound")
+
+
+@dataclasses.dataclass(frozen=True)
+class MapParams:
+    """Mapping parameters (static under jit: changing one recompiles). Defaults follow REFERENCE §1 / the peer."""
+
+    resolution: float = 0.04
+    """Cell edge in metres."""
+    shape: tuple[int, int] = (200, 200)
+    """``(H, W)`` cells (rows along y, columns along x); 8 m x 8 m at 4 cm by default."""
+
+    # -- point noise and validity --------------------------------------------------------------------------
+    noise_factor: float = 0.05
+    """Point variance ``v = noise_factor * d**noise_power`` (m²), ``d`` = depth (sensor z) or range."""
+    noise_power: float = 2.0
+    """2 reproduces the peer; 4 matches a stereo camera whose depth sigma grows with z²."""
+    noise_on_range: bool = False
+    """Use the Euclidean range instead of the sensor-frame z (better for z-up LiDARs)."""
+    min_point_variance: float = 1e-8
+    """Floor on a point's variance (m²)."""
+    min_valid_distance: float = 0.3
+    """Points closer to the sensor than this (m) are dropped."""
+    max_range: float = 10.0
+    """Points farther than this (m) are dropped (and cast no ray)."""
+    max_height_range: float = 1.0
+    """Points higher than the sensor by more than this (m) are dropped."""
+    ramped_height_a: float = 0.3
+    ramped_height_b: float = 1.0
+    ramped_height_c: float = 0.2
+    """Drop points higher above the sensor than ``a * max(r_xy - b, 0) + c`` (m)."""
+
+    # -- fusion ---------------------------------------------------------------------------------------------
+    mahalanobis_thresh: float = 2.0
+    """Outlier test ``|z - h| > thresh * sqrt(v_cell + v_point)`` (a true Mahalanobis distance)."""
+    outlier_variance: float = 0.01
+    """Added to a cell's variance per outlier point (m²)."""
+    initial_variance: float = 10.0
+    """Variance of an unknown / reset cell (m²)."""
+    max_variance: float = 1.0
+    """Cells whose variance exceeds this reset to unknown (m²)."""
+    min_variance: float = 1e-6
+    """Floor on a fused cell's variance (m²): scan noise is correlated, so precision cannot grow forever."""
+    time_variance: float = 1e-4
+    """Variance growth per second of a valid cell that is not observed (m²/s)."""
+    enable_edge_sharpen: bool = True
+    wall_height_thresh: float = 0.1
+    """Edge sharpening: in one scan, a point lower than the cell's highest point by more than
+    ``wall_height_thresh + mahalanobis_thresh * sigma_point`` lies on a vertical face and is dropped."""
+
+    # -- drift compensation -------------------------------------------------------------------------------
+    enable_drift_compensation: bool = True
+    drift_alpha: float = 0.1
+    """Fraction of the measured mean height error applied to the map per scan."""
+    max_drift: float = 0.1
+    """Only errors with ``|mean| < max_drift`` (m) are compensated."""
+    drift_variance_thresh: float = 0.01
+    """Only cells at least this confident (variance, m²) take part in the drift estimate."""
+    drift_min_points: int = 100
+    """Fewer confident inlier points than this: no compensation."""
+    drift_min_motion: float = 0.01
+    """The sensor must have moved this far (m) since the last scan ("the robot is moving")."""
+
+    # -- visibility clearing (ray casting) ------------------------------------------------------------------
+    enable_visibility_cleanup: bool = True
+    max_ray_length: float = 10.0
+    """Points farther than this (horizontal, m) cast no clearing ray."""
+    cleanup_step: float = 0.3
+    """``is_valid`` drops by this for every scan in which a ray passes below a cell; < 0.5 resets it."""
+    cleanup_variance: float = 0.01
+    """Added to the variance of a cell that a ray passes below (m²)."""
+    cleanup_margin: float = 0.05
+    """A ray must pass at least this far (m), plus ``mahalanobis_thresh`` cell sigmas, below a cell to clear it."""
+    cleanup_cos_thresh: float = 0.1
+    """Rays with ``|cos(ray, cell normal)|`` below this graze the surface and do not clear."""
+    ray_bins_per_cell: float = 1.0
+    """Azimuth bins of the polar ray table per cell of arc at ``max_ray_length``."""
+
+    # -- time -----------------------------------------------------------------------------------------------
+    default_dt: float = 0.1
+    """Seconds between clouds when no stamp is given."""
+
+    def __post_init__(self) -> None:
+        GridSpec(self.resolution, self.shape)  # validates resolution and shape
+        object.__setattr__(self, "shape", (int(self.shape[0]), int(self.shape[1])))
+        for name in ("noise_factor", "initial_variance", "max_variance", "max_range", "max_ray_length", "default_dt"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"MapParams.{name} must be a positive finite number, got {value!r}")
+        if self.max_variance >= self.initial_variance:
+            raise ValueError("MapParams.max_variance must be below initial_variance (else unknown cells look valid)")
+
+    @property
+    def n_azimuth(self) -> int:
+        """Azimuth bins of the polar ray table (static)."""
+        return max(64, int(math.ceil(2 * math.pi * self.max_ray_length / self.resolution * self.ray_bins_per_cell)))
+
+    @property
+    def n_range(self) -> int:
+        """Range bins (one per cell of horizontal distance) of the polar ray table (static)."""
+        return int(math.ceil(self.max_ray_length / self.resolution)) + 2
+
+
+@jdc.pytree_dataclass
+class MapState:
+    """An elevation map window. All layers are ``(H, W)`` float32, rows = y, cols = x."""
+
+    elevation: jax.Array
+    """Fused height relative to ``center_z`` (m); 0 where unknown."""
+    variance: jax.Array
+    """Variance of ``elevation`` (m²); ``initial_variance`` where unknown."""
+    is_valid: jax.Array
+    """Confidence in [0, 1]; a cell is valid when ``is_valid >= 0.5``. Rays that pass below lower it."""
+    time: jax.Array
+    """Seconds since the cell was last hit by a point."""
+    upper_bound: jax.Array
+    """For unknown cells crossed by a ray: the terrain is at most this high (relative to ``center_z``)."""
+    is_upper_bound: jax.Array
+    """1 where ``upper_bound`` holds information, else 0."""
+    origin_cell: jax.Array
+    """int32 ``(2,)``: world lattice index ``(ix, iy)`` of cell (row 0, col 0); its corner is ``origin_cell*res``."""
+    center_z: jax.Array
+    """float32 scalar: world height that ``elevation`` is relative to."""
+    stamp: jax.Array
+    """float32 scalar: time of the last cloud (s)."""
+    last_sensor: jax.Array
+    """float32 ``(3,)``: world position of the sensor at the last cloud (for the "moving" test of drift)."""
+    resolution: jdc.Static[float]
+    """Cell edge (m)."""
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return tuple(self.elevation.shape)  # type: ignore[return-value]
+
+    def grid(self) -> GridSpec:
+        """The window as a :class:`GridSpec` (needs concrete values; not for use inside jit)."""
+        ox, oy = (np.asarray(self.origin_cell, dtype=np.float64) * self.resolution).tolist()
+        return GridSpec(self.resolution, self.shape, (ox, oy))
+
+    def center_xy(self) -> jax.Array:
+        """World x-y of the window centre (float32)."""
+        h, w = self.shape
+        return (self.origin_cell.astype(jnp.float32) + jnp.array([w / 2, h / 2], jnp.float32)) * self.resolution
+
+    def world_elevation(self) -> jax.Array:
+        """Elevation in world metres (NaN where the cell is not valid)."""
+        return jnp.where(self.is_valid >= 0.5, self.elevation + self.center_z, jnp.nan)
+
+    def valid_mask(self) -> jax.Array:
+        return self.is_valid >= 0.5
+
+
+def _origin_for(center_xy, resolution: float, shape: tuple[int, int]) -> np.ndarray:
+    """World lattice index of cell (0, 0) for a window centred (to the nearest cell corner) on ``center_xy``."""
+    h, w = shape
+    c = np.floor(np.asarray(center_xy, dtype=np.float64) / resolution + 0.5).astype(np.int64)
+    return np.array([c[0] - w // 2, c[1] - h // 2], dtype=np.int64)
+
+
+def init_state(params: MapParams, center=(0.0, 0.0, 0.0), stamp: float = 0.0) -> MapState:
+    """An empty map window centred on world ``center`` = ``(x, y, z)`` (x-y snapped to the cell lattice)."""
+    center = np.asarray(center, dtype=np.float64).reshape(-1)
+    if center.shape not in ((2,), (3,)) or not np.isfinite(center).all():
+        raise ValueError(f"init_state: center must be a finite (x, y) or (x, y, z), got {center!r}")
+    origin = _origin_for(center[:2], params.resolution, params.shape)
+    if np.abs(origin).max() >= 2**30:
+        raise ValueError(f"init_state: center {center[:2]} is too far from the world origin for a {params.resolution} m lattice")
+    h, w = params.shape
+    zeros = jnp.zeros((h, w), jnp.float32)
+    return MapState(
+        elevation=zeros,
+        variance=jnp.full((h, w), params.initial_variance, jnp.float32),
+        is_valid=zeros,
+        time=zeros,
+        upper_bound=zeros,
+        is_upper_bound=zeros,
+        origin_cell=jnp.asarray(origin, jnp.int32),
+        center_z=jnp.float32(center[2] if center.size == 3 else 0.0),
+        stamp=jnp.float32(stamp),
+        last_sensor=jnp.asarray([center[0], center[1], center[2] if center.size == 3 else 0.0], jnp.float32),
+        resolution=float(params.resolution),
+    )
+
+
+def _move_to(state: MapState, position: jax.Array, initial_variance: float) -> MapState:
+    h, w = state.shape
+    res = state.resolution
+    pos = jnp.where(jnp.isfinite(position), position, 0.0)
+    ok = jnp.all(jnp.isfinite(position))
+    # New origin from the rounded centre cell; clip so a wild position cannot overflow int32.
+    c = jnp.floor(jnp.clip(pos[:2] / res + 0.5, -(2.0**30), 2.0**30)).astype(jnp.int32)
+    new_origin = c - jnp.array([w // 2, h // 2], jnp.int32)
+    new_origin = jnp.where(ok, new_origin, state.origin_cell)
+    dz = jnp.where(ok, pos[2] - state.center_z, 0.0)
+    d = new_origin - state.origin_cell  # cells to move: (dx, dy)
+    # Output cell (r, c) takes input cell (r + dy, c + dx); anything from outside the old window resets.
+    rows = jnp.arange(h)[:, None] + d[1]
+    cols = jnp.arange(w)[None, :] + d[0]
+    inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+    rr = jnp.clip(rows, 0, h - 1)
+    cc = jnp.clip(cols, 0, w - 1)
+
+    def take(layer, fill):
+        return jnp.where(inside, layer[rr, cc], jnp.float32(fill))
+
+    return jdc.replace(
+        state,
+        elevation=take(state.elevation - dz, 0.0) * (take(state.is_valid, 0.0) >= 0.5),
+        variance=take(state.variance, initial_variance),
+        is_valid=take(state.is_valid, 0.0),
+        time=take(state.time, 0.0),
+        upper_bound=take(state.upper_bound - dz, 0.0) * take(state.is_upper_bound, 0.0),
+        is_upper_bound=take(state.is_upper_bound, 0.0),
+        origin_cell=new_origin,
+        center_z=state.center_z + dz,
+    )
+
+
+_move_to_jit = jax.jit(_move_to, static_argnums=(2,))
+
+
+def move_to(state: MapState, position, params: MapParams | None = None) -> MapState:
+    """Re-centre the window on world ``position`` = ``(x, y, z)``: shift all layers by whole cells, reset the
+    strips that enter, and offset heights by the change of ``z``. A non-finite position leaves the map as is
+    inside jit; at this Python boundary it raises."""
+    position = jnp.asarray(position, jnp.float32).reshape(-1)
+    if position.shape != (3,):
+        raise ValueError(f"move_to: position must be (x, y, z), got shape {position.shape}")
+    if not isinstance(position, jax.core.Tracer) and not bool(jnp.all(jnp.isfinite(position))):
+        raise ValueError(f"move_to: position {np.asarray(position)} is not finite")
+    init_var = params.initial_variance if params is not None else MapParams.initial_variance
+    return _move_to_jit(state, position, float(init_var))

@@ -1,0 +1,310 @@
+"""``update(state, points, sensor_pose, params)``: fuse one point cloud into the map, jitted and deterministic.
+
+Stages (REFERENCE §1; differences from elevation_mapping_cupy are marked *ours*):
+
+1. transform ``p = R p_s + t`` (jaxlie SE(3); the quaternion is normalised inside jit; a non-finite pose
+   makes the whole cloud invalid) into the window frame (x-y relative to the window centre, z relative
+   to ``center_z``);
+2. validity: finite, ``min_valid_distance <= |p_s| <= max_range``, at most ``max_height_range`` and the ramp
+   ``a*max(r_xy-b,0)+c`` above the sensor, inside the window;
+3. point variance ``v = noise_factor * d**noise_power``;
+4. drift: mean of ``z - h`` over points in confident cells, ``alpha`` of it added to the map when
+   ``|mean| < max_drift``, enough points agree and the sensor moved;
+5. outliers: ``|z - h| > thresh*sqrt(v_cell + v)`` (*ours*: a true Mahalanobis test; the peer compares a
+   height difference with ``thresh * v_cell``, metres against m²) add ``outlier_variance`` each;
+6. edge sharpening: in a cell, points far below the scan's highest point lie on a wall face and are dropped;
+7. fusion (*ours*): the product of the cell's Gaussian and the Gaussians of **all** the cloud's points in
+   it, ``1/v' = 1/v + sum 1/v_i``, ``h' = v' (h/v + sum z_i/v_i)``; the peer fuses each point against the
+   old cell and averages, so N points shrink the variance by about one point's worth, not N-fold;
+8. visibility clearing and upper bounds from a polar table of the lowest ray (:mod:`.raycast`);
+9. time since last hit, variance growth of unobserved cells, reset of cells over ``max_variance``.
+
+Determinism: every per-cell reduction is an integer max/min/add, which is exact and so independent of
+point order and of the order atomics land on a GPU. Sums use fixed point relative to per-cell anchors
+found in a first (max) pass: heights are quantised to 1/4096 of the cell's spread of heights in this
+scan, weights to 1/4096 of the cell's largest weight. Exact for up to 2**19 points in one cell; beyond
+that the cell's mean stays within its scan's [min, max] (finite, but not the weighted mean).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import jax_dataclasses as jdc
+import jaxlie
+import numpy as np
+
+from m4jax.mapping.raycast import INT_MIN, float_key, key_float, lowest_ray, ray_table, surface_cos
+from m4jax.mapping.state import MapParams, MapState
+
+QBITS = 12
+QSCALE = float(1 << QBITS)
+
+
+@jdc.pytree_dataclass
+class UpdateInfo:
+    """Counts from one update (int32 scalars unless noted)."""
+
+    n_valid: jax.Array
+    """Points that passed the validity tests (anywhere)."""
+    n_in_map: jax.Array
+    """Valid points inside the window."""
+    n_fused: jax.Array
+    """Points fused into cells."""
+    n_outliers: jax.Array
+    n_edge_dropped: jax.Array
+    n_hit_cells: jax.Array
+    n_cleared: jax.Array
+    """Cells a ray passed below this scan."""
+    drift: jax.Array
+    """float32: height added to the map by drift compensation (m)."""
+
+
+def _pose_parts(pose7: jax.Array):
+    """wxyz_xyz -> (R (3,3), t (3,), ok). Total: a zero or non-finite quaternion gives identity and ok=False."""
+    q, t = pose7[:4], pose7[4:]
+    norm = jnp.sqrt(jnp.sum(q * q))
+    ok = jnp.all(jnp.isfinite(pose7)) & (norm > 1e-6) & (norm < 1e18)
+    q = jnp.where(ok, q / jnp.where(ok, norm, 1.0), jnp.array([1.0, 0, 0, 0], jnp.float32))
+    t = jnp.where(ok, t, 0.0)
+    rot = jaxlie.SO3(wxyz=q).as_matrix()
+    return rot, t, ok
+
+
+def _point_stage(state: MapState, points: jax.Array, mask: jax.Array, pose7: jax.Array, p: MapParams):
+    h, w = state.shape
+    res = state.resolution
+    rot, t, pose_ok = _pose_parts(pose7)
+    sensor = jnp.concatenate([t[:2] - state.center_xy(), t[2:] - state.center_z])  # window frame
+    pts_ok = jnp.all(jnp.isfinite(points), axis=1) & mask & pose_ok
+    ps = jnp.where(pts_ok[:, None], points, 0.0)
+    rel = ps @ rot.T  # point minus sensor, map axes
+    d = jnp.sqrt(jnp.sum(ps * ps, axis=1))
+    pts_ok &= jnp.all(jnp.isfinite(rel), axis=1) & jnp.isfinite(d)
+    rel = jnp.where(pts_ok[:, None], rel, 0.0)
+    d = jnp.where(pts_ok, d, 0.0)
+    r_xy = jnp.sqrt(rel[:, 0] ** 2 + rel[:, 1] ** 2)
+    ramp = p.ramped_height_a * jnp.maximum(r_xy - p.ramped_height_b, 0.0) + p.ramped_height_c
+    valid = (
+        pts_ok
+        & (d >= p.min_valid_distance)
+        & (d <= p.max_range)
+        & (rel[:, 2] <= p.max_height_range)
+        & (rel[:, 2] <= ramp)
+    )
+    pm = rel + sensor
+    colf = jnp.floor(jnp.clip(pm[:, 0] / res + w / 2, -1.0, w + 1.0))
+    rowf = jnp.floor(jnp.clip(pm[:, 1] / res + h / 2, -1.0, h + 1.0))
+    inside = (colf >= 0) & (colf < w) & (rowf >= 0) & (rowf < h)
+    in_map = valid & inside
+    idx = jnp.where(in_map, rowf.astype(jnp.int32) * w + colf.astype(jnp.int32), h * w)
+    depth = d if p.noise_on_range else jnp.abs(ps[:, 2])
+    var = jnp.maximum(p.noise_factor * depth**p.noise_power, p.min_point_variance)
+    return dict(rel=rel, z=pm[:, 2], idx=idx, valid=valid, in_map=in_map, var=var, r_xy=r_xy), sensor, pose_ok, t
+
+
+def _flat(layer: jax.Array, fill: float) -> jax.Array:
+    return jnp.concatenate([layer.reshape(-1), jnp.array([fill], layer.dtype)])
+
+
+def _update(state: MapState, points: jax.Array, mask: jax.Array, pose7: jax.Array, stamp: jax.Array, p: MapParams):
+    h, w = state.shape
+    hw = h * w
+    res = state.resolution
+    pt, sensor, pose_ok, t_world = _point_stage(state, points, mask, pose7, p)
+    idx, z, var, in_map = pt["idx"], pt["z"], pt["var"], pt["in_map"]
+
+    cell_valid = state.is_valid >= 0.5
+    valid_f = _flat(cell_valid, False)[idx]
+    h_f = _flat(state.elevation, 0.0)[idx]
+    v_f = _flat(state.variance, p.initial_variance)[idx]
+
+    # -- drift compensation: integer sum of quantised errors (exact, order-independent) --------------------
+    err = z - h_f
+    dq = 2.0**-10  # 1 mm quanta; |err| <= 0.25 m keeps the int32 sum exact up to 8M points
+    conf = in_map & valid_f & (v_f < p.drift_variance_thresh) & (jnp.abs(err) <= 0.25)
+    n_conf = jnp.sum(conf.astype(jnp.int32))
+    err_sum = jnp.sum(jnp.where(conf, jnp.round(err / dq), 0.0).astype(jnp.int32))
+    mean_err = err_sum.astype(jnp.float32) * dq / jnp.maximum(n_conf, 1).astype(jnp.float32)
+    moved = jnp.sqrt(jnp.sum((t_world - state.last_sensor) ** 2)) >= p.drift_min_motion
+    apply = (
+        p.enable_drift_compensation & moved & pose_ok & (n_conf >= p.drift_min_points) & (jnp.abs(mean_err) < p.max_drift)
+    )
+    shift = jnp.where(apply, p.drift_alpha * mean_err, 0.0)
+    elevation = jnp.where(cell_valid, state.elevation + shift, state.elevation)
+    upper_bound = state.upper_bound + shift * state.is_upper_bound
+    h_f = h_f + jnp.where(valid_f, shift, 0.0)
+
+    # -- outliers (Mahalanobis against the prior) ---------------------------------------------------------
+    dz_prior = z - h_f
+    outlier = in_map & valid_f & (dz_prior * dz_prior > p.mahalanobis_thresh**2 * (v_f + var))
+    inl = in_map & ~outlier
+
+    # -- pass 1: per-cell anchors (max height, min height, max weight) as exact integer maxima -----------
+    wgt = 1.0 / var
+    keys = jnp.stack([float_key(z), float_key(-z), float_key(wgt)], axis=1)
+    idx1 = jnp.where(inl, idx, hw)
+    anchors = jnp.full((hw + 1, 3), INT_MIN, jnp.int32).at[idx1].max(keys, mode="promise_in_bounds")
+    a_pt = anchors[idx1]
+    zmax_p, zmin_p, wref_p = key_float(a_pt[:, 0]), -key_float(a_pt[:, 1]), key_float(a_pt[:, 2])
+
+    # -- edge sharpening -------------------------------------------------------------------------------
+    wall = (z < zmax_p - p.wall_height_thresh - p.mahalanobis_thresh * jnp.sqrt(var)) & p.enable_edge_sharpen
+    keep = inl & ~wall
+
+    # -- pass 2: fixed-point precision-weighted sums ---------------------------------------------------------
+    zq_p = jnp.maximum(zmax_p - zmin_p, 1e-9) / QSCALE
+    dzi = jnp.where(keep, jnp.clip(jnp.round((z - zmin_p) / zq_p), 0, QSCALE), 0.0).astype(jnp.int32)
+    qw = jnp.where(keep, jnp.clip(jnp.round(wgt / wref_p * QSCALE), 1, QSCALE), 0.0).astype(jnp.int32)
+    term = qw * dzi  # < 2**24 + 1
+    keep_i = keep.astype(jnp.int32)
+    vals = jnp.stack([qw, term >> QBITS, term & (int(QSCALE) - 1), keep_i, outlier.astype(jnp.int32)], axis=1)
+    idx2 = jnp.where(keep | outlier, idx, hw)
+    sums = jnp.zeros((hw + 1, 5), jnp.int32).at[idx2].add(vals, mode="promise_in_bounds")[:hw]
+
+    count = sums[:, 3].reshape(h, w)
+    n_out = sums[:, 4].reshape(h, w).astype(jnp.float32)
+    hit = count > 0
+    a_c = anchors[:hw]
+    zmax_c = key_float(a_c[:, 0]).reshape(h, w)
+    zmin_c = -key_float(a_c[:, 1]).reshape(h, w)
+    wref_c = key_float(a_c[:, 2]).reshape(h, w)
+    s0 = jnp.maximum(sums[:, 0].reshape(h, w).astype(jnp.uint32).astype(jnp.float32), 1.0)
+    s1 = sums[:, 1].reshape(h, w).astype(jnp.float32) * QSCALE + sums[:, 2].reshape(h, w).astype(jnp.float32)
+    zq_c = jnp.maximum(zmax_c - zmin_c, 1e-9) / QSCALE
+    scan_mean = jnp.where(hit, jnp.clip(zmin_c + zq_c * (s1 / s0), zmin_c, zmax_c), 0.0)
+    scan_prec = jnp.where(hit, s0 / QSCALE * jnp.where(hit, wref_c, 0.0), 0.0)
+
+    # -- fusion: product of Gaussians --------------------------------------------------------------------
+    prior_prec = jnp.where(cell_valid, 1.0 / state.variance, 0.0)
+    post_prec = jnp.maximum(prior_prec + scan_prec, 1e-30)
+    fused_h = jnp.where(cell_valid, elevation + (scan_mean - elevation) * (scan_prec / post_prec), scan_mean)
+    fused_v = jnp.maximum(1.0 / post_prec, p.min_variance)
+    elevation = jnp.where(hit, fused_h, elevation)
+    variance = jnp.where(hit, fused_v, state.variance) + n_out * p.outlier_variance
+    is_valid = jnp.where(hit, 1.0, state.is_valid)
+
+    # -- visibility clearing and upper bounds ---------------------------------------------------------------
+    n_cleared = jnp.int32(0)
+    is_ub, ub = state.is_upper_bound, upper_bound
+    if p.enable_visibility_cleanup:
+        ray_ok = pt["valid"] & (pt["r_xy"] <= p.max_ray_length)
+        table = ray_table(pt["rel"], ray_ok, res, p.n_azimuth, p.n_range)
+        has_ray, z_ray, slope, ux, uy = lowest_ray(table, sensor[:2], sensor[2], (h, w), res)
+        valid_now = is_valid >= 0.5
+        cos = surface_cos(elevation, valid_now, slope, ux, uy, res)
+        margin = p.cleanup_margin + p.mahalanobis_thresh * jnp.sqrt(variance)
+        clear = valid_now & ~hit & has_ray & (z_ray < elevation - margin) & (cos >= p.cleanup_cos_thresh)
+        is_valid = jnp.where(clear, is_valid - p.cleanup_step, is_valid)
+        variance = jnp.where(clear, variance + p.cleanup_variance, variance)
+        n_cleared = jnp.sum(clear.astype(jnp.int32))
+        unknown = (is_valid < 0.5) & ~hit
+        crossed = unknown & has_ray
+        ub = jnp.where(crossed, jnp.where(is_ub > 0, jnp.minimum(ub, z_ray), z_ray), ub)
+        is_ub = jnp.where(crossed, 1.0, is_ub)
+
+    # -- time, variance growth, resets -------------------------------------------------------------------
+    stamp = jnp.where(jnp.isfinite(stamp), stamp, state.stamp + p.default_dt)
+    dt = jnp.clip(stamp - state.stamp, 0.0, 3600.0)
+    time = jnp.where(hit, 0.0, state.time + dt)
+    grow = (is_valid >= 0.5) & ~hit
+    variance = jnp.where(grow, variance + p.time_variance * dt, variance)
+    reset = (is_valid < 0.5) | (variance > p.max_variance)
+    elevation = jnp.where(reset, 0.0, elevation)
+    variance = jnp.where(reset, p.initial_variance, variance)
+    is_valid = jnp.where(reset, 0.0, is_valid)
+    is_ub = jnp.where(reset, is_ub, 0.0)  # a valid cell needs no bound
+    ub = jnp.where(is_ub > 0, ub, 0.0)
+
+    new = jdc.replace(
+        state,
+        elevation=elevation,
+        variance=variance,
+        is_valid=is_valid,
+        time=time,
+        upper_bound=ub,
+        is_upper_bound=is_ub,
+        stamp=stamp,
+        last_sensor=jnp.where(pose_ok, t_world, state.last_sensor),
+    )
+    info = UpdateInfo(
+        n_valid=jnp.sum(pt["valid"].astype(jnp.int32)),
+        n_in_map=jnp.sum(in_map.astype(jnp.int32)),
+        n_fused=jnp.sum(keep_i),
+        n_outliers=jnp.sum(outlier.astype(jnp.int32)),
+        n_edge_dropped=jnp.sum((inl & wall).astype(jnp.int32)),
+        n_hit_cells=jnp.sum(hit.astype(jnp.int32)),
+        n_cleared=n_cleared,
+        drift=shift,
+    )
+    return new, info
+
+
+update_padded = jax.jit(_update, static_argnames=("p",))
+"""The jitted core: ``update_padded(state, points (N,3), mask (N,), pose7 wxyz_xyz, stamp, p=params)``
+-> ``(state, UpdateInfo)``. Static shapes; use :func:`update` for any cloud size."""
+
+
+def bucket_size(n: int, smallest: int = 4096) -> int:
+    """Static cloud size for ``n`` points: ``smallest`` or the next of ``2**k`` and ``1.5 * 2**k``."""
+    size = smallest
+    while size < n:
+        size = size * 3 // 2 if size & (size - 1) == 0 else size * 4 // 3
+    return size
+
+
+def pose_to_wxyz_xyz(sensor_pose) -> np.ndarray:
+    """Accept a jaxlie SE3, a ``(4, 4)`` matrix or a ``(7,)`` wxyz_xyz vector; check it at the boundary."""
+    if isinstance(sensor_pose, jaxlie.SE3):
+        vec = np.asarray(sensor_pose.wxyz_xyz, dtype=np.float64)
+    else:
+        arr = np.asarray(sensor_pose, dtype=np.float64)
+        if arr.shape == (4, 4):
+            rot = arr[:3, :3]
+            if not np.isfinite(arr).all():
+                raise ValueError("sensor_pose matrix has non-finite entries")
+            err = np.abs(rot.T @ rot - np.eye(3)).max()
+            if err > 1e-3 or np.linalg.det(rot) < 0:
+                raise ValueError(
+                    f"sensor_pose rotation is not orthonormal (max |R^T R - I| = {err:.3g}, det {np.linalg.det(rot):.3g}); "
+                    "re-orthonormalise it, e.g. jaxlie.SO3.from_matrix(R).normalize()"
+                )
+            vec = np.asarray(jaxlie.SE3.from_matrix(arr.astype(np.float32)).wxyz_xyz, dtype=np.float64)
+        elif arr.shape == (7,):
+            vec = arr
+        else:
+            raise ValueError(f"sensor_pose must be a jaxlie.SE3, a (4, 4) matrix or a (7,) wxyz_xyz, got shape {arr.shape}")
+    if not np.isfinite(vec).all():
+        raise ValueError(f"sensor_pose {vec} is not finite")
+    norm = np.linalg.norm(vec[:4])
+    if not (1e-3 < norm < 1e3):
+        raise ValueError(f"sensor_pose quaternion has norm {norm:.3g}; expected a unit quaternion (w, x, y, z)")
+    return vec.astype(np.float32)
+
+
+def update(state: MapState, points, sensor_pose, params: MapParams, stamp: float | None = None, mask=None, with_info: bool = False):
+    """Fuse one cloud. ``points``: ``(N, 3)`` in the sensor frame (NaN/inf rows are ignored); ``sensor_pose``:
+    sensor-to-world SE(3) (jaxlie.SE3, ``(4, 4)`` or wxyz_xyz); ``stamp``: cloud time (s), default last+dt.
+
+    Pads the cloud to a static bucket size (:func:`bucket_size`) so only a few shapes are ever compiled.
+    Returns the new state (and :class:`UpdateInfo` when ``with_info``).
+    """
+    if tuple(state.shape) != tuple(params.shape) or abs(state.resolution - params.resolution) > 1e-12:
+        raise ValueError(f"state is {state.shape} at {state.resolution} m but params say {params.shape} at {params.resolution} m")
+    pts = np.asarray(points, dtype=np.float32) if not isinstance(points, jax.Array) else points
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"points must have shape (N, 3) (x, y, z in the sensor frame), got {tuple(pts.shape)}")
+    n = pts.shape[0]
+    m = np.ones(n, bool) if mask is None else np.asarray(mask, bool).reshape(-1)
+    if m.shape != (n,):
+        raise ValueError(f"mask must have shape ({n},), got {m.shape}")
+    pose7 = pose_to_wxyz_xyz(sensor_pose)
+    if stamp is not None and not np.isfinite(stamp):
+        raise ValueError(f"stamp {stamp!r} is not finite")
+    size = bucket_size(n)
+    pad = jnp.pad if isinstance(pts, jax.Array) else np.pad
+    pts = pad(pts, ((0, size - n), (0, 0)))
+    m = np.pad(m, (0, size - n))
+    st = jnp.float32(np.nan if stamp is None else stamp)
+    new, info = update_padded(state, pts, m, jnp.asarray(pose7), st, p=params)
+    return (new, info) if with_info else new
