@@ -20,7 +20,7 @@
 -->
 <mujoco model="m4">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.01" integrator="implicitfast" iterations="4" ls_iterations="8">
+  <option timestep="0.01" integrator="implicitfast" iterations="4" ls_iterations="4">
     <flag eulerdamp="disable"/>
   </option>
 
@@ -37,7 +37,7 @@
       <position kp="60" forcerange="-15 15" ctrlrange="-1.65 1.65"/>
     </default>
     <default class="wheel">
-      <joint type="hinge" axis="0 1 0" damping="0.02" armature="0.005"/>
+      <joint type="hinge" axis="0 1 0" damping="0.02" armature="0.01"/>
       <velocity kv="1.0" forcerange="-2 2" ctrlrange="-30 30"/>
     </default>
     <default class="thrust">

@@ -12,7 +12,8 @@ Public entry points:
 from m4jax.sim.model import ModelConfig, load_model
 from m4jax.sim.modes import MODES, GroundMode, mode_ctrl
 from m4jax.sim.labels import LabelConfig, LabelResult
-from m4jax.sim.rollout import label_batch, reference_labels
+from m4jax.sim.rollout import Labeler, label_batch, reference_labels
+from m4jax.sim.dataset import DatasetConfig, fill_patches, read_dataset, write_dataset
 
 __all__ = [
     "ModelConfig",
@@ -25,5 +26,8 @@ __all__ = [
     "label_batch",
     "reference_labels",
     "write_dataset",
+    "DatasetConfig",
+    "fill_patches",
+    "Labeler",
     "read_dataset",
 ]

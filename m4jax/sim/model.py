@@ -42,8 +42,9 @@ class ModelConfig:
     timestep_s: float = 0.01
     """Physics step. 0.01 s is stable with implicitfast + wheel armature (checked against 0.002 s)."""
     iterations: int = 4
-    """Constraint solver iterations (MuJoCo Playground uses 1 for speed)."""
-    ls_iterations: int = 8
+    """Constraint solver iterations. Playground uses 1, but this model blows up below 3 (C MuJoCo and MJX
+    alike); 4 agrees with the converged solver (100/50) on 99.7 % of generated-terrain labels."""
+    ls_iterations: int = 4
     """Line-search iterations."""
     belly_spheres: bool = True
     """Whether the two belly spheres collide with the ground (catch high-centring)."""

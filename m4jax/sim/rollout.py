@@ -21,7 +21,7 @@ import mujoco
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from m4jax.sim.crops import HFIELD_Z_SCALE, crop_jax, crop_to_hfield, patch_from_crop
+from m4jax.sim.crops import HFIELD_Z_SCALE, crop_jax, crop_to_hfield
 from m4jax.sim.env import M4Env, initial_qpos
 from m4jax.sim.labels import LabelConfig, LabelResult, apply_recipe
 from m4jax.sim.model import hfield_xy, load_model
@@ -74,7 +74,6 @@ class Labeler:
             "min_up": s.min_up,
             "energy": s.energy,
             "final_pos": s.data.qpos[:3],
-            "patch": patch_from_crop(crop, self.cfg.patch_cells, jnp),
         }
 
     def _run_chunks(self, n: int, make_crops: Callable[[int, int], jax.Array], progress=None) -> dict:
@@ -93,15 +92,15 @@ class Labeler:
             part = np.concatenate([part, np.repeat(part[:1], self.chunk - len(part), axis=0)])
         return part
 
-    def from_crops(self, crops, progress=None) -> tuple[LabelResult, np.ndarray]:
-        """Label rollouts on given ``(B, n, n)`` crops (metres). Returns (result, patches)."""
+    def from_crops(self, crops, progress=None) -> LabelResult:
+        """Label rollouts on given ``(B, n, n)`` crops (metres)."""
         crops = _check_crops(self.cfg, crops).astype(np.float32)
         out = self._run_chunks(
             len(crops), lambda a, b: jax.device_put(self._pad(crops, a, b), self._batch), progress
         )
-        return self._result(out), out["patch"]
+        return self._result(out)
 
-    def from_poses(self, terrains, tidx, x, y, yaw, progress=None) -> tuple[LabelResult, np.ndarray]:
+    def from_poses(self, terrains, tidx, x, y, yaw, progress=None) -> LabelResult:
         """Label rollouts at poses on a stack of terrains ``(T, H, W)`` (spacing = ``cfg.model.resolution_m``)."""
         terrains = jax.device_put(np.asarray(terrains, np.float32), self._repl)
         tidx = np.asarray(tidx, np.int32)
@@ -112,7 +111,7 @@ class Labeler:
             return self._crop(terrains, *args)
 
         out = self._run_chunks(len(tidx), make, progress)
-        return self._result(out), out["patch"]
+        return self._result(out)
 
     def _result(self, out: dict) -> LabelResult:
         return LabelResult(
@@ -136,8 +135,8 @@ def label_batch(cfg: LabelConfig, crops, devices=None, per_device_batch: int = 2
     return _LABELERS[key].from_crops(crops)
 
 
-def reference_labels(cfg: LabelConfig, crops) -> tuple[LabelResult, np.ndarray]:
-    """The identical recipe on C MuJoCo (float64), one rollout per crop. Returns (result, patches)."""
+def reference_labels(cfg: LabelConfig, crops) -> LabelResult:
+    """The identical recipe on C MuJoCo (float64), one rollout per crop."""
     crops = _check_crops(cfg, crops).astype(np.float64)
     m = load_model(cfg.model)
     m.hfield_size[0, 2] = HFIELD_Z_SCALE
@@ -145,7 +144,7 @@ def reference_labels(cfg: LabelConfig, crops) -> tuple[LabelResult, np.ndarray]:
     xs = hfield_xy(cfg.model)
     q0, z_above = initial_qpos(cfg, 0.0)
     ctrl = mode_ctrl(cfg.ground_mode, m.nu)
-    cos_x = {"advance": [], "tail": [], "min_up": [], "energy": [], "final_pos": []}
+    acc = {"advance": [], "tail": [], "min_up": [], "energy": [], "final_pos": []}
     for crop in crops:
         hfield, ground = crop_to_hfield(crop, xs)
         m.hfield_data[:] = hfield
@@ -166,12 +165,12 @@ def reference_labels(cfg: LabelConfig, crops) -> tuple[LabelResult, np.ndarray]:
                 energy += np.sum(np.abs(d.qfrc_actuator[6:] * d.qvel[6:])) * cfg.dt
                 up_z = 1.0 - 2.0 * (d.qpos[4] ** 2 + d.qpos[5] ** 2)
                 min_up = min(min_up, up_z)
-        cos_x["advance"].append(d.qpos[0] - x_settle)
-        cos_x["tail"].append(d.qpos[0] - x_stuck)
-        cos_x["min_up"].append(min_up)
-        cos_x["energy"].append(energy)
-        cos_x["final_pos"].append(d.qpos[:3].copy())
-    out = {k: np.asarray(v) for k, v in cos_x.items()}
+        acc["advance"].append(d.qpos[0] - x_settle)
+        acc["tail"].append(d.qpos[0] - x_stuck)
+        acc["min_up"].append(min_up)
+        acc["energy"].append(energy)
+        acc["final_pos"].append(d.qpos[:3].copy())
+    out = {k: np.asarray(v) for k, v in acc.items()}
     res = LabelResult(
         label=apply_recipe(cfg, out["advance"], out["tail"], out["min_up"]).astype(np.uint8),
         advance_m=out["advance"].astype(np.float32),
@@ -180,4 +179,4 @@ def reference_labels(cfg: LabelConfig, crops) -> tuple[LabelResult, np.ndarray]:
         energy_J=out["energy"].astype(np.float32),
         final_pos=out["final_pos"].astype(np.float32),
     )
-    return res, patch_from_crop(crops, cfg.patch_cells).astype(np.float32)
+    return res
