@@ -100,6 +100,13 @@ def _time_c(cfg, crops: np.ndarray) -> dict:
     }
 
 
+def _emit(c: Config, rows: list[dict]) -> None:
+    print(rows[-1], flush=True)
+    if c.json_out:  # after every row, so a run cut short keeps what it measured
+        with open(c.json_out, "w") as f:
+            json.dump(rows, f, indent=1)
+
+
 def run(c: Config) -> list[dict]:
     import jax
 
@@ -114,19 +121,19 @@ def run(c: Config) -> list[dict]:
     rows = []
     if c.naive:
         naive = _label_cfg(c.steps or 30, iterations=100, ls_iterations=50)
-        rows.append(_time_mjx(naive, all_dev[:1], batches[0], crops, c.repeat) | {"note": "MuJoCo default solver"})
-        print(rows[-1], flush=True)
+        rows.append(_time_mjx(naive, all_dev[:1], batches[0], crops, 1) | {"note": "MuJoCo default solver"})
+        _emit(c, rows)
     for b in batches:
         rows.append(_time_mjx(cfg, all_dev[:1], b, crops, c.repeat) | {"note": "label config"})
-        print(rows[-1], flush=True)
+        _emit(c, rows)
         if ndev > 1:
             r = _time_mjx(cfg, all_dev[:ndev], b, crops, c.repeat)
             r["scaling_eff"] = r["env_steps_s"] / (ndev * rows[-1]["env_steps_s"])
             rows.append(r | {"note": f"sharded over {ndev} devices"})
-            print(rows[-1], flush=True)
+            _emit(c, rows)
     if not gpu and c.c_mujoco:
         rows.append(_time_c(cfg, crops[:64]) | {"note": "same recipe, CPU reference"})
-        print(rows[-1], flush=True)
+        _emit(c, rows)
     return rows
 
 
@@ -164,9 +171,6 @@ def main(argv: list[str]) -> int:
     rows = run(c)
     md = table(rows)
     print(md)
-    if c.json_out:
-        with open(c.json_out, "w") as f:
-            json.dump(rows, f, indent=1)
     if c.write:
         from m4jax.bench._report import write_section
 
