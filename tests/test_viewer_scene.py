@@ -61,7 +61,7 @@ def test_layer_colors_match_matplotlib_and_mark_forbidden_cells():
     lo, hi = np.percentile(finite, [1, 99])
     assert out.vmin == pytest.approx(lo) and out.vmax == pytest.approx(hi) and out.forbidden == 6
     norm = matplotlib.colors.Normalize(lo, hi, clip=True)
-    ref = (matplotlib.colormaps["viridis"](norm(np.where(np.isfinite(values), values, lo)))[..., :3] * 255 + 0.5).astype(np.uint8)
+    ref = (matplotlib.colormaps["inferno"](norm(np.where(np.isfinite(values), values, lo)))[..., :3] * 255 + 0.5).astype(np.uint8)
     ok = np.isfinite(values)
     assert np.abs(out.rgb[ok].astype(int) - ref[ok].astype(int)).max() <= 1
     assert (out.rgb[~ok] == sc.FORBIDDEN_RGB).all()

@@ -200,12 +200,13 @@ class ViewerApp:
         g, h = self.map.grid, self.map.height
         (cx, cy), span = g.center, max(g.size)
         z = float(np.median(h))
+        eye = (cx, cy - 0.5 * span, z + 0.6 * span)  # from the south (-y), looking down at ~50 degrees
         self.server.initial_camera.look_at = (cx, cy, z)
-        self.server.initial_camera.position = (cx, cy - 0.75 * span, z + 0.7 * span)
+        self.server.initial_camera.position = eye
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
         for client in self.server.get_clients().values():
             client.camera.look_at = (cx, cy, z)
-            client.camera.position = (cx, cy - 0.75 * span, z + 0.7 * span)
+            client.camera.position = eye
 
     def _ground_z(self, xy) -> float:
         r, c = self.map.grid.world_to_cell(np.asarray(xy))

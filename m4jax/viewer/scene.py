@@ -35,7 +35,7 @@ SWITCH_RGB = (255, 200, 0)
 _FALLBACK = ((230, 60, 200), (0, 200, 200), (200, 90, 40), (150, 150, 255))
 
 # Colormap per layer family: the part of a layer name before "/" ("cost/drive" -> "cost").
-LAYER_CMAPS = {"elevation": "terrain", "variance": "magma", "traversability": "RdYlGn", "cost": "viridis", "value": "plasma"}
+LAYER_CMAPS = {"elevation": "viridis", "variance": "magma", "traversability": "RdYlGn", "cost": "inferno", "value": "plasma"}
 
 
 def mode_color(mode: str) -> tuple[int, int, int]:
