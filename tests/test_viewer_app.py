@@ -176,5 +176,11 @@ def test_plan_file_and_run_playback(step, tmp_path):
         assert f.index == 17 and f.mode == "fly"
         np.testing.assert_allclose(f.position, poses[17, :3])
         assert len(f.cloud) == 3 and "frame 18/30" in app.playback.gui_info.content
+        assert app.url in app._repr_html_()
     finally:
         app.stop()
+    cli = build_app(ViewConfig(run=tmp_path / "run.npz", port=0))  # the run log carries its own map
+    try:
+        assert cli.map.grid == step.grid and cli.playback is not None and len(cli.playback.run.times) == t
+    finally:
+        cli.stop()

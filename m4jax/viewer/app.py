@@ -376,4 +376,6 @@ class ViewerApp:
         self.server.stop()
 
     def _repr_html_(self) -> str:
-        return f'<a href="{self.url}" target="_blank">m4jax viewer at {self.url}</a>'
+        """Inline in a notebook (the browser must reach the server, e.g. a local Jupyter)."""
+        return (f'<iframe src="{self.url}" width="100%" height="600" style="border:0"></iframe>'
+                f'<a href="{self.url}" target="_blank">open the m4jax viewer at {self.url}</a>')
