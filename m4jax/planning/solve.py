@@ -31,48 +31,67 @@ from m4jax.planning.costmap import DIRS
 INF = jnp.inf
 
 
-def _line_step(nxt, inp):
-    """Relax one line from the line after it, then across modes. nxt, v: (M, K); w: (3, M, K); s: (M, M, K)."""
-    v, w, s = inp
-    pad = jnp.full_like(nxt[:, :1], INF)
-    lo = jnp.concatenate([pad, nxt[:, :-1]], axis=1)  # neighbour at k - 1
-    hi = jnp.concatenate([nxt[:, 1:], pad], axis=1)  # neighbour at k + 1
-    v = jnp.minimum(v, jnp.minimum(jnp.minimum(w[0] + lo, w[1] + nxt), w[2] + hi))
-    v = jnp.minimum(v, jnp.min(s + v[None, :, :], axis=1))
-    return v, v
+def _to_lines(x, axis_lines: int, pad_value=INF):
+    """(M, H, W) -> flat lines: one line per index of ``axis_lines`` (1 = rows, 2 = columns), each line the M
+    modes' cells laid end to end with one ``pad_value`` separator after each mode: (n_lines, M * (K + 1))."""
+    x = jnp.moveaxis(x, axis_lines, 0)  # (n, M, K)
+    n, m, k = x.shape
+    x = jnp.concatenate([x, jnp.full((n, m, 1), pad_value, x.dtype)], axis=2)
+    return x.reshape(n, m * (k + 1))
 
 
-def _sweep(v_lines, w_lines, s_lines, reverse: bool):
-    init = jnp.full_like(v_lines[0], INF)
-    _, out = jax.lax.scan(_line_step, init, (v_lines, w_lines, s_lines), reverse=reverse)
-    return out
+def _from_lines(x, m: int, axis_lines: int):
+    n = x.shape[0]
+    x = x.reshape(n, m, -1)[:, :, :-1]
+    return jnp.moveaxis(x, 0, axis_lines)
 
 
 def _line_weights(move, switch):
-    """Pre-arrange move/switch costs for the four line sweeps (done once per solve)."""
+    """Pre-arrange costs for the four line sweeps, once per solve, as contiguous (n_lines, L) arrays: the
+    weights to the neighbour at k-1, k, k+1 on the line just updated, and switch costs a -> a+delta."""
+    m = move.shape[0]
     idx = {d: i for i, d in enumerate(DIRS)}
+    sweeps = []
+    for axis, dirs in ((1, ((1, -1), (1, 0), (1, 1))), (1, ((-1, -1), (-1, 0), (-1, 1))),
+                       (2, ((-1, 1), (0, 1), (1, 1))), (2, ((-1, -1), (0, -1), (1, -1)))):
+        nb = tuple(_to_lines(move[:, idx[d]], axis) for d in dirs)
+        sw = tuple(
+            _to_lines(jnp.stack([switch[a, (a + delta) % m] for a in range(m)]), axis) for delta in range(1, m)
+        )
+        sweeps.append((nb, sw))
+    return sweeps
 
-    def pick(ds):  # (M, 3, H, W) in [k-1, k, k+1] neighbour order
-        return move[:, [idx[d] for d in ds]]
 
-    rows_from_next = pick(((1, -1), (1, 0), (1, 1))).transpose(2, 1, 0, 3)  # (H, 3, M, W)
-    rows_from_prev = pick(((-1, -1), (-1, 0), (-1, 1))).transpose(2, 1, 0, 3)
-    cols_from_next = pick(((-1, 1), (0, 1), (1, 1))).transpose(3, 1, 0, 2)  # (W, 3, M, H)
-    cols_from_prev = pick(((-1, -1), (0, -1), (1, -1))).transpose(3, 1, 0, 2)
-    s_rows = switch.transpose(2, 0, 1, 3)  # (H, M, M, W)
-    s_cols = switch.transpose(3, 0, 1, 2)  # (W, M, M, H)
-    return rows_from_next, rows_from_prev, cols_from_next, cols_from_prev, s_rows, s_cols
+def _sweep(v, weights, reverse: bool, k: int):
+    """One Gauss-Seidel sweep over lines, then one relaxation across modes over the whole array.
+
+    ``v``: (n_lines, L) in the flat layout of :func:`_to_lines`. Morphs are relaxed once per sweep rather than
+    per line: that halves the work of the sequential inner step, and a value that crosses a morph simply
+    continues in the next sweep.
+    """
+    (w_lo, w_mid, w_hi), sw = weights
+
+    def step(nxt, inp):
+        x, lo, mid, hi = inp
+        x = jnp.minimum(x, jnp.minimum(jnp.minimum(lo + jnp.roll(nxt, 1), mid + nxt), hi + jnp.roll(nxt, -1)))
+        return x, x
+
+    _, out = jax.lax.scan(step, jnp.full_like(v[0], INF), (v, w_lo, w_mid, w_hi), reverse=reverse)
+    for delta, s_d in enumerate(sw, start=1):  # morph a -> a + delta: that mode's cell sits delta*(k+1) further
+        out = jnp.minimum(out, s_d + jnp.roll(out, -delta * (k + 1), axis=1))
+    return out
 
 
 def _round_lines(v, pre):
-    rn, rp, cn, cp, sr, sc = pre
-    vr = v.transpose(1, 0, 2)  # (H, M, W)
-    vr = _sweep(vr, rn, sr, reverse=True)
-    vr = _sweep(vr, rp, sr, reverse=False)
-    vc = vr.transpose(2, 1, 0)  # (W, M, H)
-    vc = _sweep(vc, cn, sc, reverse=True)
-    vc = _sweep(vc, cp, sc, reverse=False)
-    return vc.transpose(1, 2, 0)
+    m, h, w = v.shape
+    down, up, right, left = pre
+    x = _to_lines(v, 1)
+    x = _sweep(x, down, reverse=True, k=w)
+    x = _sweep(x, up, reverse=False, k=w)
+    x = _to_lines(_from_lines(x, m, 1), 2)
+    x = _sweep(x, right, reverse=True, k=h)
+    x = _sweep(x, left, reverse=False, k=h)
+    return _from_lines(x, m, 2)
 
 
 # ---- fully parallel schedule -------------------------------------------------------------------------
