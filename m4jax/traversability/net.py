@@ -71,9 +71,10 @@ class NetConfig:
     """Side of the training patches (size of the readout mask)."""
     readout_temperature: float = 0.1
     """Soft-max temperature of the patch readout, in hazard units."""
-    footprint_m: tuple[float, float, float] = (0.35, 0.6, 0.25)
+    footprint_m: tuple[float, float, float] = (0.35, 0.8, 0.22)
     """Initial readout region: (rear length behind the centre, front length ahead incl. the sweep, half
-    width) in metres. The readout mask is learned from there."""
+    width) in metres -- the M4 body (wheels at x +-0.26 m, y +-0.11 m, radius 0.09 m) swept ~0.6 m along +x
+    over the label's settle + window at 0.4 m/s, clipped to the patch. The readout mask is learned from there."""
 
     def __post_init__(self) -> None:
         if self.arch not in ("shallow", "deep"):
@@ -136,7 +137,7 @@ class ShallowNet(nnx.Module):
 
     def __call__(self, x: jax.Array) -> jax.Array:
         """Heights ``(B, H, W)`` metres -> hazard ``(B, H, W, modes)`` for travel along +x."""
-        return hazard(params_of(self), self.config, x)
+        return hazard(params_of(self), self.config, x)[:, :, :, 0]
 
 
 class DeepNet(nnx.Module):
@@ -159,7 +160,7 @@ class DeepNet(nnx.Module):
         self.readout = nnx.Param(jnp.asarray(np.repeat(_readout_init(config)[..., None], m, axis=-1)))
 
     def __call__(self, x: jax.Array) -> jax.Array:
-        return hazard(params_of(self), self.config, x)
+        return hazard(params_of(self), self.config, x)[:, :, :, 0]
 
 
 def build(config: NetConfig, seed: int = 0) -> ShallowNet | DeepNet:
@@ -192,33 +193,44 @@ def _rotate_kernel(k: jax.Array, heading: int) -> jax.Array:
     return out
 
 
-def _conv(x: jax.Array, k: jax.Array, d: int) -> jax.Array:
+def _conv(x: jax.Array, k: jax.Array, d: int, groups: int = 1) -> jax.Array:
     """'SAME' 3x3 correlation with dilation ``d`` and edge-replicated borders. x: (B, H, W, C)."""
     xp = jnp.pad(x, ((0, 0), (d, d), (d, d), (0, 0)), mode="edge")
     return jax.lax.conv_general_dilated(
         xp, k, (1, 1), "VALID", rhs_dilation=(d, d), dimension_numbers=("NHWC", "HWIO", "NHWC"),
-        precision=jax.lax.Precision.HIGHEST,
+        feature_group_count=groups, precision=jax.lax.Precision.HIGHEST,
     )
 
 
-def hazard(params: dict, config: NetConfig, height: jax.Array, heading: int = 0) -> jax.Array:
-    """Per-cell hazard ``(B, H, W, modes) >= 0`` of heights ``(B, H, W)`` in metres; score = ``exp(-hazard)``.
+def _stack_headings(k: jax.Array, headings: tuple[int, ...]) -> jax.Array:
+    """``(3, 3, I, O)`` -> ``(3, 3, I, K*O)``: the kernel rotated to each heading, stacked on the out axis."""
+    return jnp.concatenate([_rotate_kernel(k, h) for h in headings], axis=-1)
 
-    Pure and jit-able. ``heading`` (0..7) rotates every 3x3 kernel by ``heading * 45`` degrees.
+
+def hazard(params: dict, config: NetConfig, height: jax.Array, headings: tuple[int, ...] = (0,)) -> jax.Array:
+    """Per-cell hazard ``(B, H, W, K, modes) >= 0`` of heights ``(B, H, W)`` in metres, one slice per heading
+    in ``headings`` (0..7, multiples of 45 degrees counter-clockwise from +x); score = ``exp(-hazard)``.
+
+    Pure and jit-able. All headings run in one pass: each 3x3 kernel is rotated per heading and the copies
+    are stacked as extra channels (grouped convolutions in the deep net).
     """
+    nk = len(headings)
+    b, hh, ww = height.shape
     x = (height - jnp.mean(height, axis=(1, 2), keepdims=True)) * config.height_scale
     x = x[..., None]
     feats = []
     for d in config.dilations:
         k = params[f"conv_d{d}"]
         k = k - jnp.mean(k, axis=(0, 1), keepdims=True)  # zero-sum: blind to a constant height offset
-        feats.append(_conv(x, _rotate_kernel(k, heading), d))
-    f = jnp.concatenate(feats, axis=-1)
+        feats.append(_conv(x, _stack_headings(k, headings), d).reshape(b, hh, ww, nk, -1))
+    f = jnp.concatenate(feats, axis=-1)  # (B, H, W, K, D*C)
     if config.arch == "shallow":
         return jnp.abs(f) @ jax.nn.softplus(params["head_raw"])
     f = jax.nn.relu(f + params["bias0"])
     for i, d in enumerate(config.hidden_dilations):
-        f = jax.nn.relu(_conv(f, _rotate_kernel(params[f"hidden{i}"], heading), d) + params[f"hidden{i}_bias"])
+        flat = f.reshape(b, hh, ww, -1)  # heading-major channels, one group per heading
+        f = _conv(flat, _stack_headings(params[f"hidden{i}"], headings), d, groups=nk).reshape(b, hh, ww, nk, -1)
+        f = jax.nn.relu(f + params[f"hidden{i}_bias"])
     return jax.nn.softplus(f @ params["head"] + params["head_bias"])
 
 
@@ -230,6 +242,7 @@ def patch_hazard(params: dict, config: NetConfig, cell_hazard: jax.Array) -> jax
     swept along +x. ``exp(-patch_hazard)`` is the probability that the start pose is traversable; it is at
     most the worst masked cell's score, so per-cell scores are calibrated against the labels.
     """
+    cell_hazard = cell_hazard[:, :, :, 0] if cell_hazard.ndim == 5 else cell_hazard
     b, p, q, m = cell_hazard.shape
     mask = jax.nn.sigmoid(params["readout"])
     if mask.shape[:2] != (p, q):
@@ -380,8 +393,7 @@ def _predict(params, config: NetConfig, height, valid, headings: tuple[int, ...]
     h0 = jnp.where(valid, h0, jnp.where(n > 0, s / jnp.maximum(n, 1.0), 0.0))
     if out_shape != h0.shape:  # resample to the net's resolution
         h0 = jax.image.resize(h0, out_shape, "linear")
-    outs = [jnp.exp(-hazard(params, config, h0[None], heading=k)[0]) for k in headings]
-    score = jnp.stack(outs, axis=0)  # (K, H', W', modes)
+    score = jnp.moveaxis(jnp.exp(-hazard(params, config, h0[None], headings)[0]), 2, 0)  # (K, H', W', modes)
     if reduce_min:
         score = jnp.min(score, axis=0, keepdims=True)
     score = jnp.moveaxis(score, -1, 1)  # (K, modes, H', W')

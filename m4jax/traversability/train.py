@@ -313,12 +313,14 @@ def train(cfg: TrainConfig, data: LabelSet | None = None, log=None) -> dict:
 
     params = {k: jnp.asarray(v) for k, v in netlib.init_params(ncfg, cfg.seed).items()}
     opt_state = tx.init(params)
-    step = 0
+    step, loss_sum, loss_n = 0, 0.0, 0.0
     if latest is not None:
-        target = {"params": params, "opt_state": opt_state, "step": np.int64(0)}
+        target = {"params": params, "opt_state": opt_state, "step": np.zeros((), np.int64),
+                  "losses": np.zeros((2,), np.float64)}
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, target)
         restored = mgr.restore(latest, args=ocp.args.StandardRestore(abstract))
         params, opt_state, step = restored["params"], restored["opt_state"], int(restored["step"])
+        loss_sum, loss_n = (float(v) for v in restored["losses"])
         if mpath.is_file():  # drop records written after the checkpoint (they will be written again)
             keep = [ln for ln in mpath.read_text().splitlines() if ln.strip() and json.loads(ln)["step"] <= step]
             mpath.write_text("".join(k + "\n" for k in keep))
@@ -343,24 +345,25 @@ def train(cfg: TrainConfig, data: LabelSet | None = None, log=None) -> dict:
         return rec
 
     def save(step):
-        mgr.save(step, args=ocp.args.StandardSave({"params": params, "opt_state": opt_state, "step": np.int64(step)}),
-                 force=True)
+        state = {"params": params, "opt_state": opt_state, "step": np.asarray(step, np.int64),
+                 "losses": np.asarray([loss_sum, loss_n], np.float64)}  # the running train loss, for exact logs
+        mgr.save(step, args=ocp.args.StandardSave(state), force=True)
         mgr.wait_until_finished()
 
     eval_every = max(1, spe // max(1, cfg.evals_per_epoch))
     bar = tqdm(total=stop, initial=step, disable=not cfg.progress, file=sys.stderr, desc=f"train {cfg.mode}")
-    losses, rec, t0 = [], None, time.time()
+    rec, t0 = None, time.time()
     while step < stop:
         idx, flip = _batch_indices(cfg, len(tr_idx), step)
         x = x_tr[idx]
         x = np.where(flip[:, None, None], x[:, ::-1, :], x)  # mirror y (axis 0 = y left)
         params, opt_state, loss = train_step(params, opt_state, jnp.asarray(x), jnp.asarray(y_tr[idx]))
         step += 1
-        losses.append(float(loss))
+        loss_sum, loss_n = loss_sum + float(loss), loss_n + 1
         bar.update(1)
         if step % eval_every == 0 or step == stop:
-            rec = evaluate(params, step, float(np.mean(losses)))
-            losses = []
+            rec = evaluate(params, step, loss_sum / loss_n)
+            loss_sum, loss_n = 0.0, 0.0
             bar.set_postfix(loss=f"{rec['train_loss']:.3f}", auc=f"{rec['val_auc']:.3f}")
         if step % cfg.ckpt_every == 0 or step == stop:
             save(step)

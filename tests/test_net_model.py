@@ -1,0 +1,181 @@
+"""Traversability net: the math against a NumPy brute force, invariances, weights files, inference API."""
+
+import json
+
+import numpy as np
+import pytest
+
+from m4jax.traversability import net as N
+from m4jax.traversability.train import roc_auc
+
+SHALLOW = N.NetConfig(arch="shallow", patch_cells=16)
+DEEP = N.NetConfig(arch="deep", channels=2, hidden=4, patch_cells=16)
+
+
+@pytest.fixture(scope="module")
+def models():
+    return {c.arch: N._as_model(N.build(c, seed=3)) for c in (SHALLOW, DEEP)}
+
+
+@pytest.fixture(scope="module")
+def terrain():
+    rng = np.random.default_rng(0)
+    h = np.cumsum(rng.normal(size=(24, 30)), axis=1).astype(np.float32) * 0.02
+    h[:, 15:] += 0.2  # a step along +x
+    return h
+
+
+def _shallow_reference(params, cfg, h):
+    """Wellhausen & Hutter written out in NumPy: zero-sum dilated 3x3 taps, |.|, softplus 1x1, exp(-.)."""
+    x = (h - h.mean()) * cfg.height_scale
+    feats = []
+    for d in cfg.dilations:
+        k = np.asarray(params[f"conv_d{d}"], np.float64)[:, :, 0, :]
+        k = k - k.mean(axis=(0, 1), keepdims=True)
+        xp = np.pad(x, d, mode="edge")
+        out = np.zeros(h.shape + (k.shape[-1],))
+        for i in range(3):
+            for j in range(3):
+                out += xp[i * d : i * d + h.shape[0], j * d : j * d + h.shape[1], None] * k[i, j]
+        feats.append(out)
+    w = np.log1p(np.exp(np.asarray(params["head_raw"], np.float64)))
+    return np.exp(-(np.abs(np.concatenate(feats, -1)) @ w))[..., 0]
+
+
+def test_shallow_matches_numpy_reference(models, terrain):
+    m = models["shallow"]
+    assert sum(v.size for k, v in m.params.items() if k != "readout") == 120  # the W&H parameter count
+    got = np.asarray(N.predict(m, terrain, 0.05, headings="forward"))
+    ref = _shallow_reference(m.params, SHALLOW, terrain)
+    np.testing.assert_allclose(got, ref, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("arch", ["shallow", "deep"])
+def test_output_range_and_offset_invariance(models, terrain, arch):
+    m = models[arch]
+    base = np.asarray(N.predict(m, terrain, 0.05))
+    assert base.shape == terrain.shape and np.all((base >= 0) & (base <= 1))
+    assert base.std() > 1e-3  # not constant: the step shows up
+    for offset in (-3.7, 250.0):
+        shifted = np.asarray(N.predict(m, terrain + np.float32(offset), 0.05))
+        np.testing.assert_allclose(shifted, base, atol=2e-5 * max(1.0, abs(offset) / 10))
+
+
+@pytest.mark.parametrize("arch", ["shallow", "deep"])
+def test_axis_headings_equal_rotated_maps(models, terrain, arch):
+    """Heading k (counter-clockwise, planner DIRS order) = the +x net run on the map rotated by -k*45 deg."""
+    m = models[arch]
+    allh = np.asarray(N.predict(m, terrain, 0.05, headings="all"))
+    assert allh.shape == (8,) + terrain.shape
+    rot = terrain
+    for k in (0, 2, 4, 6):
+        # rot[i, j] = terrain in a frame whose +x is heading k; map results back cell by cell.
+        fwd = np.asarray(N.predict(m, rot, 0.05, headings="forward"))
+        back = fwd
+        for _ in range(k // 2):  # undo the quarter turns: out_world[r, c] = out'[W-1-c, r]
+            back = back.T[:, ::-1]  # inverse of a -> a[:, ::-1].T
+        np.testing.assert_allclose(allh[k], back, atol=1e-5)
+        rot = rot[:, ::-1].T  # next heading: turn the frame a further 90 deg
+    np.testing.assert_allclose(np.asarray(N.predict(m, terrain, 0.05)), allh[[0, 2, 4, 6]].min(0), atol=1e-6)
+
+
+def test_invalid_cells_masked_without_nan(models, terrain):
+    h = terrain.copy()
+    h[5:9, 3:7] = np.nan
+    valid = np.isfinite(h)
+    with pytest.raises(ValueError, match="non-finite"):
+        N.predict(models["shallow"], h, 0.05)
+    out = np.asarray(N.predict(models["shallow"], h, 0.05, valid_mask=valid, invalid_value=0.0))
+    assert np.all(np.isfinite(out)) and np.all(out[~valid] == 0.0)
+    far = np.zeros_like(valid)
+    far[15:, 20:] = True  # well beyond the 7x7 receptive field of the hole
+    clean = np.asarray(N.predict(models["shallow"], terrain, 0.05))
+    np.testing.assert_allclose(out[far], clean[far], atol=1e-5)
+
+
+def test_other_resolution_is_resampled(models, terrain):
+    m = models["shallow"]
+    out = np.asarray(N.predict(m, terrain, 0.1))
+    assert out.shape == terrain.shape and np.all((out >= 0) & (out <= 1))
+    # A flat map scores the same at any resolution (same shapes as above: no new compile).
+    flat = np.asarray(N.predict(m, np.full_like(terrain, 2.0), 0.1))
+    np.testing.assert_allclose(flat, np.asarray(N.predict(m, np.zeros_like(terrain), 0.05)), atol=1e-6)
+
+
+@pytest.mark.parametrize("arch", ["shallow", "deep"])
+def test_save_load_roundtrip_exact(models, terrain, tmp_path, arch):
+    m = models[arch]
+    path = N.save_weights(tmp_path / "w.safetensors", m, {"metrics": {"val_auc": 0.5}, "data_hash": "abc"})
+    back = N.load_weights(path)
+    assert back.config == m.config and back.metadata["data_hash"] == "abc"
+    assert back.metadata["mode"] == "drive" and back.metadata["resolution_m"] == 0.05
+    for k, v in m.params.items():
+        assert np.array_equal(back.params[k], np.asarray(v)), k
+    assert np.array_equal(np.asarray(N.predict(back, terrain, 0.05)), np.asarray(N.predict(m, terrain, 0.05)))
+    mod = back.module()  # and back into an NNX module
+    assert np.array_equal(np.asarray(N.params_of(mod)["conv_d2"]), m.params["conv_d2"])
+
+
+def test_bad_weights_files_give_clear_errors(models, tmp_path):
+    from safetensors.numpy import save_file
+
+    with pytest.raises(FileNotFoundError, match="do not exist"):
+        N.load_weights(tmp_path / "missing.safetensors")
+    junk = tmp_path / "junk.safetensors"
+    junk.write_bytes(b"\x00\x01 not a safetensors file at all" * 3)
+    with pytest.raises(ValueError, match="not a readable safetensors"):
+        N.load_weights(junk)
+    good = N.save_weights(tmp_path / "good.safetensors", models["shallow"])
+    trunc = tmp_path / "trunc.safetensors"
+    trunc.write_bytes(good.read_bytes()[:-100])
+    with pytest.raises(ValueError, match="not a readable safetensors"):
+        N.load_weights(trunc)
+    params = {k: np.asarray(v) for k, v in models["shallow"].params.items()}
+    meta = {"format": N.FORMAT, "config": SHALLOW.to_json()}
+    bad_shape = dict(params, conv_d2=np.zeros((3, 3, 1, 5), np.float32))
+    save_file(bad_shape, str(tmp_path / "shape.safetensors"), metadata=meta)
+    with pytest.raises(ValueError, match="conv_d2"):
+        N.load_weights(tmp_path / "shape.safetensors")
+    save_file(params, str(tmp_path / "arch.safetensors"), metadata={**meta, "config": DEEP.to_json()})
+    with pytest.raises(ValueError, match="do not match the 'deep' net"):
+        N.load_weights(tmp_path / "arch.safetensors")
+    save_file(params, str(tmp_path / "fmt.safetensors"), metadata={"config": SHALLOW.to_json()})
+    with pytest.raises(ValueError, match="not an m4jax traversability weights file"):
+        N.load_weights(tmp_path / "fmt.safetensors")
+    nan = dict(params, head_raw=np.full_like(params["head_raw"], np.nan))
+    save_file(nan, str(tmp_path / "nan.safetensors"), metadata=meta)
+    with pytest.raises(ValueError, match="non-finite"):
+        N.load_weights(tmp_path / "nan.safetensors")
+
+
+def test_default_model_none_without_file_and_loads_shipped(monkeypatch, tmp_path, models):
+    N.default_model.cache_clear()
+    monkeypatch.setattr(N, "weights_path", lambda mode: tmp_path / f"traversability_{mode}.safetensors")
+    assert N.default_model("drive") is None
+    N.save_weights(tmp_path / "traversability_drive.safetensors", models["shallow"])
+    N.default_model.cache_clear()
+    got = N.default_model("drive")
+    assert got is not None and got.config == SHALLOW
+    N.default_model.cache_clear()
+
+
+def test_shipped_weights_if_present_are_valid():
+    path = N.weights_path("drive")
+    if path is None or not path.is_file():
+        pytest.skip("no shipped drive weights in this checkout")
+    m = N.load_weights(path)
+    meta = m.metadata
+    assert meta["mode"] == "drive" and "data_hash" in meta and "val_auc" in meta["metrics"]
+    out = np.asarray(N.predict(m, np.zeros((20, 20), np.float32), m.config.resolution_m))
+    assert np.all(out > 0.5)  # flat ground is traversable
+    json.dumps(meta)
+
+
+def test_roc_auc_matches_pairwise_brute_force():
+    rng = np.random.default_rng(5)
+    s = np.round(rng.uniform(size=300), 2)  # with ties
+    y = rng.uniform(size=300) < 0.4
+    pos, neg = s[y], s[~y]
+    brute = (np.sum(pos[:, None] > neg[None, :]) + 0.5 * np.sum(pos[:, None] == neg[None, :])) / (len(pos) * len(neg))
+    assert roc_auc(s, y) == pytest.approx(brute, abs=1e-12)
+    assert np.isnan(roc_auc(s, np.ones(300, bool)))

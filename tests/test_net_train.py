@@ -1,0 +1,122 @@
+"""Training loop: loss goes down on a fixed synthetic task, exact resume after SIGKILL, data checks."""
+
+import dataclasses
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from m4jax.traversability import net as N
+from m4jax.traversability.train import (
+    TrainConfig, load_labels, net_config_for, split_by_seed, synthetic_rule, train, write_synthetic_dataset,
+    footprint_mask,
+)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    d = tmp_path_factory.mktemp("labels")
+    return write_synthetic_dataset(d, 384, seed=2, patch_cells=16, terrains=6, shard_size=128)
+
+
+def _cfg(dataset, tmp_path, name, **kw):
+    base = dict(data=Path(dataset), out=tmp_path / name, export=tmp_path / f"{name}.safetensors", epochs=8,
+                batch_size=32, lr=1e-2, progress=False, ckpt_every=1000)
+    return TrainConfig(**{**base, **kw})
+
+
+def _bce(prob, y):
+    p = np.clip(prob, 1e-7, 1 - 1e-7)
+    return float(-np.mean(y * np.log(p) + (1 - y) * np.log(1 - p)))
+
+
+def test_synthetic_dataset_follows_its_rule(dataset):
+    data = load_labels(dataset, "drive")
+    assert data.patches.shape == (384, 16, 16) and 0.2 < data.label.mean() < 0.9
+    assert np.all(data.patches[:, 7:9, 7:9].min() > -1) and len(np.unique(data.terrain_seed)) == 6
+    region = footprint_mask(N.NetConfig(patch_cells=16))
+    np.testing.assert_array_equal(synthetic_rule(data.patches, 0.05, region), data.label)
+    tr, va = split_by_seed(data.terrain_seed, 0.2, 0)
+    assert not set(data.terrain_seed[tr]) & set(data.terrain_seed[va]) and len(tr) + len(va) == 384
+
+
+def test_tiny_training_lowers_loss(dataset, tmp_path):
+    cfg = _cfg(dataset, tmp_path, "tiny")
+    data = load_labels(dataset)
+    tr, va = split_by_seed(data.terrain_seed, cfg.val_fraction, cfg.seed)
+    ncfg = net_config_for(cfg, data)
+    init = N.TraversabilityNet(ncfg, {k: np.asarray(v) for k, v in N.init_params(ncfg, cfg.seed).items()})
+    before = _bce(N.predict_patches(init, data.patches[tr])[:, 0], data.label[tr])
+    records = []
+    result = train(cfg, data, log=records.append)
+    model = N.load_weights(result["export"])
+    after = _bce(N.predict_patches(model, data.patches[tr])[:, 0], data.label[tr])
+    assert after < 0.6 * before, (before, after)
+    assert records[-1]["val_auc"] > 0.8 and records[-1]["step"] == result["steps"]
+    lines = [json.loads(x) for x in (tmp_path / "tiny" / "metrics.jsonl").read_text().splitlines()]
+    assert lines == records and {"val_auc", "val_acc", "val_ece", "val_brier", "train_loss"} <= set(lines[-1])
+    meta = model.metadata
+    assert meta["data_hash"] == data.data_hash and meta["mode"] == "drive" and meta["resolution_m"] == 0.05
+    assert meta["trained_on"]["n_val"] == len(va) and "classical_min_auc" in meta["metrics"]
+    # The run directory now holds checkpoints: a second start without --resume is refused.
+    with pytest.raises(ValueError, match="--resume"):
+        train(cfg, data)
+    with pytest.raises(ValueError, match="settings differ.*lr"):
+        train(dataclasses.replace(cfg, resume=True, lr=0.5), data)
+
+
+def _latest(ckpt_dir: Path) -> int:
+    if not ckpt_dir.is_dir():
+        return -1
+    steps = [int(p.name) for p in ckpt_dir.iterdir() if p.name.isdigit()]
+    return max(steps, default=-1)
+
+
+@pytest.mark.slow
+def test_resume_after_sigkill_gives_identical_weights(dataset, tmp_path):
+    ref_cfg = _cfg(dataset, tmp_path, "ref")  # uninterrupted; checkpoint cadence does not change the weights
+    ref = train(ref_cfg)
+    total = ref["steps"]
+    run_cfg = _cfg(dataset, tmp_path, "run", ckpt_every=1)
+    argv = [sys.executable, "-m", "m4jax.traversability.train_cli", "--data", str(dataset), "--out", str(run_cfg.out),
+            "--export", str(run_cfg.export), "--epochs", "8", "--batch-size", "32", "--lr", "0.01",
+            "--ckpt-every", "1", "--no-progress"]
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    ckpt = run_cfg.out / "checkpoints"
+    deadline = time.time() + 240
+    while _latest(ckpt) < 3 and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.005)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    killed_at = _latest(ckpt)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr.read().decode()[-2000:]
+    assert 3 <= killed_at < total and not run_cfg.export.exists()
+    resumed = train(dataclasses.replace(run_cfg, resume=True))
+    assert resumed["steps"] == total
+    a, b = N.load_weights(ref["export"]).params, N.load_weights(resumed["export"]).params
+    for k in a:
+        assert np.array_equal(a[k], b[k]), k
+    ref_lines = (ref_cfg.out / "metrics.jsonl").read_text()
+    assert (run_cfg.out / "metrics.jsonl").read_text() == ref_lines
+
+
+def test_label_set_errors(dataset, tmp_path):
+    with pytest.raises(ValueError, match="mode 'drive', not 'crawl'"):
+        load_labels(dataset, "crawl")
+    bad = tmp_path / "bad"
+    shutil.copytree(dataset, bad)
+    shard = bad / "shard_00001.npz"
+    raw = bytearray(shard.read_bytes())
+    raw[-40] ^= 0xFF
+    shard.write_bytes(bytes(raw))
+    with pytest.raises(ValueError, match="sha256"):
+        load_labels(bad)
+    with pytest.raises(FileNotFoundError, match="manifest"):
+        load_labels(tmp_path)
