@@ -1,0 +1,275 @@
+"""The mode-aware follower: a plan becomes a queue of tasks, each run by a controller until its end is reached.
+
+Tasks (``kind``):
+
+* ``drive``   - ground segment: unicycle controller on the wheels (:func:`m4jax.loop.control.ground_command`),
+  hips held at the rover posture; done within ``reach_m`` of the segment's last waypoint.
+* ``morph``   - hips ramp linearly between the rover posture (0) and the flight posture (+-pi/2) over the
+  energy model's switch time, wheels braked, rotors off (drive -> fly), or rotors off after landing (fly -> drive).
+* ``takeoff`` - vertical climb above the take-off point to the first flight waypoint.
+* ``fly``     - a reference point moves along the 3-D flight polyline at the fly speed (it waits when the robot
+  lags by more than ``lag_m``); on a sensed map its height never drops below the mapped terrain under the
+  footprint plus the clearance (raise-only, so a wall seen late is cleared).
+* ``land``    - vertical descent at ``descent_mps`` above the landing point until the wheels or belly touch the
+  ground, then the thrust is ramped out.
+
+Waypoint heights are the robot's underside (the planner's ground height or flight altitude); the chassis origin
+flies ``underside_m`` above them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+
+from m4jax.loop import control as C
+from m4jax.loop.world import HIP_SIGN, SPIN, World
+from m4jax.planning.modes import EnergyModel
+
+FLIGHT_HIP = np.pi / 2
+UNDERSIDE_M = 0.11
+"""Chassis origin above the lowest point of the robot in the flight posture (belly spheres)."""
+
+
+@dataclasses.dataclass
+class Task:
+    kind: str
+    waypoints: np.ndarray | None = None
+    """``(k, 3)`` for drive / fly; ``(1, 3)`` target for takeoff / land."""
+    duration_s: float = 0.0
+    """Morph time."""
+    to_mode: str = ""
+    """Posture after a morph: ``"drive"`` or ``"fly"``."""
+
+
+def tasks_from_plan(plan, energy: EnergyModel, drone: bool = False) -> list[Task]:
+    """The task queue of a solved plan (an M4 plan, or a ``drone_plan`` with ``drone=True``)."""
+    if not plan.reachable:
+        return []
+    if drone:
+        w = np.asarray(plan.segments[0].waypoints, float)
+        return [Task("takeoff", w[1:2]), Task("fly", w[1:-1]), Task("land", w[-1:])]
+    names = {m.name: m for m in energy.modes}
+    tasks: list[Task] = []
+    segs = plan.segments
+    for i, seg in enumerate(segs):
+        w = np.asarray(seg.waypoints, float)
+        ground = names[seg.mode].ground
+        tasks.append(Task("drive" if ground else "fly", w))
+        if i + 1 < len(segs):
+            src, dst = seg.mode, segs[i + 1].mode
+            sw = next(s for s in energy.switches if s.src == src and s.dst == dst)
+            nxt = np.asarray(segs[i + 1].waypoints, float)
+            if ground and not names[dst].ground:
+                tasks += [Task("morph", duration_s=sw.time_s, to_mode="fly"), Task("takeoff", nxt[:1])]
+            elif not ground and names[dst].ground:
+                tasks += [Task("land", nxt[:1]), Task("morph", duration_s=sw.time_s, to_mode="drive")]
+    return tasks
+
+
+MODE_OF_TASK = {"drive": "drive", "morph": "morph", "takeoff": "fly", "fly": "fly", "land": "fly"}
+
+
+@dataclasses.dataclass(frozen=True)
+class FollowerConfig:
+    ground: C.GroundGains = C.GroundGains()
+    air: C.AirGains = C.AirGains()
+    ground_every: int = 4
+    """Physics steps per ground control tick (4 x 5 ms = 50 Hz)."""
+    reach_m: float = 0.15
+    """A drive or fly task ends within this of its last waypoint (x-y)."""
+    fly_speed_mps: float = 1.0
+    climb_mps: float = 0.6
+    descent_mps: float = 0.4
+    lag_m: float = 0.6
+    clearance_m: float = 0.5
+    footprint_m: float = 0.4
+    settle_s: float = 0.3
+    """Pause after a morph or touchdown before the next task."""
+    yaw_torque_m: float = 0.02
+
+
+class Follower:
+    """Runs a task queue on a :class:`World`. Call :meth:`step` once per physics step (before ``mj_step``)."""
+
+    def __init__(self, world: World, cfg: FollowerConfig = FollowerConfig(), flight_posture: bool = False):
+        self.w, self.cfg = world, cfg
+        self.tasks: list[Task] = []
+        self.task: Task | None = None
+        self.t_task = 0.0
+        self.hip = FLIGHT_HIP if flight_posture else 0.0
+        self.posture = "fly" if flight_posture else "drive"
+        self._err = 0.0
+        self._k = 0
+        self._s = 0.0
+        self._sv = 0.0
+        self._touch = 0.0
+        self._yaw_hold = world.yaw()
+        self._z_ref = None
+        self.height_map = None  # callable xy -> footprint max (sensed map) for the fly clearance rule
+        m = world.model
+        mujoco.mj_forward(m, world.data)
+        M = np.zeros((m.nv, m.nv))
+        mujoco.mj_fullM(m, world.data, M)
+        self.inertia = np.diag(M)[3:6].copy()
+        self.done = False
+        self.failed = ""
+
+    # -- queue -------------------------------------------------------------------------------------------------
+    def set_tasks(self, tasks: list[Task]) -> None:
+        self.tasks = list(tasks)
+        self.task = None
+        self._next()
+
+    def _next(self) -> None:
+        self.task = self.tasks.pop(0) if self.tasks else None
+        self.t_task = 0.0
+        self._s = self._sv = self._touch = 0.0
+        self._z_ref = None
+        if self.task is None:
+            self.done = True
+            return
+        self.done = False
+        if self.task.kind == "takeoff":
+            self._yaw_hold = self.w.yaw()
+            self._z_ref = float(self.w.data.qpos[2])
+        if self.task.kind == "land":
+            self._z_ref = float(self.w.data.qpos[2])
+
+    @property
+    def mode(self) -> str:
+        """Mode name of the current task (``drive``, ``morph``, ``fly``), or the posture when idle."""
+        return MODE_OF_TASK[self.task.kind] if self.task else self.posture
+
+    @property
+    def kind(self) -> str:
+        return self.task.kind if self.task else "idle"
+
+    # -- control -----------------------------------------------------------------------------------------------
+    def step(self, dt: float) -> None:
+        w, d, cfg = self.w, self.w.data, self.cfg
+        d.ctrl[w.hip] = HIP_SIGN * self.hip
+        task = self.task
+        if task is None:
+            d.ctrl[w.wheel] = 0.0
+            d.ctrl[w.thrust] = 0.0
+            return
+        self.t_task += dt
+        getattr(self, "_" + task.kind)(task, dt)
+
+    def _drive(self, task: Task, dt: float) -> None:
+        w, cfg = self.w, self.cfg
+        self._k += 1
+        if (self._k - 1) % cfg.ground_every:
+            return
+        xy = w.data.qpos[:2].copy()
+        path = task.waypoints[:, :2]
+        v, om, err, end = C.ground_command(path, xy, w.yaw(), self._err, dt * cfg.ground_every, cfg.ground)
+        self._err = err
+        if end < cfg.reach_m:
+            w.data.ctrl[w.wheel] = 0.0
+            self._next()
+            return
+        w.data.ctrl[w.wheel] = C.wheel_speeds(v, om, w.wheel_radius_m, cfg.ground)
+        w.data.ctrl[w.thrust] = 0.0
+
+    def _morph(self, task: Task, dt: float) -> None:
+        w = self.w
+        w.data.ctrl[w.wheel] = 0.0
+        w.data.ctrl[w.thrust] = 0.0
+        a = min(self.t_task / max(task.duration_s, 1e-6), 1.0)
+        self.hip = FLIGHT_HIP * (a if task.to_mode == "fly" else 1.0 - a)
+        w.data.ctrl[w.hip] = HIP_SIGN * self.hip
+        if self.t_task >= task.duration_s + self.cfg.settle_s:
+            self.posture = task.to_mode
+            self._next()
+
+    def _air(self, p_ref, v_ref) -> None:
+        w, d = self.w, self.w.data
+        R = w.rotation()
+        vel, om = w.velocity()
+        thrust, tau = C.air_wrench(R, om, d.qpos[:3].copy(), vel, p_ref, v_ref, np.zeros(3), self._yaw_hold,
+                                   w.mass_kg, self.inertia, self.cfg.air)
+        rel = d.site_xpos[w.rotor_site] - d.xipos[w.chassis]
+        rb = rel @ R
+        A = C.mixer(rb[:, :2], SPIN * self.cfg.yaw_torque_m)
+        d.ctrl[w.thrust] = C.mix(A, thrust, tau, w.thrust_max_N)
+        d.ctrl[w.wheel] = 0.0
+
+    def _takeoff(self, task: Task, dt: float) -> None:
+        d, cfg = self.w.data, self.cfg
+        target = float(task.waypoints[0, 2]) + UNDERSIDE_M
+        self._z_ref = min(self._z_ref + cfg.climb_mps * dt, target)
+        xy = task.waypoints[0, :2]
+        self._air(np.array([*xy, self._z_ref]), np.array([0.0, 0.0, cfg.climb_mps if self._z_ref < target else 0.0]))
+        if self._z_ref >= target and abs(d.qpos[2] - target) < 0.08 and abs(d.qvel[2]) < 0.25:
+            self._next()
+
+    def _fly(self, task: Task, dt: float) -> None:
+        d, cfg = self.w.data, self.cfg
+        pts = task.waypoints.copy()
+        pts[:, 2] += UNDERSIDE_M
+        seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        total = float(seg.sum())
+        pos = d.qpos[:3].copy()
+        p_ref = _along(pts, seg, self._s)
+        lagging = np.linalg.norm(pos - p_ref) > cfg.lag_m
+        # Speed profile: accelerate at 1 m/s^2, brake to stop at the end, hold while lagging.
+        v_goal = 0.0 if lagging else min(cfg.fly_speed_mps, np.sqrt(max(2 * 0.8 * (total - self._s), 0.0)))
+        self._sv += np.clip(v_goal - self._sv, -1.0 * dt, 1.0 * dt)
+        self._s = min(self._s + self._sv * dt, total)
+        p_ref = _along(pts, seg, self._s)
+        tangent = _tangent(pts, seg, self._s)
+        if self.height_map is not None:
+            floor = self.height_map(p_ref[:2], tangent) + cfg.clearance_m + UNDERSIDE_M
+            p_ref[2] = max(p_ref[2], floor)
+        self._air(p_ref, tangent * self._sv)
+        if self._s >= total and np.linalg.norm(pos[:2] - pts[-1, :2]) < cfg.reach_m and np.linalg.norm(d.qvel[:3]) < 0.3:
+            self._next()
+
+    def _land(self, task: Task, dt: float) -> None:
+        w, d, cfg = self.w, self.w.data, self.cfg
+        xy = task.waypoints[0, :2]
+        touching = _touches_ground(w)
+        if self._touch > 0 or (touching and self.t_task > 0.5):
+            # Touchdown: ramp the thrust out over 0.5 s.
+            self._touch += dt
+            frac = max(1.0 - self._touch / 0.5, 0.0)
+            self._air(np.array([*xy, d.qpos[2] - 0.3]), np.zeros(3))
+            d.ctrl[w.thrust] *= frac
+            if self._touch >= 0.5 + cfg.settle_s:
+                d.ctrl[w.thrust] = 0.0
+                self._next()
+            return
+        self._z_ref -= cfg.descent_mps * dt
+        self._z_ref = max(self._z_ref, float(task.waypoints[0, 2]) + UNDERSIDE_M - 0.3)
+        self._air(np.array([*xy, self._z_ref]), np.array([0.0, 0.0, -cfg.descent_mps]))
+
+
+def _along(pts, seg, s):
+    if len(pts) == 1:
+        return pts[0].copy()
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    i = int(np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1))
+    f = 0.0 if seg[i] < 1e-9 else (s - cum[i]) / seg[i]
+    return pts[i] + np.clip(f, 0.0, 1.0) * (pts[i + 1] - pts[i])
+
+
+def _tangent(pts, seg, s):
+    if len(pts) == 1:
+        return np.zeros(3)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    i = int(np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1))
+    return (pts[i + 1] - pts[i]) / max(seg[i], 1e-9)
+
+
+def _touches_ground(w: World) -> bool:
+    d = w.data
+    ground = w.terrain_geom
+    for i in range(d.ncon):
+        c = d.contact[i]
+        if c.geom1 == ground or c.geom2 == ground:
+            return True
+    return False

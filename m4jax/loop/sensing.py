@@ -1,0 +1,197 @@
+"""What the loop knows about the terrain: the ground truth, or a map built from simulated depth cameras.
+
+Cameras. Two depth cameras on the chassis, ray-cast in C MuJoCo (``mj_multiRay`` against geom group 0, i.e.
+the terrain only): a front camera pitched down, and a down camera under the belly. Each returns points in its
+optical frame (z forward, x right, y down) with range noise ``sigma = a + b d^2``, seeded. If ``m4jax.sensors``
+(issue 3) is installed later it can replace :class:`RayCameras`; the map needs only ``(points, pose7)`` pairs.
+
+Map. ``--map truth`` hands the planner the terrain itself. ``--map sensed`` fuses the clouds with
+``m4jax.mapping.update`` into one fixed window covering the scenario grid (same cells, same origin), and the
+planner gets :meth:`SensedMap.height`.
+
+Unknown-cell policy (stated, as Nav2's ``allow_unknown``): **optimistic**. A cell never observed takes the height
+of the nearest observed cell (nearest-neighbour inpainting), capped by the mapper's upper bound where a ray
+passed over it, and is scored by the same traversability as observed cells; so unknown flat-looking ground is
+drivable and the planner heads into it, and the loop replans as soon as observations contradict the plan. The
+robot's own footprint, which the cameras cannot see, is inpainted the same way.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+
+from m4jax.grid import GridSpec
+from m4jax.loop.world import CAMERA_GROUP, World
+
+
+@dataclasses.dataclass(frozen=True)
+class Camera:
+    name: str
+    pos_body: tuple[float, float, float]
+    """Optical centre in the chassis frame (m)."""
+    pitch_down_rad: float
+    """Tilt of the optical axis below the chassis x axis (pi/2 looks straight down)."""
+    hfov_rad: float
+    vfov_rad: float
+    cols: int
+    rows: int
+
+
+FRONT = Camera("front", (0.18, 0.0, 0.06), np.deg2rad(30.0), np.deg2rad(80.0), np.deg2rad(55.0), 48, 24)
+DOWN = Camera("down", (0.0, 0.0, -0.08), np.pi / 2, np.deg2rad(90.0), np.deg2rad(90.0), 16, 16)
+
+
+@dataclasses.dataclass(frozen=True)
+class SensorConfig:
+    cameras: tuple[Camera, ...] = (FRONT, DOWN)
+    rate_hz: float = 5.0
+    max_range_m: float = 8.0
+    noise_a_m: float = 0.003
+    noise_b_per_m: float = 0.002
+
+
+def _optical_in_body(cam: Camera) -> np.ndarray:
+    """Rotation body <- optical (columns: optical x right, y down, z forward)."""
+    p = cam.pitch_down_rad
+    z = np.array([np.cos(p), 0.0, -np.sin(p)])
+    x = np.array([0.0, -1.0, 0.0])
+    y = np.cross(z, x)
+    return np.column_stack([x, y, z])
+
+
+def _quat_wxyz(R: np.ndarray) -> np.ndarray:
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, R.reshape(-1))
+    return q
+
+
+class RayCameras:
+    """Depth cameras by ray casting; ``capture(world) -> [(points_optical (n, 3), pose7 wxyz_xyz), ...]``."""
+
+    def __init__(self, cfg: SensorConfig = SensorConfig(), seed: int = 0):
+        self.cfg = cfg
+        self.rng = np.random.default_rng(seed)
+        self._dirs = []
+        for cam in cfg.cameras:
+            u = np.tan(np.linspace(-cam.hfov_rad / 2, cam.hfov_rad / 2, cam.cols))
+            v = np.tan(np.linspace(-cam.vfov_rad / 2, cam.vfov_rad / 2, cam.rows))
+            uu, vv = np.meshgrid(u, v)
+            d = np.stack([uu, vv, np.ones_like(uu)], -1).reshape(-1, 3)
+            self._dirs.append(d / np.linalg.norm(d, axis=1, keepdims=True))
+        self._rot = [_optical_in_body(c) for c in cfg.cameras]
+        self._group = np.zeros(6, np.uint8)
+        self._group[CAMERA_GROUP] = 1
+
+    def capture(self, world: World) -> list[tuple[np.ndarray, np.ndarray]]:
+        m, d = world.model, world.data
+        Rb = world.rotation()
+        pb = d.xpos[world.chassis]
+        out = []
+        for cam, dirs, Rc in zip(self.cfg.cameras, self._dirs, self._rot):
+            Rw = Rb @ Rc
+            origin = pb + Rb @ np.asarray(cam.pos_body)
+            vec = (dirs @ Rw.T).astype(np.float64)
+            n = len(vec)
+            dist = np.zeros(n)
+            geom = np.zeros(n, np.int32)
+            mujoco.mj_multiRay(m, d, origin.astype(np.float64), vec.reshape(-1), self._group, 1, -1, geom, dist, None, n,
+                               self.cfg.max_range_m)
+            hit = (geom >= 0) & (dist > 0) & (dist <= self.cfg.max_range_m)
+            r = dist[hit]
+            r = r + self.rng.normal(0.0, 1.0, r.shape) * (self.cfg.noise_a_m + self.cfg.noise_b_per_m * r**2)
+            pts = dirs[hit] * r[:, None]
+            pose7 = np.concatenate([_quat_wxyz(Rw), origin])
+            out.append((pts.astype(np.float32), pose7))
+        return out
+
+
+def inpaint_nearest(height: np.ndarray, known: np.ndarray, fallback: float) -> np.ndarray:
+    """Unknown cells take the value of the nearest known cell (``fallback`` everywhere when none is known)."""
+    if known.all():
+        return height.astype(np.float32)
+    if not known.any():
+        return np.full(height.shape, fallback, np.float32)
+    from scipy import ndimage
+
+    idx = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
+    return height[idx[0], idx[1]].astype(np.float32)
+
+
+class TruthMap:
+    """The ground truth, known from the start (``--map truth``)."""
+
+    kind = "truth"
+
+    def __init__(self, height: np.ndarray, grid: GridSpec):
+        self.grid = grid
+        self._h = np.asarray(height, np.float32)
+
+    def observe(self, world: World, stamp: float) -> np.ndarray:
+        return np.zeros((0, 3), np.float32)
+
+    def height(self) -> np.ndarray:
+        return self._h
+
+    def known(self) -> np.ndarray:
+        return np.ones(self._h.shape, bool)
+
+
+class SensedMap:
+    """An elevation map fused from the cameras (``--map sensed``) on the scenario's grid."""
+
+    kind = "sensed"
+
+    def __init__(self, grid: GridSpec, cameras: RayCameras, ground_z: float = 0.0):
+        from m4jax.mapping import MapParams, init_state
+
+        if abs(grid.origin[0] / grid.resolution - round(grid.origin[0] / grid.resolution)) > 1e-6 or \
+           abs(grid.origin[1] / grid.resolution - round(grid.origin[1] / grid.resolution)) > 1e-6:
+            raise ValueError(f"sensed map needs a grid whose origin lies on its cell lattice, got {grid}")
+        self.grid = grid
+        self.cameras = cameras
+        rng = cameras.cfg.max_range_m
+        self.params = MapParams(resolution=grid.resolution, shape=grid.shape, max_range=rng, max_ray_length=rng,
+                                min_valid_distance=0.15, max_height_range=2.5, ramped_height_c=1.5)
+        self.state = init_state(self.params, center=(*grid.center, 0.0))
+        if self.state.grid() != grid:
+            raise RuntimeError(f"mapping window {self.state.grid()} does not line up with the scenario grid {grid}")
+        self.ground_z = float(ground_z)
+        self._cache = None
+
+    def observe(self, world: World, stamp: float) -> np.ndarray:
+        """Capture both cameras, fuse them, return the world points (for the run log)."""
+        from m4jax.mapping import update
+
+        world_pts = []
+        for pts, pose7 in self.cameras.capture(world):
+            if len(pts) == 0:
+                continue
+            self.state = update(self.state, pts, pose7, self.params, stamp=stamp)
+            R = np.zeros(9)
+            mujoco.mju_quat2Mat(R, pose7[:4])
+            world_pts.append(pts @ R.reshape(3, 3).T + pose7[4:])
+        self._cache = None
+        return np.concatenate(world_pts).astype(np.float32) if world_pts else np.zeros((0, 3), np.float32)
+
+    def _layers(self):
+        if self._cache is None:
+            elev = np.asarray(self.state.world_elevation(), np.float64)
+            known = np.isfinite(elev)
+            filled = inpaint_nearest(np.where(known, elev, 0.0), known, self.ground_z)
+            ub = np.asarray(self.state.is_upper_bound) > 0.5
+            cap = np.asarray(self.state.upper_bound) + float(self.state.center_z)
+            filled = np.where(~known & ub, np.minimum(filled, cap), filled).astype(np.float32)
+            self._cache = (filled, known)
+        return self._cache
+
+    def height(self) -> np.ndarray:
+        return self._layers()[0]
+
+    def known(self) -> np.ndarray:
+        return self._layers()[1]
+
+    def variance(self) -> np.ndarray:
+        return np.asarray(self.state.variance, np.float32)

@@ -1,0 +1,191 @@
+"""The closed loop's physics: ``models/m4.xml`` on a scenario's terrain, in C MuJoCo.
+
+:func:`build_world` loads the robot MJCF through ``mujoco.MjSpec`` and changes it *in memory only*:
+
+* the placeholder height field is resized to the terrain grid (one sample per cell centre, so hfield sample
+  ``(r, c)`` sits exactly at ``GridSpec.cell_to_world((r, c))``) and filled with the terrain heights;
+* the thrust motors get a rotor drag torque about their axis (``gear[5] = +-k_yaw``, propellers fl/rr spin one
+  way and fl/rl the other), without which four body-z forces cannot control yaw. ``models/m4.xml`` has pure
+  forces; see docs/loop.md;
+* robot geoms move to geom group 3 so the ray-cast cameras (group 0 only) see the terrain, not the robot.
+
+Height-field convention (MuJoCo): sample ``data[r * ncol + c]`` lies at ``x = px - sx + c * 2 sx / (ncol - 1)``,
+``y = py - sy + r * 2 sy / (nrow - 1)``, height ``pz + data * sz``; data must lie in [0, 1].
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+
+from m4jax._paths import data_dir
+from m4jax.terrain import Terrain
+
+# Actuator layout of models/m4.xml (checked by name in build_world).
+HIP_NAMES = ("hip_fl", "hip_rl", "hip_fr", "hip_rr")
+WHEEL_NAMES = ("wheel_fl", "wheel_rl", "wheel_fr", "wheel_rr")
+THRUST_NAMES = ("thrust_fl", "thrust_rl", "thrust_fr", "thrust_rr")
+ROTOR_SITES = ("rotor_fl", "rotor_rl", "rotor_fr", "rotor_rr")
+HIP_SIGN = np.array([1.0, 1.0, -1.0, -1.0])
+"""Left legs fold outward with +angle, right legs with -angle (fl, rl, fr, rr)."""
+LEFT = np.array([True, True, False, False])
+SPIN = np.array([1.0, -1.0, -1.0, 1.0])
+"""Rotor drag torque sign about +z per rotor (fl, rl, fr, rr): diagonal pairs spin the same way."""
+CAMERA_GROUP = 0
+ROBOT_GROUP = 3
+
+
+@dataclasses.dataclass(frozen=True)
+class WorldConfig:
+    """Physics settings of the closed loop."""
+
+    timestep_s: float = 0.005
+    """Physics step; control runs every ``control_every`` steps."""
+    yaw_torque_m: float = 0.02
+    """Rotor drag torque per newton of thrust (m); typical propellers have 0.01-0.03."""
+    spawn_clearance_m: float = 0.02
+    """Wheels start this far above the highest terrain under the footprint."""
+
+
+@dataclasses.dataclass
+class World:
+    """A compiled model on one terrain, with the indices the controllers need."""
+
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    terrain: Terrain
+    hip: np.ndarray
+    """Actuator ids of the hips (fl, rl, fr, rr)."""
+    wheel: np.ndarray
+    thrust: np.ndarray
+    rotor_site: np.ndarray
+    chassis: int
+    """Body id of the chassis (the free body)."""
+    terrain_geom: int
+    hip_qpos: np.ndarray
+    """qpos addresses of the hip joints."""
+    mass_kg: float
+    wheel_radius_m: float
+    thrust_max_N: float
+    ride_height_m: float
+    """Chassis origin above flat ground with the legs down."""
+
+    # --- state readers (world frame) -------------------------------------------------------------------------
+    def pose7(self) -> np.ndarray:
+        """``(7,)`` x, y, z, qw, qx, qy, qz of the chassis."""
+        return np.array(self.data.qpos[:7], dtype=np.float64)
+
+    def rotation(self) -> np.ndarray:
+        return self.data.xmat[self.chassis].reshape(3, 3).copy()
+
+    def velocity(self) -> tuple[np.ndarray, np.ndarray]:
+        """World linear velocity and body-frame angular velocity of the chassis (free joint convention)."""
+        return self.data.qvel[:3].copy(), self.data.qvel[3:6].copy()
+
+    def yaw(self) -> float:
+        r = self.rotation()
+        return float(np.arctan2(r[1, 0], r[0, 0]))
+
+    def ground_z(self, xy) -> float:
+        """Terrain height under world ``xy`` (bilinear between cell centres, clamped at the edges)."""
+        t = self.terrain
+        f = (np.asarray(xy, float) - np.asarray(t.grid.origin)) / t.grid.resolution - 0.5
+        h, w = t.height.shape
+        c = float(np.clip(f[0], 0, w - 1))
+        r = float(np.clip(f[1], 0, h - 1))
+        c0, r0 = min(int(c), w - 2), min(int(r), h - 2)
+        tc, tr = c - c0, r - r0
+        z = t.height
+        top = z[r0, c0] * (1 - tc) + z[r0, c0 + 1] * tc
+        bot = z[r0 + 1, c0] * (1 - tc) + z[r0 + 1, c0 + 1] * tc
+        return float(top * (1 - tr) + bot * tr)
+
+    def footprint_max_z(self, xy, radius_m: float = 0.4) -> float:
+        """Highest terrain within ``radius_m`` of ``xy`` (what the landing legs may touch)."""
+        t = self.terrain
+        x, y = t.grid.cell_centers()
+        near = (x - xy[0]) ** 2 + (y - xy[1]) ** 2 <= radius_m**2
+        return float(t.height[near].max()) if near.any() else self.ground_z(xy)
+
+
+def _spec(terrain: Terrain, cfg: WorldConfig) -> mujoco.MjSpec:
+    spec = mujoco.MjSpec.from_file(str(data_dir("models") / "m4.xml"))
+    h, w = terrain.height.shape
+    res = terrain.grid.resolution
+    lo, hi = float(terrain.height.min()), float(terrain.height.max())
+    hf = spec.hfields[0]
+    hf.nrow, hf.ncol = h, w
+    scale = max(hi - lo, 0.05)
+    hf.size = [(w - 1) * res / 2, (h - 1) * res / 2, scale, 0.1]
+    hf.userdata = np.clip((terrain.height.astype(np.float64) - lo) / scale, 0.0, 1.0).reshape(-1).tolist()
+    ground = spec.geom("terrain")
+    cx, cy = terrain.grid.center
+    ground.pos = [cx, cy, lo]
+    for g in spec.geoms:
+        if g.name != "terrain":
+            g.group = ROBOT_GROUP
+    for name, sign in zip(THRUST_NAMES, SPIN):
+        a = spec.actuator(name)
+        a.gear = [0.0, 0.0, 1.0, 0.0, 0.0, sign * cfg.yaw_torque_m]
+    spec.option.timestep = cfg.timestep_s
+    return spec
+
+
+def build_world(terrain: Terrain, cfg: WorldConfig = WorldConfig()) -> World:
+    """Compile the M4 on ``terrain`` and drop it at the terrain's start (legs down, wheels just above ground)."""
+    m = _spec(terrain, cfg).compile()
+    d = mujoco.MjData(m)
+
+    def ids(kind, names):
+        out = np.array([mujoco.mj_name2id(m, kind, n) for n in names])
+        if (out < 0).any():
+            missing = [n for n, i in zip(names, out) if i < 0]
+            raise RuntimeError(f"models/m4.xml lacks {missing}; the loop needs {names}")
+        return out
+
+    act = mujoco.mjtObj.mjOBJ_ACTUATOR
+    world = World(
+        model=m, data=d, terrain=terrain,
+        hip=ids(act, HIP_NAMES), wheel=ids(act, WHEEL_NAMES), thrust=ids(act, THRUST_NAMES),
+        rotor_site=ids(mujoco.mjtObj.mjOBJ_SITE, ROTOR_SITES),
+        chassis=int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "chassis")),
+        terrain_geom=int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "terrain")),
+        hip_qpos=m.jnt_qposadr[ids(mujoco.mjtObj.mjOBJ_JOINT, HIP_NAMES)],
+        mass_kg=0.0, wheel_radius_m=0.0, thrust_max_N=0.0, ride_height_m=0.0,
+    )
+    world.mass_kg = float(m.body_subtreemass[world.chassis])
+    wheel_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "wheel_fl")
+    world.wheel_radius_m = float(m.geom_size[wheel_geom, 0])
+    world.thrust_max_N = float(m.actuator_ctrlrange[world.thrust, 1].min())
+    mujoco.mj_forward(m, d)
+    # Ride height: chassis origin minus the lowest wheel point, legs straight down (qpos = 0 hips).
+    wz = d.geom_xpos[wheel_geom, 2]
+    world.ride_height_m = float(d.qpos[2] - wz + world.wheel_radius_m)
+    world.spawn_clearance_m = cfg.spawn_clearance_m
+    reset(world)
+    return world
+
+
+def reset(world: World, start_xy=None, yaw: float | None = None, flight_posture: bool = False) -> None:
+    """Put the robot at rest at ``start_xy`` (default: the terrain's start), heading ``yaw`` (default: the goal),
+    legs down (rover) or, with ``flight_posture``, folded out as rotors (the drone baseline)."""
+    t = world.terrain
+    m, d = world.model, world.data
+    mujoco.mj_resetData(m, d)
+    sx, sy = t.start if start_xy is None else start_xy
+    if yaw is None:
+        yaw = float(np.arctan2(t.goal[1] - sy, t.goal[0] - sx))
+    clearance = getattr(world, "spawn_clearance_m", 0.02)
+    if flight_posture:
+        from m4jax.loop.follow import FLIGHT_HIP, UNDERSIDE_M
+
+        z = world.footprint_max_z((sx, sy)) + UNDERSIDE_M + clearance
+        d.qpos[world.hip_qpos] = HIP_SIGN * FLIGHT_HIP
+    else:
+        z = world.footprint_max_z((sx, sy)) + world.ride_height_m + clearance
+    d.qpos[:3] = [sx, sy, z]
+    d.qpos[3:7] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+    d.ctrl[:] = 0.0
+    mujoco.mj_forward(m, d)
