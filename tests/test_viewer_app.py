@@ -184,3 +184,24 @@ def test_plan_file_and_run_playback(step, tmp_path):
         assert cli.map.grid == step.grid and cli.playback is not None and len(cli.playback.run.times) == t
     finally:
         cli.stop()
+
+
+def test_drag_release_and_replan_live_off(app, step):
+    from types import SimpleNamespace
+
+    _reset(app, step)
+    handle = app._endpoints["goal"]
+    handle.position = (19.0, 9.0, 0.3)
+    count = app.plan_count
+    app._dragged("goal", SimpleNamespace(phase="update", target=handle))  # mid-drag: nothing yet
+    assert app.plan_count == count
+    app._dragged("goal", SimpleNamespace(phase="end", target=handle))  # released: replan to the new goal
+    assert app.goal == (19.0, 9.0) and app.plan_count == count + 1
+    np.testing.assert_allclose(app.plan.waypoints[-1, :2], (19.0, 9.0), atol=step.grid.resolution)
+    app.gui_live.value = False
+    app.gui_drive.value = 2.0
+    assert app.plan_count == count + 1  # live off: the slider alone does not plan ...
+    app.gui_plan.value = True  # ... pressing Plan does, with the slider's value
+    assert app.plan_count == count + 2 and app.energy.modes[app.energy.index("drive")].power_W == 2.0
+    app.gui_live.value = True
+    _reset(app, step)

@@ -221,7 +221,7 @@ class ViewerApp:
                 f"/{label}", scale=0.06 * span, active_axes=(True, True, False), disable_rotations=True,
                 position=(xy[0], xy[1], self._ground_z(xy) + 0.3),
             )
-            scene.add_icosphere(f"/{label}/marker", radius=0.012 * span + 0.1, color=color)
+            scene.add_icosphere(f"/{label}/marker", radius=0.006 * span + 0.1, color=color)
             handle.on_update(lambda ev, label=label: self._guard(lambda: self._dragged(label, ev)))
             self._endpoints[label] = handle
 
@@ -360,10 +360,10 @@ class ViewerApp:
                 self._draw_terrain()
         legend = " · ".join(f"{m}: rgb{sc.mode_color(m)}" for m in self.path)
         took = f"planned in **{ms:.0f} ms**" if ms is not None else "loaded from file"
-        self.gui_summary.content = (
-            f"{took}  \n{float(p.energy_J):.0f} J · {float(p.time_s):.1f} s · {float(p.length_m):.1f} m · "
-            f"{len(self.switches)} switch(es)  \n{legend}"
-        )
+        nums = [f"{float(v):{fmt}} {unit}" for v, fmt, unit in ((p.energy_J, ".0f", "J"), (p.time_s, ".1f", "s"),
+                                                                 (p.length_m, ".1f", "m")) if np.isfinite(float(v))]
+        nums.append(f"{len(self.switches)} switch(es)")
+        self.gui_summary.content = f"{took}  \n{' · '.join(nums)}  \n{legend}"
 
     # ---------------------------------------------------------------- lifecycle
     @property
