@@ -1,5 +1,6 @@
 """The viewer server without a browser: what it holds after GUI events (sliders, Plan, clicks, bad input)."""
 
+import time
 import urllib.request
 
 import numpy as np
@@ -177,6 +178,15 @@ def test_plan_file_and_run_playback(step, tmp_path):
         np.testing.assert_allclose(f.position, poses[17, :3])
         assert len(f.cloud) == 3 and "frame 18/30" in app.playback.gui_info.content
         assert app.url in app._repr_html_()
+        app.playback.gui_frame.value = 0
+        app.playback.gui_speed.value = 8.0
+        app.playback.gui_play.value = True  # the play thread walks the timeline on the log's clock
+        deadline = time.time() + 20
+        while app.playback.frame.index < 3 and time.time() < deadline:
+            time.sleep(0.05)
+        app.playback.gui_play.value = False
+        f = app.playback.frame
+        assert f.index >= 3 and f.time_s == run.times[f.index]
     finally:
         app.stop()
     cli = build_app(ViewConfig(run=tmp_path / "run.npz", port=0))  # the run log carries its own map

@@ -2,7 +2,8 @@
 
 One page for the whole module (browser start-up and the planner's first compile dominate): it connects,
 shows the controls, a slider and the "Plan" button change the path the server holds, a click on the
-terrain sets the goal, a click in the sky and a bad map file show messages in the page, and a screenshot
+terrain sets the goal, a click in the sky, a goal in an obstacle and a bad map file show messages in the
+page, and a screenshot
 of the rendered terrain is saved to test-artifacts/viewer_step.png.
 """
 
@@ -140,6 +141,10 @@ def test_click_on_terrain_sets_goal_and_sky_click_shows_message(session):
     assert bool(step.grid.contains(np.array(app.goal))) and app.goal[0] < step.grid.center[0]
     page.mouse.click(0.5 * VIEWPORT["width"], 0.08 * VIEWPORT["height"])  # the sky above the map
     page.get_by_text("click missed the terrain").first.wait_for(timeout=20_000)
+    app.set_endpoint("goal", (7.0, 6.0))  # on the plateau's riser: an obstacle for every ground mode
+    page.get_by_text("not allowed for any ground mode").first.wait_for(timeout=20_000)
+    app.set_endpoint("goal", step.goal)
+    assert app.plan is not None and app.plan.reachable
 
 
 def test_bad_map_file_shows_message_and_server_lives(session, tmp_path):
