@@ -45,7 +45,7 @@ class GroundGains:
     max_turn_rad_s: float = 2.0
     k_stop: float = 1.5
     """Speed limit ``k_stop * distance-to-end`` (1/s) so the robot stops on the segment's last waypoint."""
-    track_m: float = 0.45
+    track_m: float = 0.7
     """Effective skid-steer track (geometric 0.22 m between wheel centres; skid makes it act wider)."""
     turn_in_place_rad: float = 0.9
     """Heading errors above this stop forward motion."""

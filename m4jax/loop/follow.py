@@ -83,9 +83,13 @@ class FollowerConfig:
     fly_speed_mps: float = 1.0
     climb_mps: float = 0.6
     descent_mps: float = 0.4
-    lag_m: float = 0.6
+    lag_m: float = 0.35
     clearance_m: float = 0.5
-    footprint_m: float = 0.4
+    """Flight clearance above the mapped terrain (the energy model's)."""
+    footprint_m: float = 0.45
+    """Radius of terrain under the flying robot that must be cleared (rotor tips at 0.35 m, plus margin)."""
+    floor_ahead_m: float = 2.0
+    floor_near_m: float = 0.8
     settle_s: float = 0.3
     """Pause after a morph or touchdown before the next task."""
     yaw_torque_m: float = 0.02
@@ -214,18 +218,29 @@ class Follower:
         seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
         total = float(seg.sum())
         pos = d.qpos[:3].copy()
-        p_ref = _along(pts, seg, self._s)
-        lagging = np.linalg.norm(pos - p_ref) > cfg.lag_m
-        # Speed profile: accelerate at 1 m/s^2, brake to stop at the end, hold while lagging.
-        v_goal = 0.0 if lagging else min(cfg.fly_speed_mps, np.sqrt(max(2 * 0.8 * (total - self._s), 0.0)))
-        self._sv += np.clip(v_goal - self._sv, -1.0 * dt, 1.0 * dt)
-        self._s = min(self._s + self._sv * dt, total)
+        if self._z_ref is None:
+            self._z_ref = float(pos[2])
         p_ref = _along(pts, seg, self._s)
         tangent = _tangent(pts, seg, self._s)
+        # Altitude: the plan's, raised (never lowered) to clear the mapped terrain under the footprint from here
+        # to ``floor_ahead_m`` along the path; the height reference moves at the climb / descent rates.
+        z_goal = p_ref[2]
+        blocked = False
         if self.height_map is not None:
-            floor = self.height_map(p_ref[:2], tangent) + cfg.clearance_m + UNDERSIDE_M
-            p_ref[2] = max(p_ref[2], floor)
-        self._air(p_ref, tangent * self._sv)
+            floor = self.height_map(p_ref[:2], tangent, cfg.floor_ahead_m) + cfg.clearance_m + UNDERSIDE_M
+            near = self.height_map(p_ref[:2], tangent, cfg.floor_near_m) + cfg.clearance_m + UNDERSIDE_M
+            z_goal = max(z_goal, floor)
+            blocked = near > pos[2] + 0.1  # terrain just ahead is above us: climb before moving on
+        self._z_ref += float(np.clip(z_goal - self._z_ref, -cfg.descent_mps * dt, cfg.climb_mps * dt))
+        p_ref[2] = self._z_ref
+        lagging = np.linalg.norm(pos - p_ref) > cfg.lag_m or blocked
+        # Speed profile: accelerate at 1 m/s^2, brake to stop at the end, hold while lagging.
+        v_goal = 0.0 if lagging else min(cfg.fly_speed_mps, np.sqrt(max(2 * 0.8 * (total - self._s), 0.0)))
+        self._sv += np.clip(v_goal - self._sv, -1.5 * dt, 1.0 * dt)
+        self._s = min(self._s + self._sv * dt, total)
+        v_ref = tangent * self._sv
+        v_ref[2] = 0.0
+        self._air(p_ref, v_ref)
         if self._s >= total and np.linalg.norm(pos[:2] - pts[-1, :2]) < cfg.reach_m and np.linalg.norm(d.qvel[:3]) < 0.3:
             self._next()
 

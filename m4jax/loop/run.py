@@ -92,12 +92,12 @@ def _footprint_max_fn(mapper, radius_m: float, ahead_m: float = 1.5):
     grid = mapper.grid
     k = int(np.ceil(radius_m / grid.resolution))
 
-    def fn(xy, direction=None):
+    def fn(xy, direction=None, ahead=ahead_m):
         h = mapper.height()
         pts = [np.asarray(xy, float)]
         if direction is not None and np.linalg.norm(direction[:2]) > 1e-6:
             u = direction[:2] / np.linalg.norm(direction[:2])
-            pts += [pts[0] + u * s for s in np.arange(0.25, ahead_m + 1e-9, 0.25)]
+            pts += [pts[0] + u * s for s in np.arange(0.2, ahead + 1e-9, 0.2)]
         best = -np.inf
         for p in pts:
             r, c = grid.world_to_cell(p)
@@ -137,8 +137,7 @@ def run(terrain: Terrain | str, cfg: LoopConfig = LoopConfig(), energy: EnergyMo
     mapper = TruthMap(terrain.height, grid) if cfg.map == "truth" else SensedMap(
         grid, RayCameras(cfg.sensors, cfg.seed), ground_z=world.ground_z(terrain.start))
     follower = Follower(world, cfg.follower, flight_posture=drone)
-    if cfg.map == "sensed":
-        follower.height_map = _footprint_max_fn(mapper, cfg.follower.footprint_m)
+    follower.height_map = _footprint_max_fn(mapper, cfg.follower.footprint_m)
     meter = EnergyMeter(world, energy)
     m, d = world.model, world.data
     dt = float(m.opt.timestep)
