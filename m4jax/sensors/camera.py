@@ -1,0 +1,187 @@
+"""Simulated pinhole depth cameras (RealSense-like), ray-cast against a ground-truth height map, jitted.
+
+Frames: the camera's *optical* frame has z forward (depth), x right, y down (ROS/REP 103 ``_optical``).
+The robot body frame has x forward, y left, z up. ``render_depth`` marches every pixel's ray in fixed steps
+of depth (a static step count), finds the first step that ends below the terrain surface (bilinear in the
+height map) and refines the crossing by bisection; depth noise is Gaussian with sigma ``noise_coeff * z**2``
+(stereo depth error grows with the square of depth).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import jaxlie
+import numpy as np
+
+from m4jax.grid import GridSpec
+
+# optical axes (x right, y down, z forward) expressed in the body frame (x forward, y left, z up)
+_OPTICAL_IN_BODY = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+
+
+@dataclasses.dataclass(frozen=True)
+class DepthCamera:
+    """A pinhole depth camera. Hashable: a static argument of the jitted renderer."""
+
+    width: int = 212
+    """Pixels across (a RealSense D435 streams 848; a quarter keeps CPU simulation quick)."""
+    height: int = 120
+    """Pixels down (480 / 4)."""
+    hfov_deg: float = 87.0
+    vfov_deg: float = 58.0
+    min_depth: float = 0.3
+    max_depth: float = 10.0
+    noise_coeff: float = 0.001
+    """Depth sigma ``noise_coeff * z**2`` (m); 0 for a noise-free camera."""
+    march_step: float = 0.05
+    """Depth step of the coarse ray march (m); thinner features than this may be missed."""
+    refine_iters: int = 12
+
+    def __post_init__(self) -> None:
+        if self.width < 1 or self.height < 1:
+            raise ValueError(f"DepthCamera needs at least 1x1 pixels, got {self.width}x{self.height}")
+        if not (0 < self.hfov_deg < 180 and 0 < self.vfov_deg < 180):
+            raise ValueError("DepthCamera field of view must be in (0, 180) degrees")
+        if not (0 < self.min_depth < self.max_depth) or self.march_step <= 0:
+            raise ValueError("DepthCamera needs 0 < min_depth < max_depth and march_step > 0")
+
+    @property
+    def fx(self) -> float:
+        return self.width / 2 / math.tan(math.radians(self.hfov_deg) / 2)
+
+    @property
+    def fy(self) -> float:
+        return self.height / 2 / math.tan(math.radians(self.vfov_deg) / 2)
+
+    def pixel_rays(self) -> np.ndarray:
+        """``(height*width, 3)`` optical-frame rays scaled to unit depth (z = 1), row-major over pixels."""
+        u = (np.arange(self.width) + 0.5 - self.width / 2) / self.fx
+        v = (np.arange(self.height) + 0.5 - self.height / 2) / self.fy
+        uu, vv = np.meshgrid(u, v)
+        return np.stack([uu.ravel(), vv.ravel(), np.ones(uu.size)], axis=1).astype(np.float32)
+
+
+def mount(xyz=(0.0, 0.0, 0.0), pitch_deg: float = 0.0, yaw_deg: float = 0.0, facing: str = "forward") -> jaxlie.SE3:
+    """Body-to-optical transform of a camera at ``xyz`` (body frame), looking ``facing`` ("forward" or "down"),
+    pitched down by ``pitch_deg`` and yawed left by ``yaw_deg``."""
+    if facing == "forward":
+        base = _OPTICAL_IN_BODY
+    elif facing == "down":
+        # optical z = body -z, optical x = body -y (right), optical y = body -x
+        base = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+    else:
+        raise ValueError(f"facing must be 'forward' or 'down', got {facing!r}")
+    tilt = jaxlie.SO3.from_z_radians(math.radians(yaw_deg)) @ jaxlie.SO3.from_y_radians(math.radians(pitch_deg))
+    rot = tilt @ jaxlie.SO3.from_matrix(jnp.asarray(base, jnp.float32))
+    return jaxlie.SE3.from_rotation_and_translation(rot, jnp.asarray(xyz, jnp.float32))
+
+
+def forward_mount() -> jaxlie.SE3:
+    """The M4's front RealSense: 0.25 m ahead of and 0.15 m above the body origin, pitched 25 degrees down."""
+    return mount((0.25, 0.0, 0.15), pitch_deg=25.0)
+
+
+def down_mount() -> jaxlie.SE3:
+    """The bottom camera added for flight (thesis §4.1), under the body looking straight down."""
+    return mount((0.0, 0.0, -0.05), facing="down")
+
+
+def body_pose(x: float, y: float, z: float, yaw: float) -> jaxlie.SE3:
+    """Level body pose at world ``(x, y, z)`` with heading ``yaw`` (rad)."""
+    return jaxlie.SE3.from_rotation_and_translation(jaxlie.SO3.from_z_radians(yaw), jnp.asarray([x, y, z], jnp.float32))
+
+
+def _bilinear(height: jax.Array, origin: jax.Array, resolution: float, x: jax.Array, y: jax.Array) -> jax.Array:
+    """Bilinear height at world (x, y) between cell centres; -inf outside the map (no ground there)."""
+    h, w = height.shape
+    fx = (x - origin[0]) / resolution - 0.5
+    fy = (y - origin[1]) / resolution - 0.5
+    inside = (fx >= -0.5) & (fx <= w - 0.5) & (fy >= -0.5) & (fy <= h - 0.5)
+    fx = jnp.clip(fx, 0.0, w - 1.0)
+    fy = jnp.clip(fy, 0.0, h - 1.0)
+    x0 = jnp.clip(jnp.floor(fx).astype(jnp.int32), 0, max(w - 2, 0))
+    y0 = jnp.clip(jnp.floor(fy).astype(jnp.int32), 0, max(h - 2, 0))
+    x1 = jnp.minimum(x0 + 1, w - 1)
+    y1 = jnp.minimum(y0 + 1, h - 1)
+    tx = fx - x0
+    ty = fy - y0
+    z = (height[y0, x0] * (1 - tx) * (1 - ty) + height[y0, x1] * tx * (1 - ty) + height[y1, x0] * (1 - tx) * ty
+         + height[y1, x1] * tx * ty)
+    return jnp.where(inside, z, -jnp.inf)
+
+
+def height_at(height, grid: GridSpec, x, y) -> np.ndarray:
+    """The renderer's surface (bilinear between cell centres) at world ``(x, y)``; NaN outside the map."""
+    z = _bilinear(jnp.asarray(height, jnp.float32), jnp.asarray(grid.origin, jnp.float32), grid.resolution,
+                  jnp.asarray(x, jnp.float32), jnp.asarray(y, jnp.float32))
+    z = np.asarray(z)
+    return np.where(np.isfinite(z), z, np.nan)
+
+
+def _render(cam: DepthCamera, resolution: float, height, origin, pose7, key):
+    pose = jaxlie.SE3(pose7)
+    rays = jnp.asarray(cam.pixel_rays())  # (P, 3), z = 1
+    dirs = rays @ pose.rotation().as_matrix().T  # world direction per unit depth
+    o = pose.translation()
+    n_steps = int(math.ceil((cam.max_depth - cam.min_depth) / cam.march_step))
+
+    def above(t):
+        p = o + dirs * t[:, None]
+        return p[:, 2] > _bilinear(height, origin, resolution, p[:, 0], p[:, 1])
+
+    p_count = rays.shape[0]
+    chunk = 16  # steps evaluated together: (P, chunk) samples per scan iteration
+    n_chunks = -(-n_steps // chunk)
+    offsets = jnp.arange(1, chunk + 1, dtype=jnp.float32) * cam.march_step
+
+    def march(carry, i):
+        hit_t, found = carry
+        t = jnp.minimum(cam.min_depth + i * chunk * cam.march_step + offsets, cam.max_depth)  # (chunk,)
+        pts = o + dirs[:, None, :] * t[None, :, None]  # (P, chunk, 3)
+        below = pts[..., 2] <= _bilinear(height, origin, resolution, pts[..., 0], pts[..., 1])
+        first = jnp.argmax(below, axis=1)
+        any_below = jnp.any(below, axis=1)
+        newly = ~found & any_below
+        return (jnp.where(newly, t[first], hit_t), found | newly), None
+
+    start_above = above(jnp.full(p_count, cam.min_depth, jnp.float32))
+    (t_hi, found), _ = jax.lax.scan(march, (jnp.full(p_count, cam.max_depth, jnp.float32), ~start_above),
+                                    jnp.arange(n_chunks))
+    found = found & start_above  # a camera inside the ground sees nothing
+    t_lo = jnp.maximum(t_hi - cam.march_step, cam.min_depth)
+
+    def bisect(carry, _):
+        lo, hi = carry
+        mid = 0.5 * (lo + hi)
+        up = above(mid)
+        return (jnp.where(up, mid, lo), jnp.where(up, hi, mid)), None
+
+    (lo, hi), _ = jax.lax.scan(bisect, (t_lo, t_hi), None, length=cam.refine_iters)
+    depth = 0.5 * (lo + hi)
+    depth = depth + cam.noise_coeff * depth**2 * jax.random.normal(key, depth.shape)
+    ok = found & (depth >= cam.min_depth) & (depth <= cam.max_depth)
+    return jnp.where(ok, depth, jnp.nan).reshape(cam.height, cam.width)
+
+
+_render_jit = jax.jit(_render, static_argnums=(0, 1))
+
+
+def render_depth(cam: DepthCamera, height, grid: GridSpec, camera_pose: jaxlie.SE3, key) -> jax.Array:
+    """Depth image ``(cam.height, cam.width)`` (m along the optical axis; NaN = no return) of the height map
+    ``height`` on ``grid`` seen from ``camera_pose`` (optical-to-world)."""
+    return _render_jit(cam, float(grid.resolution), jnp.asarray(height, jnp.float32),
+                       jnp.asarray(grid.origin, jnp.float32), jnp.asarray(camera_pose.wxyz_xyz, jnp.float32), key)
+
+
+def depth_to_points(cam: DepthCamera, depth: jax.Array) -> jax.Array:
+    """Optical-frame points ``(height*width, 3)`` from a depth image (NaN rows where there is no return)."""
+    return jnp.asarray(cam.pixel_rays()) * jnp.asarray(depth).reshape(-1, 1)
+
+
+def simulate_cloud(cam: DepthCamera, height, grid: GridSpec, camera_pose: jaxlie.SE3, key) -> jax.Array:
+    """Sensor-frame point cloud ``(height*width, 3)`` of one frame; invalid pixels are NaN."""
+    return depth_to_points(cam, render_depth(cam, height, grid, camera_pose, key))
