@@ -78,7 +78,8 @@ class ViewerApp:
         self.energy = energy or thesis_modes()
         self._base_energy = self.energy
         self._planner = planner
-        self._user_trav = traversability
+        self.start = self.goal = None
+        self.traversability = None
         self._lock = threading.Lock()
         self._plan_lock = threading.Lock()
         self._pending = False
@@ -95,13 +96,13 @@ class ViewerApp:
         self._build_gui()
         if error:
             self.message(error, error=True)
-        if map is not None:
-            self.set_map(map, traversability=traversability, replan=False)
-        if plan is not None:
-            self._show_plan(plan, None)
-        elif map is not None and plan_on_start:
-            self.replan()
         self.playback = None
+        if map is not None:
+            self._guard(lambda: self.set_map(map, traversability=traversability, replan=False))
+        if plan is not None and self.map is not None:
+            self._guard(lambda: self._show_plan(plan, None))
+        elif self.map is not None and plan_on_start:
+            self._guard(self.replan)
         if run is not None:
             from m4jax.viewer.playback import Playback
 
@@ -247,6 +248,8 @@ class ViewerApp:
     def set_endpoint(self, label: str, xy, replan: bool = True) -> bool:
         """Move the start or goal to world ``xy``; returns False (and says why in the page) if off the map."""
         ok = self._check_xy(xy, label)
+        if self.map is None:
+            return False
         old = getattr(self, label)
         if ok is not None:
             setattr(self, label, ok)
@@ -298,14 +301,15 @@ class ViewerApp:
             self.message("no map loaded: nothing to plan on", error=True)
             return
         self._pending = True
-        if not self._plan_lock.acquire(blocking=False):
-            return
-        try:
-            while self._pending:
-                self._pending = False
-                self._plan_once()
-        finally:
-            self._plan_lock.release()
+        while self._pending:  # re-check after release: a request may have come in just before it
+            if not self._plan_lock.acquire(blocking=False):
+                return  # the running plan picks it up
+            try:
+                while self._pending:
+                    self._pending = False
+                    self._plan_once()
+            finally:
+                self._plan_lock.release()
 
     def _plan_once(self) -> None:
         planner = self._planner or _default_planner()
