@@ -101,3 +101,14 @@ def test_vmap_over_goals_matches_single_solves():
     for i, g in enumerate(np.asarray(goals)):
         single, _ = solve_value(graph.move, graph.switch, goal_values((2, h, w), jnp.asarray(g), mask))
         np.testing.assert_array_equal(np.asarray(batched[i]), np.asarray(single))
+
+
+def test_vmap_over_maps_matches_single_solves():
+    graphs = [_random_graph(s, shape=(16, 20))[0] for s in (5, 6)]
+    move = jnp.stack([g.move for g in graphs])
+    switch = jnp.stack([g.switch for g in graphs])
+    gv = goal_values((2, 16, 20), jnp.array([8, 8]), jnp.array([True, False]))
+    batched, _ = jax.vmap(lambda m, s: solve_value(m, s, gv))(move, switch)
+    for i, g in enumerate(graphs):
+        single, _ = solve_value(g.move, g.switch, gv)
+        np.testing.assert_array_equal(np.asarray(batched[i]), np.asarray(single))
