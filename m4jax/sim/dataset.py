@@ -4,7 +4,8 @@ Layout of ``DIR``::
 
     manifest.json       {"mode", "resolution_m", "patch_cells", "n", "seed", "config", "shards": [...], "complete"}
     shard_00000.npz     patches (N,P,P) f32, label u8, advance_m f32, energy_J f32, terrain_seed i64, yaw f32,
-                        plus x_m, y_m (start on the terrain), tail_m, min_up (recipe terms)
+                        plus valid u8 (0 = the rollout blew up numerically: drop it; its label is 0),
+                        x_m, y_m (start on the terrain), tail_m, min_up (recipe terms)
 
 Determinism: shard ``i`` depends only on (seed, i, config). Its terrains are ``generate(terrain_seed, ...)`` with
 ``terrain_seed = SeedSequence([seed, global terrain index])``; its start poses come from
@@ -33,7 +34,7 @@ from typing import Callable
 import numpy as np
 
 from m4jax.sim.crops import crop_np, patch_from_crop
-from m4jax.sim.labels import LabelConfig
+from m4jax.sim.labels import LabelConfig, validity
 from m4jax.sim.model import hfield_xy
 
 FORMAT_VERSION = 1
@@ -213,9 +214,13 @@ def write_dataset(
 
                 res = reference_labels(lcfg, crops)
                 chunk_done(len(tidx))
-            stats["positives"] += int(res.label.sum())
+            valid = validity(lcfg, res.advance_m, res.tail_m, res.energy_J)
+            label = res.label.astype(np.uint8) & valid.astype(np.uint8)
+            stats["positives"] += int(label.sum())
+            stats["invalid"] = stats.get("invalid", 0) + int((~valid).sum())
             arrays = {
-                "label": res.label.astype(np.uint8),
+                "label": label,
+                "valid": valid.astype(np.uint8),
                 "advance_m": res.advance_m.astype(np.float32),
                 "energy_J": res.energy_J.astype(np.float32),
                 "terrain_seed": seeds[tidx].astype(np.int64),
@@ -229,7 +234,8 @@ def write_dataset(
                 arrays["patches"] = patch_from_crop(crops, lcfg.patch_cells).astype(np.float32)
             fname = f"shard_{i:05d}.npz"
             _atomic_savez(out / fname, arrays)
-            done[i] = {"file": fname, "n": int(len(tidx)), "sha256": _sha256(out / fname)}
+            done[i] = {"file": fname, "n": int(len(tidx)), "sha256": _sha256(out / fname),
+                       "n_positive": int(label.sum()), "n_invalid": int((~valid).sum())}
             man = _manifest(out, lcfg, dcfg, n, seed, backend, per_device_batch, [done[k] for k in sorted(done)], patches)
             _atomic_write_bytes(mpath, json.dumps(man, indent=1).encode())
     man = _manifest(out, lcfg, dcfg, n, seed, backend, per_device_batch, [done[k] for k in sorted(done)], patches)
@@ -264,14 +270,23 @@ def fill_patches(path: str | Path) -> dict:
         p = path / s["file"]
         with np.load(p, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
+        changed = False
+        if "valid" not in arrays:  # datasets written before the validity flag existed
+            valid = validity(lcfg, arrays["advance_m"], arrays["tail_m"], arrays["energy_J"])
+            arrays["valid"] = valid.astype(np.uint8)
+            arrays["label"] = arrays["label"] & arrays["valid"]
+            changed = True
         if "patches" not in arrays:
             seeds, inv = np.unique(arrays["terrain_seed"], return_inverse=True)
             terrains = make_terrains(seeds, lcfg, dcfg)
             crops = host_crops(terrains, inv, arrays["x_m"].astype(np.float64), arrays["y_m"].astype(np.float64),
                                arrays["yaw"].astype(np.float64), lcfg)
             arrays["patches"] = patch_from_crop(crops, lcfg.patch_cells).astype(np.float32)
+            changed = True
+        if changed:
             _atomic_savez(p, arrays)
-        shards.append({"file": s["file"], "n": s["n"], "sha256": _sha256(p)})
+        shards.append({"file": s["file"], "n": s["n"], "sha256": _sha256(p), "n_positive": int(arrays["label"].sum()),
+                       "n_invalid": int((arrays["valid"] == 0).sum())})
     man["shards"] = shards
     man["config"]["patches"] = True
     man["config"]["patches_rebuilt"] = True

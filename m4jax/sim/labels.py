@@ -111,6 +111,23 @@ class LabelResult:
     """``(N, 3)`` chassis position at the end, height-field frame (x = heading)."""
 
 
+MAX_ENERGY_J_PER_S = 100.0
+"""Validity bound on mean mechanical power: 4 wheels at the 2 N m torque limit and the commanded spin draw
+~35 W; a rollout above 100 W has blown up numerically."""
+
+
+def validity(cfg: LabelConfig, advance, tail, energy, xp=np):
+    """Whether a rollout is physically plausible (finite, no faster than 1.5x the command, bounded energy).
+
+    MJX with 4 solver iterations occasionally blows up on hard contacts (about 1 % of generated-terrain
+    rollouts: walls and deep holes); those rollouts say nothing about the terrain and are flagged invalid.
+    """
+    v = cfg.ground_mode.speed_mps
+    ok = xp.isfinite(advance) & xp.isfinite(tail) & xp.isfinite(energy)
+    ok = ok & (xp.abs(advance) <= 1.5 * v * cfg.window_s) & (xp.abs(tail) <= 1.5 * v * cfg.stuck_s)
+    return ok & (energy <= MAX_ENERGY_J_PER_S * cfg.window_s)
+
+
 def apply_recipe(cfg: LabelConfig, advance, tail, min_up, xp=np):
     """The boolean label from the rollout summary (works on numpy or jax arrays)."""
     ok = (advance > cfg.advance_threshold_m) & (min_up > np.cos(np.deg2rad(cfg.tip_deg)))
