@@ -187,3 +187,20 @@ def test_bad_graphs_are_rejected():
     bad[0, 0, 0, 0] = -1.0
     with pytest.raises(ValueError, match="negative"):
         wavefront_value(bad, switch, goal_at((0, 0), [0]))
+
+
+@pytest.mark.slow
+def test_bench_planner_pipeline_on_a_small_generated_map():
+    """The benchmark's own measuring path: every solver's value field equals scipy's on a real graph."""
+    from m4jax.bench.planner import Config, generated_case, measure, report
+
+    cfg = Config(sizes=(48,), scenarios=False, repeat=1, wavefront_limit_s=30, python_limit_s=30, write=False)
+    case = generated_case(48, cfg)
+    r = measure(case, cfg, ("lines",), {})
+    assert r["solver_lines_err"] <= 1e-5 and r["solver_lines_reach_diff"] == 0
+    assert r["wavefront_err"] <= 1e-5 and r["wavefront_reach_diff"] == 0
+    assert r["python_dijkstra_err"] <= 1e-9 and r["python_dijkstra_reach_diff"] == 0
+    assert r["python_astar_err"] <= 1e-9
+    assert r["optimum_J"] == pytest.approx(case.plan_cost, rel=1e-5)
+    assert r["pyastar2d_path_J"] >= r["optimum_J"] * (1 - 1e-6) or not np.isfinite(r["pyastar2d_path_J"])
+    assert "generated 48²" in report([r], ("lines",), cfg, "cpu")

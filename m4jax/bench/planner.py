@@ -1,0 +1,446 @@
+"""``m4jax bench planner``: the jitted (mode, cell) solver against the baselines, on the same exposed graph.
+
+For each map (generated terrain at 256^2 ... 2048^2 cells, 0.1 m, and the four thesis scenarios) it builds
+the graph once with :func:`m4jax.planning.plan` (classical traversability, the thesis's two modes), then
+times on that graph:
+
+* the lead's jitted solver :func:`m4jax.planning.solve_value` (median of repeats after a compile run);
+* scipy's Dijkstra: building the CSR (:func:`m4jax.planning.reference.to_scipy`) and solving, separately;
+* a plain jitted wavefront (one round per edge of path length), with a wall-clock limit;
+* a pure-Python heap Dijkstra (full value field) and A* (start to goal), like the thesis's, with limits;
+* pyastar2d (C++ A*) on the ground mode's cell-weight grid - a different, simpler, single-mode problem.
+
+Accuracy is the max relative error of each value field against scipy's (float64) on the states both reach,
+plus the number of states whose reachability differs. On a GPU the JAX solvers run there and scipy,
+Python and pyastar2d on the host CPU. Baselines past their limit are reported as stopped or skipped,
+never extrapolated into the table's timing columns.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+from m4jax.bench._report import machine, markdown_table, time_fn, write_section
+
+ANCHORS = {
+    # REFERENCE.md §4 (2-core CPU VM, one mode, 8-connected 1000^2 grid).
+    "cpu_scipy_solve_1000_s": 0.21,
+    "cpu_scipy_build_1000_s": 1.0,
+    "cpu_pyastar2d_1000_s": 0.098,
+    # REFERENCE.md §4: sweep prototype on the 2-core CPU, 1024^2 terrain, one mode (scipy solve there 0.28 s).
+    "cpu_prototype_1024_s": 0.40,
+    "cpu_prototype_scipy_1024_s": 0.28,
+    # REFERENCE.md §3: sweep prototype on an H100, 1024^2 terrain (17 rounds); the issue's target is 5 ms.
+    "gpu_prototype_1024_ms": 9.7,
+    "gpu_target_1024_ms": 5.0,
+}
+
+
+@dataclasses.dataclass
+class Config:
+    """Time the jitted planner against wavefront, Python heap Dijkstra/A*, scipy Dijkstra and pyastar2d."""
+
+    sizes: tuple[int, ...] = (256, 512, 1024, 2048)
+    """Side lengths (cells) of the generated square maps."""
+    scenarios: bool = True
+    """Also run the four thesis scenarios."""
+    quick: bool = False
+    """Smoke run: sizes 256 and 512 only, 10 s limits, one repeat."""
+    methods: tuple[str, ...] = ()
+    """Solver schedules to time (``lines``, ``scan``); empty = the backend's default."""
+    baselines: tuple[str, ...] = ("scipy", "wavefront", "python", "astar", "pyastar2d")
+    """Which baselines to run (scipy is needed for the error columns)."""
+    wavefront_limit_s: float = 60.0
+    """Stop the plain wavefront after this long (it needs one round per cell of path length)."""
+    python_limit_s: float = 60.0
+    """Stop (or, when the previous size predicts it, skip) the pure-Python Dijkstra and A* after this long."""
+    repeat: int = 3
+    """Timed repeats (median) of the solver and scipy's solve; maps whose first run takes > 5 s get one."""
+    seed: int = 0
+    """Generator seed of the size-N map is ``seed + N``."""
+    resolution: float = 0.1
+    """Cell size of the generated maps, metres."""
+    out: str = "BENCHMARKS.md"
+    """Markdown file whose ``planner-cpu``/``planner-gpu`` section is rewritten."""
+    json_out: str | None = None
+    """Also write every measured number to this JSON file."""
+    write: bool = True
+    """Rewrite the section of ``out`` (off: print only)."""
+
+
+# ------------------------------------------------------------------------------------------------ cases
+
+
+@dataclasses.dataclass
+class Case:
+    name: str
+    move: np.ndarray
+    switch: np.ndarray
+    goal_value: np.ndarray
+    start_rc: tuple[int, int]
+    start_modes: list[int]
+    ground: int
+    plan_cost: float
+
+
+def _case_from_plan(name, height, grid, start, goal, snap):
+    import jax.numpy as jnp
+
+    from m4jax.planning import goal_values, plan, thesis_modes
+    from m4jax.traversability import classical_traversability
+
+    energy = thesis_modes()
+    trav = classical_traversability(height, grid.resolution)
+    p = plan(height, grid, start, goal, energy=energy, traversability=trav, snap_tolerance_m=snap)
+    move, switch = np.asarray(p.graph.move), np.asarray(p.graph.switch)
+    m, _, h, w = move.shape
+    ground = np.array([md.ground for md in energy.modes])
+    mask = ground if energy.ground_goal else np.ones(m, bool)
+    gv = np.asarray(goal_values((m, h, w), jnp.asarray(p.goal_rc), jnp.asarray(mask)))
+    allowed = np.asarray(p.graph.allowed)[:, p.start_rc[0], p.start_rc[1]]
+    starts = [int(i) for i in np.flatnonzero(ground & allowed)]
+    return Case(name, move, switch, gv, p.start_rc, starts, int(np.flatnonzero(ground)[0]), p.graph_cost_J)
+
+
+def generated_case(n: int, cfg: Config) -> Case:
+    from m4jax.grid import GridSpec
+    from m4jax.terrain.generate import generate
+
+    grid = GridSpec(cfg.resolution, (n, n))
+    height = generate(cfg.seed + n, (n, n), cfg.resolution)
+    side = n * cfg.resolution
+    # Start and goal near opposite corners, snapped to the nearest drivable cell.
+    return _case_from_plan(f"generated {n}²", height, grid, (0.05 * side, 0.05 * side), (0.95 * side, 0.95 * side),
+                           snap=0.2 * side)
+
+
+def scenario_case(name: str) -> Case:
+    from m4jax.terrain.scenarios import scenario
+
+    t = scenario(name)
+    return _case_from_plan(f"scenario {name}", t.height, t.grid, t.start, t.goal, snap=0.0)
+
+
+# --------------------------------------------------------------------------------------------- measuring
+
+
+def value_error(v, ref) -> tuple[float, int]:
+    """(max relative error where both are finite, number of states whose reachability differs)."""
+    v, ref = np.asarray(v, np.float64), np.asarray(ref, np.float64)
+    both = np.isfinite(v) & np.isfinite(ref)
+    rel = np.abs(v[both] - ref[both]) / np.maximum(np.abs(ref[both]), 1e-9)
+    return (float(rel.max()) if rel.size else 0.0), int((np.isfinite(v) != np.isfinite(ref)).sum())
+
+
+def _timed_once(fn):
+    t0 = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t0
+
+
+def measure(case: Case, cfg: Config, methods, python_est: dict) -> dict:
+    import jax
+    import jax.numpy as jnp
+
+    from m4jax.planning import baselines as bl
+    from m4jax.planning.solve import solve_value
+
+    r: dict = {"map": case.name, "shape": list(case.move.shape[2:]), "modes": case.move.shape[0]}
+    cells = case.move.shape[2] * case.move.shape[3]
+    move_j, switch_j, gv_j = (jax.device_put(jnp.asarray(x)) for x in (case.move, case.switch, case.goal_value))
+
+    ref = None
+    if "scipy" in cfg.baselines:
+        g, r["scipy_build_s"] = _timed_once(lambda: bl.scipy_graph(case.move, case.switch))
+        ref, first = _timed_once(lambda: bl.scipy_value(g, case.goal_value))
+        reps = 1 if first > 5 else max(cfg.repeat, 1)
+        r["scipy_solve_s"] = min(first, time_fn(lambda: bl.scipy_value(g, case.goal_value), repeat=reps, warmup=0))
+        del g
+
+    for method in methods:
+        key = f"solver_{method}"
+        (v, rounds), compile_and_run = _timed_once(
+            lambda: jax.block_until_ready(solve_value(move_j, switch_j, gv_j, method=method)))
+        reps = 1 if compile_and_run > 5 else max(cfg.repeat, 1)
+        r[key + "_s"] = time_fn(lambda: jax.block_until_ready(solve_value(move_j, switch_j, gv_j, method=method)),
+                                repeat=reps, warmup=0)
+        r[key + "_first_s"] = compile_and_run
+        r[key + "_rounds"] = int(rounds)
+        if ref is not None:
+            r[key + "_err"], r[key + "_reach_diff"] = value_error(v, ref)
+    if ref is not None:
+        r["optimum_J"] = float(np.min(ref[case.start_modes, case.start_rc[0], case.start_rc[1]]))
+    r["plan_cost_J"] = case.plan_cost
+
+    if "wavefront" in cfg.baselines:
+        chunk = max(4, int(256 * 65536 / cells))  # ~same wall time per chunk at any size, so the limit bites
+        try:
+            (v, rounds), first = _timed_once(lambda: bl.wavefront_value(
+                move_j, switch_j, gv_j, chunk=chunk, time_limit_s=cfg.wavefront_limit_s))
+            # The first call compiled; time a second run when it is short enough.
+            t = first
+            if first < cfg.wavefront_limit_s / 2:
+                _, t = _timed_once(lambda: bl.wavefront_value(move_j, switch_j, gv_j, chunk=chunk))
+            r["wavefront_s"], r["wavefront_rounds"] = t, rounds
+            if ref is not None:
+                r["wavefront_err"], r["wavefront_reach_diff"] = value_error(v, ref)
+        except bl.TimeLimitExceeded as err:
+            r["wavefront_status"] = f"stopped at {err.limit_s:g} s ({str(err).split(': ', 1)[-1]})"
+
+    for name, key in (("python", "python_dijkstra"), ("astar", "python_astar")):
+        if name not in cfg.baselines:
+            continue
+        prev = python_est.get(key)
+        if prev is not None:
+            est = prev[1] * (cells / prev[0]) ** 1.1
+            if est > cfg.python_limit_s:
+                r[key + "_status"] = f"skipped (est. {est:.0f} s > {cfg.python_limit_s:g} s)"
+                continue
+        try:
+            if name == "python":
+                v, t = _timed_once(lambda: bl.python_dijkstra_value(
+                    case.move, case.switch, case.goal_value, time_limit_s=cfg.python_limit_s))
+                if ref is not None:
+                    r[key + "_err"], r[key + "_reach_diff"] = value_error(v, ref)
+            else:
+                (cost, _, expanded), t = _timed_once(lambda: bl.python_astar(
+                    case.move, case.switch, case.goal_value, case.start_rc, case.start_modes,
+                    time_limit_s=cfg.python_limit_s))
+                r["python_astar_expanded"] = expanded
+                if ref is not None:
+                    r["python_astar_err"] = abs(cost - r["optimum_J"]) / max(abs(r["optimum_J"]), 1e-9) \
+                        if math.isfinite(cost) else (0.0 if not math.isfinite(r["optimum_J"]) else math.inf)
+            r[key + "_s"] = t
+            python_est[key] = (cells, t)
+        except bl.TimeLimitExceeded as err:
+            r[key + "_status"] = f"stopped at {err.limit_s:g} s"
+            python_est[key] = (cells, err.limit_s)
+
+    if "pyastar2d" in cfg.baselines:
+        try:
+            import pyastar2d  # noqa: F401
+        except ImportError:
+            r["pyastar2d_status"] = "n/a (pyastar2d not installed)"
+        else:
+            weights, _ = bl.ground_weights(case.move, case.ground)
+            goal_rc = tuple(int(x) for x in np.argwhere(np.isfinite(case.goal_value))[0, 1:])
+            if not np.isfinite(weights[case.start_rc]):
+                r["pyastar2d_status"] = "n/a (start not drivable)"
+            else:
+                path, first = _timed_once(lambda: bl.pyastar2d_path(weights, case.start_rc, goal_rc))
+                reps = 1 if first > 5 else max(cfg.repeat, 1)
+                r["pyastar2d_s"] = min(first, time_fn(lambda: bl.pyastar2d_path(weights, case.start_rc, goal_rc),
+                                                      repeat=reps, warmup=0))
+                r["pyastar2d_path_J"] = math.inf if path is None else bl.path_cost(case.move, case.ground, path)
+    return r
+
+
+def calibrate_scipy(n: int = 1000) -> dict:
+    """scipy on the anchor's own problem (one mode, uniform 8-connected n^2 grid): how this host compares."""
+    from m4jax.planning import baselines as bl
+    from m4jax.planning.costmap import DIRS
+
+    move = np.empty((1, 8, n, n), np.float32)
+    for d, (dr, dc) in enumerate(DIRS):
+        move[0, d] = math.hypot(dr, dc)
+        move[0, d, (n - 1) if dr == 1 else 0 if dr == -1 else slice(0, 0)] = np.inf
+        move[0, d, :, (n - 1) if dc == 1 else 0 if dc == -1 else slice(0, 0)] = np.inf
+    goal = np.full((1, n, n), np.inf, np.float32)
+    goal[0, -1, -1] = 0.0
+    g, build = _timed_once(lambda: bl.scipy_graph(move, np.zeros((1, 1, n, n), np.float32)))
+    return {"n": n, "build_s": build, "solve_s": time_fn(lambda: bl.scipy_value(g, goal), repeat=3, warmup=1)}
+
+
+# ---------------------------------------------------------------------------------------------- reporting
+
+
+def _ms(s):
+    return "–" if s is None else (f"{s * 1e3:.1f}" if s < 10 else f"{s * 1e3:.0f}")
+
+
+def _sec(s):
+    return "–" if s is None else f"{s:.2f}"
+
+
+def _err(e, diff=None):
+    if e is None:
+        return "–"
+    out = f"{e:.1e}"
+    return out if not diff else f"{out} ({diff} reach ≠)"
+
+
+def report(results: list[dict], methods, cfg: Config, backend: str, meta: dict | None = None) -> str:
+    meta = meta or {}
+    load = meta.get("loadavg")
+    lines = [f"Machine: {machine()}" + (f"; 1-min load average {load[0]:.1f} at start, {load[1]:.1f} at end "
+                                        "(other jobs share this host: timings are upper bounds)" if load else ""), "",
+             "Same exposed graph for every solver (thesis modes drive + fly, classical traversability, 0.1 m cells; "
+             "generated maps from `m4jax.terrain.generate`, seed = size). Times are medians after a compile run; "
+             "ratio = solver solve / scipy solve (< 1 = faster than scipy). Errors: max relative error of the value "
+             "field vs scipy's float64 Dijkstra over states both reach; '(k reach ≠)' = states whose reachability differs.",
+             ""]
+    head = ["map", "states"]
+    for m in methods:
+        head += [f"solver `{m}` ms", "rounds", "ratio vs scipy", "max rel err"]
+    head += ["scipy build ms", "scipy solve ms"]
+    rows = []
+    for r in results:
+        row = [r["map"], f"{r['modes']}×{r['shape'][0]}×{r['shape'][1]}"]
+        for m in methods:
+            k = f"solver_{m}"
+            s, sc = r.get(k + "_s"), r.get("scipy_solve_s")
+            row += [_ms(s), r.get(k + "_rounds", "–"), f"{s / sc:.2f}×" if s and sc else "–",
+                    _err(r.get(k + "_err"), r.get(k + "_reach_diff"))]
+        row += [_ms(r.get("scipy_build_s")), _ms(r.get("scipy_solve_s"))]
+        rows.append(row)
+    lines += ["**Jitted solver vs scipy's Dijkstra**", "", markdown_table(head, rows), ""]
+
+    head = ["map", "wavefront ms", "wavefront rounds", "wavefront err", "Python Dijkstra s", "Python Dijkstra err",
+            "Python A* s", "A* expanded", "A* err", "pyastar2d ms", "pyastar2d path J / optimum J"]
+    rows = []
+    for r in results:
+        pa = r.get("pyastar2d_path_J")
+        rows.append([
+            r["map"],
+            r.get("wavefront_status") or _ms(r.get("wavefront_s")), r.get("wavefront_rounds", "–"),
+            _err(r.get("wavefront_err"), r.get("wavefront_reach_diff")),
+            r.get("python_dijkstra_status") or _sec(r.get("python_dijkstra_s")),
+            _err(r.get("python_dijkstra_err"), r.get("python_dijkstra_reach_diff")),
+            r.get("python_astar_status") or _sec(r.get("python_astar_s")), r.get("python_astar_expanded", "–"),
+            _err(r.get("python_astar_err")),
+            r.get("pyastar2d_status") or _ms(r.get("pyastar2d_s")),
+            "–" if pa is None else ("no ground-only path" if math.isinf(pa) else f"{pa:.1f}")
+            + f" / {r.get('optimum_J', float('nan')):.1f}",
+        ])
+    lines += ["**Baselines on the same graph** (wavefront = plain synchronous Bellman-Ford, jitted; Python = "
+              "binary-heap Dijkstra over all states / A* start→goal with heuristic min J-per-cell × octile distance; "
+              "pyastar2d = C++ A* on the ground mode's cell weights only: a simpler single-mode problem whose "
+              "path is then priced on the real graph, so its J can exceed the multimodal optimum)", "",
+              markdown_table(head, rows), ""]
+
+    # Anchors from REFERENCE.md, beside our nearest measurement.
+    by_n = {r["shape"][0]: r for r in results if r["map"].startswith("generated")}
+    arows = []
+    cal = meta.get("calibration")
+    if cal and backend == "cpu":
+        n = cal["n"]
+        arows.append([f"scipy Dijkstra solve, {n}² 1 mode (2-core VM)", _ms(ANCHORS["cpu_scipy_solve_1000_s"]),
+                      f"{_ms(cal['solve_s'])} (same problem, this host)",
+                      f"{cal['solve_s'] / ANCHORS['cpu_scipy_solve_1000_s']:.2f}×"])
+        arows.append([f"scipy sparse build, {n}² 1 mode (2-core VM)", _ms(ANCHORS["cpu_scipy_build_1000_s"]),
+                      f"{_ms(cal['build_s'])} (same problem, this host)",
+                      f"{cal['build_s'] / ANCHORS['cpu_scipy_build_1000_s']:.2f}×"])
+    r1k = by_n.get(1024)
+    if r1k:
+        if backend == "cpu":
+            for label, key, anchor in (
+                ("scipy Dijkstra solve, 1000² 1 mode (2-core VM)", "scipy_solve_s", ANCHORS["cpu_scipy_solve_1000_s"]),
+                ("scipy sparse build, 1000² 1 mode (2-core VM)", "scipy_build_s", ANCHORS["cpu_scipy_build_1000_s"]),
+                ("pyastar2d, 1000² (2-core VM)", "pyastar2d_s", ANCHORS["cpu_pyastar2d_1000_s"]),
+                ("scipy solve beside the CPU sweep prototype, 1024² 1 mode", "scipy_solve_s",
+                 ANCHORS["cpu_prototype_scipy_1024_s"]),
+            ):
+                ours = r1k.get(key)
+                what = "ground mode only" if key.startswith("pyastar") else "2 modes"
+                arows.append([label, _ms(anchor), f"{_ms(ours)} (1024², {what})" if ours else "–",
+                              f"{ours / anchor:.2f}×" if ours else "–"])
+        for m in methods:
+            ours = r1k.get(f"solver_{m}_s")
+            if backend == "cpu":
+                pairs = (("2-core CPU sweep prototype, 1024² terrain, 1 mode", ANCHORS["cpu_prototype_1024_s"]),)
+            else:
+                pairs = (("H100 sweep prototype, 1024² terrain", ANCHORS["gpu_prototype_1024_ms"] / 1e3),
+                         ("issue target: H100 ≤ 5 ms at 1024², 2 modes", ANCHORS["gpu_target_1024_ms"] / 1e3))
+            for label, anchor in pairs:
+                arows.append([f"{label} vs solver `{m}` ({backend}, 1024², 2 modes)", _ms(anchor), _ms(ours),
+                              f"{ours / anchor:.2f}×" if ours else "–"])
+    if arows:
+        lines += ["**Anchors** (REFERENCE.md; ratio = ours / anchor)", "",
+                  markdown_table(["anchor", "anchor ms", "ours ms", "ratio"], arows), ""]
+    lines.append(f"Limits: wavefront {cfg.wavefront_limit_s:g} s, Python {cfg.python_limit_s:g} s per map; "
+                 "'skipped (est.)' extrapolates the previous size's Python time by cells^1.1. "
+                 f"Command: `m4jax bench planner --sizes {' '.join(map(str, cfg.sizes))}"
+                 f"{' --quick' if cfg.quick else ''}`.")
+    return "\n".join(lines)
+
+
+def _parse(argv: list[str]) -> Config:
+    try:
+        import tyro
+    except ImportError:  # e.g. a bare GPU image: a plain argparse over the same fields
+        import argparse
+
+        ap = argparse.ArgumentParser(prog="m4jax bench planner", description=Config.__doc__)
+        for f in dataclasses.fields(Config):
+            flag = "--" + f.name.replace("_", "-")
+            if f.type in ("bool", bool):
+                ap.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default)
+            elif str(f.type).startswith("tuple"):
+                conv = int if "int" in str(f.type) else str
+                ap.add_argument(flag, nargs="*", type=conv, default=f.default)
+            else:
+                conv = float if "float" in str(f.type) else int if f.type in ("int", int) else str
+                ap.add_argument(flag, type=conv, default=f.default)
+        ns = ap.parse_args(argv)
+        return Config(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in vars(ns).items()})
+    return tyro.cli(Config, args=argv, prog="m4jax bench planner")
+
+
+def main(argv: list[str] | None = None) -> int:
+    cfg = _parse(list(argv or []))
+    import jax
+
+    from m4jax.planning.solve import default_method
+
+    if cfg.quick:
+        cfg = dataclasses.replace(cfg, sizes=tuple(s for s in cfg.sizes if s <= 512) or (256,),
+                                  wavefront_limit_s=min(cfg.wavefront_limit_s, 10.0),
+                                  python_limit_s=min(cfg.python_limit_s, 10.0), repeat=1)
+    methods = tuple(cfg.methods) or (default_method(),)
+    known = ("scipy", "wavefront", "python", "astar", "pyastar2d")
+    bad = [m for m in methods if m not in ("lines", "scan")] + [b for b in cfg.baselines if b not in known]
+    if bad or not cfg.sizes and not cfg.scenarios or any(n < 2 for n in cfg.sizes):
+        print(f"m4jax bench planner: bad option(s) {bad or cfg.sizes}: methods are lines/scan, baselines "
+              f"{'/'.join(known)}, sizes >= 2", file=sys.stderr)
+        return 2
+    backend = jax.default_backend()
+    cases = [("size", n) for n in sorted(cfg.sizes)]
+    if cfg.scenarios:
+        from m4jax.terrain.scenarios import SCENARIOS
+
+        cases += [("scenario", s) for s in SCENARIOS]
+    if "scipy" in cfg.baselines:  # pay scipy.sparse's import and first-call costs outside the timings
+        from m4jax.planning import baselines as bl
+
+        tiny = np.ones((1, 8, 4, 4), np.float32), np.zeros((1, 1, 4, 4), np.float32)
+        bl.scipy_value(bl.scipy_graph(*tiny), np.where(np.arange(16).reshape(1, 4, 4) == 0, 0.0, np.inf))
+    load0 = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+    calibration = calibrate_scipy() if "scipy" in cfg.baselines and not cfg.quick else None
+    results, python_est = [], {}
+    for kind, arg in cases:
+        t0 = time.perf_counter()
+        case = generated_case(arg, cfg) if kind == "size" else scenario_case(arg)
+        r = measure(case, cfg, methods, python_est if kind == "size" else {})
+        r["case_wall_s"] = time.perf_counter() - t0
+        results.append(r)
+        print(f"[bench planner] {r['map']}: done in {r['case_wall_s']:.1f} s", flush=True)
+        del case
+    meta = {"calibration": calibration,
+            "loadavg": (load0, os.getloadavg()[0]) if load0 is not None else None}
+    body = report(results, methods, cfg, backend, meta)
+    print(body)
+    if cfg.json_out:
+        with open(cfg.json_out, "w") as f:
+            json.dump({"machine": machine(), "backend": backend, "meta": meta, "results": results}, f, indent=1,
+                      default=str)
+    if cfg.write:
+        path = write_section(f"planner-{'cpu' if backend == 'cpu' else 'gpu'}", body, cfg.out)
+        print(f"wrote section planner-{'cpu' if backend == 'cpu' else 'gpu'} of {path}")
+    return 0
