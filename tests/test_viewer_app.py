@@ -215,3 +215,21 @@ def test_drag_release_and_replan_live_off(app, step):
     assert app.plan_count == count + 2 and app.energy.modes[app.energy.index("drive")].power_W == 2.0
     app.gui_live.value = True
     _reset(app, step)
+
+
+def test_mapping_output_layers_and_unobserved_cells(tmp_path):
+    from test_viewer_io import _mapping_file
+
+    path, _, _, valid = _mapping_file(tmp_path)
+    from m4jax.viewer.app import ViewerApp
+
+    app = ViewerApp(io.load_map(path), plan_on_start=False, port=0)
+    try:
+        assert {"elevation", "variance", "observed", "traversability/drive"} <= set(app.layers)
+        np.testing.assert_array_equal(app.layers["observed"], valid.astype(np.float32))
+        assert (app.traversability["drive"][~valid] == 0).all() and (app.traversability["drive"][valid] > 0.5).any()
+        app.gui_layer.value = "variance"
+        assert app.mesh_colors.forbidden == int((~valid).sum())  # unobserved variance drawn grey
+        assert "unobserved cells" in app.gui_messages.content
+    finally:
+        app.stop()

@@ -129,3 +129,33 @@ def test_run_frame_matches_brute_force():
             seg = f.trail.get(mode, np.zeros((0, 2, 3)))
             assert np.linalg.norm(seg[:, 1] - seg[:, 0], axis=-1).sum() == pytest.approx(ref, abs=1e-5)
     assert run.frame_at(0.55) == 5 and run.frame_at(-1) == 0 and run.frame_at(99) == 19
+
+
+def _mapping_file(tmp_path):
+    """An elevation map written by the mapping area's own writer (m4jax.mapping.io.save_map)."""
+    import dataclasses
+
+    import jax.numpy as jnp
+
+    from m4jax.mapping.io import save_map
+    from m4jax.mapping.state import MapParams, init_state
+
+    state = init_state(MapParams(resolution=0.1, shape=(20, 30)), center=(1.0, 2.0, 0.5))
+    elev = np.tile(np.linspace(0.0, 0.3, 30, dtype=np.float32), (20, 1))
+    valid = np.ones((20, 30), np.float32)
+    valid[:, 20:] = 0.0  # the right third was never seen
+    state = dataclasses.replace(state, elevation=jnp.asarray(elev), is_valid=jnp.asarray(valid),
+                                variance=jnp.asarray(np.where(valid > 0, 0.002, 10.0).astype(np.float32)))
+    path = save_map(tmp_path / "emap.npz", state)
+    return path, state, elev, valid > 0
+
+
+def test_load_map_reads_the_mapping_output(tmp_path):
+    path, state, elev, valid = _mapping_file(tmp_path)
+    m = io.load_map(path)
+    assert m.grid == state.grid()
+    np.testing.assert_array_equal(m.valid, valid)
+    np.testing.assert_allclose(m.height[valid], (elev + 0.5)[valid], atol=1e-6)  # world heights
+    assert (m.height[~valid] == m.height[valid].min()).all()
+    np.testing.assert_allclose(m.variance[valid], 0.002, rtol=1e-6)
+    assert np.isnan(m.variance[~valid]).all()

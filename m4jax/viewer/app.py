@@ -50,8 +50,11 @@ def _default_traversability(m: MapData, energy: EnergyModel) -> dict[str, np.nda
         from m4jax.traversability import classical_traversability
 
         score = np.asarray(classical_traversability(m.height, m.grid.resolution))
-        return {n: score for n in names}
-    return {k: np.asarray(v) for k, v in default_traversability(m.height, m.grid, names).items()}
+        return {n: score if m.valid is None else np.where(m.valid, score, 0.0) for n in names}
+    scores = {k: np.asarray(v) for k, v in default_traversability(m.height, m.grid, names).items()}
+    if m.valid is not None:  # unobserved ground is not driven on: the planner flies over it
+        scores = {k: np.where(m.valid, v, 0.0).astype(np.float32) for k, v in scores.items()}
+    return scores
 
 
 class ViewerApp:
@@ -160,7 +163,7 @@ class ViewerApp:
         start = m.start or (g.origin[0] + 0.1 * g.size[0], g.center[1])
         goal = m.goal or (g.origin[0] + 0.9 * g.size[0], g.center[1])
         trav = traversability if traversability is not None else _default_traversability(m, self.energy)
-        self.layers = map_layers(m.height, g, m.variance, trav)
+        self.layers = map_layers(m.height, g, m.variance, trav, m.valid)
         self.map, self.start, self.goal = m, tuple(map(float, start)), tuple(map(float, goal))
         self.traversability = trav or None
         self._set_layer_options()
@@ -170,6 +173,9 @@ class ViewerApp:
         self._show_plan(None, None)
         if m.variance is None:
             self.message(f"map {m.name!r} {g.shape[0]}x{g.shape[1]} cells at {g.resolution} m; variance is 0 (ground truth)")
+        if m.valid is not None and not m.valid.all():
+            self.message(f"map {m.name!r}: {int((~m.valid).sum())} unobserved cells, drawn at the lowest height "
+                         "(grey in variance); ground modes may not enter them")
         if replan:
             self.replan()
 
@@ -193,7 +199,7 @@ class ViewerApp:
         mesh = trimesh.Trimesh(verts, faces, vertex_colors=rgba, process=False)
         self._mesh = self.server.scene.add_mesh_trimesh("/terrain", mesh)
         self.mesh_colors = colors
-        unit = {"elevation": "m", "variance": "m²", "traversability": "", "cost": "J/m", "value": "J"}[name.split("/")[0]]
+        unit = {"elevation": "m", "variance": "m²", "observed": "", "traversability": "", "cost": "J/m", "value": "J"}[name.split("/")[0]]
         extra = f"; {colors.forbidden} cells forbidden (grey)" if colors.forbidden else ""
         self.gui_legend.content = f"`{name}` ({colors.cmap}): {colors.vmin:.3g} to {colors.vmax:.3g} {unit}{extra}"
 

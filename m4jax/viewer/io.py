@@ -45,6 +45,9 @@ class MapData:
     variance: np.ndarray | None = None
     """Elevation variance (m^2) from mapping; ``None`` for ground truth."""
     name: str = "map"
+    valid: np.ndarray | None = None
+    """``(H, W)`` bool: cells the elevation map has observed (``None`` = all). Unobserved cells are drawn
+    at the lowest observed height and get traversability 0, so the planner flies over them."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -167,12 +170,38 @@ def load_map(path: str | os.PathLike, resolution: float | None = None) -> MapDat
     from m4jax.terrain.io import load_heightmap
 
     path = Path(path)
+    if path.suffix.lower() == ".npz" and path.is_file() and zipfile.is_zipfile(path):
+        d = _open_npz(path, "map")
+        if "elevation_world" in d:
+            return _mapping_output(d, path, resolution)
     height, grid = load_heightmap(path, resolution=resolution)
     min_cells = 2
     if min(grid.shape) < min_cells:
         raise ValueError(f"{path}: height map of shape {grid.shape} is too small to draw; need at least {min_cells}x{min_cells} cells")
     extras = _open_npz(path, "map") if path.suffix.lower() == ".npz" else {}
     return _with_extras(height, grid, extras, path, path.stem)
+
+
+def _mapping_output(d: dict, path: Path, resolution: float | None) -> MapData:
+    """An elevation map written by ``m4jax.mapping.io.save_map`` (world heights, NaN where unobserved)."""
+    raw = np.asarray(d["elevation_world"], dtype=np.float64)
+    if raw.ndim != 2 or min(raw.shape) < 2:
+        raise ValueError(f"{path}: 'elevation_world' has shape {raw.shape}; need a 2-D (H, W) map of at least 2x2")
+    valid = np.isfinite(raw) & ((np.asarray(d["is_valid"]) >= 0.5) if "is_valid" in d else True)
+    if not valid.any():
+        raise ValueError(f"{path}: the elevation map has no observed (valid) cell to show")
+    res = resolution if resolution is not None else d.get("resolution")
+    if res is None:
+        raise ValueError(f"{path}: no 'resolution' (metres per cell) stored with the elevation map")
+    origin = tuple(np.asarray(d.get("origin", (0.0, 0.0)), dtype=np.float64).reshape(2))
+    grid = GridSpec(float(res), raw.shape, origin)
+    height = np.where(valid, raw, raw[valid].min()).astype(np.float32)
+    variance = None
+    if "variance" in d:
+        variance = np.where(valid, np.asarray(d["variance"], np.float64), np.nan).astype(np.float32)
+        if variance.shape != raw.shape:
+            raise ValueError(f"{path}: 'variance' has shape {variance.shape} but the elevation map has {raw.shape}")
+    return MapData(height, grid, None, None, variance, path.stem, valid)
 
 
 def save_plan(path: str | os.PathLike, plan, height: np.ndarray, grid: GridSpec, start, goal) -> None:

@@ -35,10 +35,19 @@ def cost_per_metre(move: np.ndarray, resolution: float) -> np.ndarray:
 
 
 def map_layers(height: np.ndarray, grid: GridSpec, variance: np.ndarray | None = None,
-               traversability: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
-    """Layers that need no plan. ``traversability`` maps a mode-layer name to its ``(H, W)`` scores."""
+               traversability: dict[str, np.ndarray] | None = None, valid: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Layers that need no plan. ``traversability`` maps a mode-layer name to its ``(H, W)`` scores;
+    ``variance`` may be NaN where the map has no observation (drawn grey); ``valid`` adds an
+    ``observed`` 0/1 layer."""
     out = {"elevation": grid.check_layer(height, "height")}
-    out["variance"] = np.zeros(grid.shape, np.float32) if variance is None else grid.check_layer(variance, "variance")
+    if variance is None:
+        out["variance"] = np.zeros(grid.shape, np.float32)
+    else:
+        if np.shape(variance) != grid.shape:
+            raise ValueError(f"variance has shape {np.shape(variance)}, expected {grid.shape} (rows=y, cols=x) for this grid")
+        out["variance"] = np.asarray(variance, np.float32)
+    if valid is not None:
+        out["observed"] = grid.check_layer(np.asarray(valid, np.float32), "valid")
     for name, score in (traversability or {}).items():
         out[f"traversability/{name}"] = grid.check_layer(score, f"traversability[{name!r}]")
     return out

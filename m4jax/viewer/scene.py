@@ -35,7 +35,7 @@ SWITCH_RGB = (255, 200, 0)
 _FALLBACK = ((230, 60, 200), (0, 200, 200), (200, 90, 40), (150, 150, 255))
 
 # Colormap per layer family: the part of a layer name before "/" ("cost/drive" -> "cost").
-LAYER_CMAPS = {"elevation": "viridis", "variance": "magma", "traversability": "RdYlGn", "cost": "inferno", "value": "plasma"}
+LAYER_CMAPS = {"elevation": "viridis", "variance": "magma", "observed": "gray", "traversability": "RdYlGn", "cost": "inferno", "value": "plasma"}
 
 
 def mode_color(mode: str) -> tuple[int, int, int]:
@@ -109,7 +109,7 @@ def layer_colors(values: np.ndarray, name: str = "elevation", vmin: float | None
         vmin = float(np.percentile(good, 1)) if good.size else 0.0
     if vmax is None:
         vmax = float(np.percentile(good, 99)) if good.size else 1.0
-    if name.split("/")[0] == "traversability":
+    if name.split("/")[0] in ("traversability", "observed"):
         vmin, vmax = 0.0, 1.0
     span = vmax - vmin if vmax > vmin else 1.0
     t = np.clip((np.where(finite, values, vmin) - vmin) / span, 0.0, 1.0)
