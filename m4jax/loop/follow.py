@@ -258,8 +258,8 @@ class Follower:
                 d.ctrl[w.thrust] = 0.0
                 self._next()
             return
-        self._z_ref -= cfg.descent_mps * dt
-        self._z_ref = max(self._z_ref, float(task.waypoints[0, 2]) + UNDERSIDE_M - 0.3)
+        # Descend until touchdown, whatever the map said the ground height was (a sensed map may be wrong).
+        self._z_ref = max(self._z_ref - cfg.descent_mps * dt, float(d.qpos[2]) - 0.3)
         self._air(np.array([*xy, self._z_ref]), np.array([0.0, 0.0, -cfg.descent_mps]))
 
 

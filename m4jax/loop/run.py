@@ -50,7 +50,7 @@ class LoopConfig:
     flush_s: float = 5.0
     """Rewrite the log file every this many simulated seconds."""
     max_time_s: float | None = None
-    """Give up after this long (default: 2.5 x the plan's time on the true map + 30 s)."""
+    """Give up after this long (default: 2.5 x (truth) or 4 x (sensed) the true-map plan's time, + 30 s)."""
     goal_tol_m: float = 0.35
     snap_tolerance_m: float = 0.8
     """Start/goal cells the current map forbids snap to the nearest allowed cell within this (m)."""
@@ -66,8 +66,10 @@ def _forbidden(height: np.ndarray, res: float, energy: EnergyModel) -> np.ndarra
     return np.asarray(disc_max(bad, energy.robot_radius_m / res) >= 0.5)
 
 
-def _path_blocked(path_xy: np.ndarray, xy: np.ndarray, forbidden: np.ndarray, grid, skip_m: float = 0.4) -> bool:
-    """Whether the polyline ahead of ``xy`` (past the first ``skip_m``) enters a forbidden cell."""
+def _path_blocked(path_xy: np.ndarray, xy: np.ndarray, forbidden: np.ndarray, grid, skip_m: float = 0.4,
+                  horizon_m: float = 3.0) -> bool:
+    """Whether the polyline ahead of ``xy`` (from ``skip_m`` to ``horizon_m`` along it) enters a forbidden cell.
+    Farther changes wait for the periodic replan, so map noise far away does not make the robot dither."""
     pts = [xy]
     pts += list(path_xy[np.argmin(np.linalg.norm(path_xy - xy, axis=1)):])
     pts = np.asarray(pts)
@@ -76,7 +78,7 @@ def _path_blocked(path_xy: np.ndarray, xy: np.ndarray, forbidden: np.ndarray, gr
         n = max(int(np.linalg.norm(b - a) / 0.05), 1)
         for f in np.arange(n) / n:
             p = a + f * (b - a)
-            if run >= skip_m:
+            if skip_m <= run <= horizon_m:
                 samples.append(p)
             run += np.linalg.norm(b - a) / n
     if not samples:
@@ -141,7 +143,7 @@ def run(terrain: Terrain | str, cfg: LoopConfig = LoopConfig(), energy: EnergyMo
     meter = EnergyMeter(world, energy)
     m, d = world.model, world.data
     dt = float(m.opt.timestep)
-    t_max = cfg.max_time_s or 2.5 * truth_plan.time_s + 30.0
+    t_max = cfg.max_time_s or (2.5 if cfg.map == "truth" else 4.0) * truth_plan.time_s + 30.0
     st = dict(t=0.0, plans=0, plan_failures=0, invalid_replans=0, e_model=0.0, last_frame=None, pending_pts=None,
               first_plan=None, morphs=0, forbidden=None, plan_wall_s=0.0)
 

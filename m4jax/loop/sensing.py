@@ -38,26 +38,32 @@ class Camera:
     vfov_rad: float
     cols: int
     rows: int
+    yaw_rad: float = 0.0
+    """Optical axis turned left of the chassis x axis (side cameras)."""
 
 
-FRONT = Camera("front", (0.18, 0.0, 0.06), np.deg2rad(30.0), np.deg2rad(80.0), np.deg2rad(55.0), 48, 24)
+FRONT = Camera("front", (0.18, 0.0, 0.06), np.deg2rad(25.0), np.deg2rad(90.0), np.deg2rad(50.0), 64, 28)
+LEFT = Camera("left", (0.0, 0.09, 0.06), np.deg2rad(25.0), np.deg2rad(90.0), np.deg2rad(50.0), 32, 20, np.pi / 2)
+RIGHT = Camera("right", (0.0, -0.09, 0.06), np.deg2rad(25.0), np.deg2rad(90.0), np.deg2rad(50.0), 32, 20, -np.pi / 2)
 DOWN = Camera("down", (0.0, 0.0, -0.08), np.pi / 2, np.deg2rad(90.0), np.deg2rad(90.0), 16, 16)
 
 
 @dataclasses.dataclass(frozen=True)
 class SensorConfig:
-    cameras: tuple[Camera, ...] = (FRONT, DOWN)
+    cameras: tuple[Camera, ...] = (FRONT, LEFT, RIGHT, DOWN)
+    """A wide front camera, two side cameras (together ~270 deg of view) and a belly camera for landing."""
     rate_hz: float = 5.0
     max_range_m: float = 8.0
     noise_a_m: float = 0.003
-    noise_b_per_m: float = 0.002
+    noise_b_per_m: float = 0.0005
+    """Range noise sigma = a + b d^2 (m): 1.6 cm at 5 m, a good stereo / ToF camera."""
 
 
 def _optical_in_body(cam: Camera) -> np.ndarray:
     """Rotation body <- optical (columns: optical x right, y down, z forward)."""
-    p = cam.pitch_down_rad
-    z = np.array([np.cos(p), 0.0, -np.sin(p)])
-    x = np.array([0.0, -1.0, 0.0])
+    p, a = cam.pitch_down_rad, cam.yaw_rad
+    z = np.array([np.cos(p) * np.cos(a), np.cos(p) * np.sin(a), -np.sin(p)])
+    x = np.array([np.sin(a), -np.cos(a), 0.0])
     y = np.cross(z, x)
     return np.column_stack([x, y, z])
 
