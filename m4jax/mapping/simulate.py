@@ -130,7 +130,7 @@ def map_terrain(terrain: Terrain, cfg: SimConfig = SimConfig(), params: MapParam
     mounts = [forward_mount()] + ([down_mount()] if cfg.fly_height > 0 else [])
     key = jax.random.PRNGKey(cfg.seed)
     n_points = 0
-    t_update = 0.0
+    t_update = t_compile = 0.0
     height = np.asarray(terrain.height)
     for i, (x, y, yaw) in enumerate(traj):
         ground = float(height_at(height, terrain.grid, x, y))
@@ -146,12 +146,15 @@ def map_terrain(terrain: Terrain, cfg: SimConfig = SimConfig(), params: MapParam
             t0 = time.perf_counter()
             state = update(state, pts, pose, params, stamp=i * cfg.step_m / cfg.speed)
             jax.block_until_ready(state.elevation)
-            t_update += time.perf_counter() - t0
-            n_points += int(pts.shape[0])
+            if i == 0:  # the first update of each camera compiles: keep it out of the rate
+                t_compile += time.perf_counter() - t0
+            else:
+                t_update += time.perf_counter() - t0
+                n_points += int(pts.shape[0])
         if progress is not None:
             progress(i + 1, len(traj))
-    stats = {"frames": int(len(traj)), "clouds": int(len(traj) * len(mounts)), "points": n_points,
-             "update_s": t_update, "points_per_s": n_points / max(t_update, 1e-9)}
+    stats = {"frames": int(len(traj)), "clouds": int(len(traj) * len(mounts)), "points_timed": n_points,
+             "update_s": t_update, "first_update_s": t_compile, "points_per_s": n_points / max(t_update, 1e-9)}
     return state, stats
 
 

@@ -1,0 +1,273 @@
+"""Recorded data: point-cloud sequences from ``.npz`` files and from ROS 1 / ROS 2 bags (via ``rosbags``, no ROS
+install needed), and the map's own ``.npz`` / PNG output.
+
+Sequence ``.npz`` format (``np.savez``; loaded with ``allow_pickle=False``):
+
+* ``points``  float32 ``(T, N, 3)``: sensor-frame points, rows padded with NaN; or ``points_flat``
+  ``(sum N_t, 3)`` with ``counts`` int ``(T,)``;
+* ``poses``   float ``(T, 7)``: sensor-to-world pose per cloud as ``(qw, qx, qy, qz, x, y, z)``;
+* ``stamps``  float ``(T,)`` seconds (optional);
+* ``truth_height`` ``(H, W)``, ``truth_origin`` ``(2,)``, ``truth_resolution`` ``()`` (optional ground truth).
+
+Bags: clouds are ``sensor_msgs/PointCloud2`` (float32/64 x, y, z fields); poses come from
+``nav_msgs/Odometry``, ``geometry_msgs/PoseStamped`` or ``tf2_msgs/TFMessage`` (the transform whose child frame
+is the cloud's frame, or ``tf_child``). Each cloud takes the pose nearest in time (within ``max_dt``); an
+``extrinsic`` (pose-frame to sensor) is composed on the right when the pose is of the body, not the sensor.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Iterator
+
+import jaxlie
+import numpy as np
+
+from m4jax.grid import GridSpec
+
+
+@dataclasses.dataclass(frozen=True)
+class Frame:
+    points: np.ndarray
+    """``(N, 3)`` float32 sensor-frame points."""
+    pose: np.ndarray
+    """``(7,)`` sensor-to-world wxyz_xyz."""
+    stamp: float
+
+
+def _check_pose_rows(poses: np.ndarray, where: str) -> np.ndarray:
+    poses = np.asarray(poses, np.float64)
+    if poses.ndim != 2 or poses.shape[1] != 7:
+        raise ValueError(f"{where}: poses must be (T, 7) rows of (qw, qx, qy, qz, x, y, z), got {poses.shape}")
+    return poses
+
+
+def read_npz_sequence(path) -> tuple[list[Frame], dict]:
+    """Frames of a sequence ``.npz`` and its optional truth ``{"height", "grid"}`` (empty dict if none)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no such sequence file: {path}")
+    with np.load(path, allow_pickle=False) as z:
+        keys = set(z.files)
+        if "poses" not in keys or not ({"points"} <= keys or {"points_flat", "counts"} <= keys):
+            raise ValueError(f"{path}: a sequence needs 'poses' and 'points' (or 'points_flat' + 'counts'); has {sorted(keys)}")
+        poses = _check_pose_rows(z["poses"], str(path))
+        if "points" in keys:
+            pts = np.asarray(z["points"], np.float32)
+            if pts.ndim != 3 or pts.shape[2] != 3 or pts.shape[0] != len(poses):
+                raise ValueError(f"{path}: points must be (T, N, 3) with T = {len(poses)}, got {pts.shape}")
+            clouds = list(pts)
+        else:
+            flat = np.asarray(z["points_flat"], np.float32)
+            counts = np.asarray(z["counts"], np.int64)
+            if flat.ndim != 2 or flat.shape[1] != 3 or counts.sum() != len(flat) or len(counts) != len(poses):
+                raise ValueError(f"{path}: points_flat {flat.shape} and counts (sum {counts.sum()}) disagree")
+            clouds = np.split(flat, np.cumsum(counts)[:-1])
+        stamps = np.asarray(z["stamps"], np.float64) if "stamps" in keys else 0.1 * np.arange(len(poses))
+        truth = {}
+        if "truth_height" in keys:
+            height = np.asarray(z["truth_height"], np.float32)
+            grid = GridSpec(float(z["truth_resolution"]), height.shape, tuple(np.asarray(z["truth_origin"], float)))
+            truth = {"height": grid.check_layer(height, "truth_height"), "grid": grid}
+    return [Frame(c, p.astype(np.float32), float(s)) for c, p, s in zip(clouds, poses, stamps)], truth
+
+
+def write_npz_sequence(path, frames: list[Frame], truth_height=None, truth_grid: GridSpec | None = None) -> Path:
+    path = Path(path)
+    counts = np.array([len(f.points) for f in frames], np.int64)
+    arrays = dict(points_flat=np.concatenate([f.points for f in frames]).astype(np.float32), counts=counts,
+                  poses=np.stack([f.pose for f in frames]).astype(np.float64), stamps=np.array([f.stamp for f in frames]))
+    if truth_height is not None:
+        arrays.update(truth_height=np.asarray(truth_height, np.float32), truth_origin=np.asarray(truth_grid.origin),
+                      truth_resolution=np.float64(truth_grid.resolution))
+    np.savez_compressed(path, **arrays)
+    return path
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# ROS bags
+# ---------------------------------------------------------------------------------------------------------------
+_PF_DTYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
+
+
+def decode_pointcloud2(msg) -> np.ndarray:
+    """``(N, 3)`` float32 x, y, z of a PointCloud2 (any point_step, float32 or float64 fields, either endian)."""
+    fields = {f.name: f for f in msg.fields}
+    missing = [n for n in "xyz" if n not in fields]
+    if missing:
+        raise ValueError(f"PointCloud2 has no field(s) {missing}; fields are {sorted(fields)}")
+    end = ">" if msg.is_bigendian else "<"
+    names, formats, offsets = [], [], []
+    for n in "xyz":
+        f = fields[n]
+        if f.datatype not in (7, 8):
+            raise ValueError(f"PointCloud2 field {n!r} has datatype {f.datatype}; expected FLOAT32 (7) or FLOAT64 (8)")
+        names.append(n)
+        formats.append(end + _PF_DTYPES[f.datatype])
+        offsets.append(f.offset)
+    dtype = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": msg.point_step})
+    n = msg.width * msg.height
+    data = np.asarray(msg.data, np.uint8)
+    if msg.height > 1 and msg.row_step != msg.width * msg.point_step:
+        data = data.reshape(msg.height, msg.row_step)[:, : msg.width * msg.point_step].reshape(-1)
+    if data.size < n * msg.point_step:
+        raise ValueError(f"PointCloud2 data has {data.size} bytes, expected {n * msg.point_step}")
+    rec = np.frombuffer(data[: n * msg.point_step].tobytes(), dtype=dtype, count=n)
+    return np.stack([rec["x"], rec["y"], rec["z"]], axis=1).astype(np.float32)
+
+
+def _stamp(header) -> float:
+    return header.stamp.sec + 1e-9 * header.stamp.nanosec
+
+
+def _pose7(p, o) -> np.ndarray:
+    return np.array([o.w, o.x, o.y, o.z, p.x, p.y, p.z], np.float64)
+
+
+def read_bag(path, cloud_topic: str, pose_topic: str, extrinsic=None, tf_child: str | None = None,
+             max_dt: float = 0.1) -> tuple[list[Frame], dict]:
+    """Frames from a ROS 1 (``.bag``) or ROS 2 (folder or ``.db3``/``.mcap``) bag. Returns ``(frames, report)``
+    where ``report`` counts clouds read, matched and skipped (no pose within ``max_dt``)."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no such bag: {path}")
+    bag = path.parent if path.suffix in (".db3", ".mcap") and (path.parent / "metadata.yaml").exists() else path
+    clouds: list[tuple[float, str, np.ndarray]] = []
+    poses: list[tuple[float, np.ndarray, str]] = []
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
+        topics = {c.topic: c.msgtype for c in reader.connections}
+        for topic in (cloud_topic, pose_topic):
+            if topic not in topics:
+                raise ValueError(f"{path}: no topic {topic!r}; topics are {sorted(topics)}")
+        if not topics[cloud_topic].endswith("PointCloud2"):
+            raise ValueError(f"{path}: {cloud_topic!r} is {topics[cloud_topic]}, expected sensor_msgs/PointCloud2")
+        conns = [c for c in reader.connections if c.topic in (cloud_topic, pose_topic)]
+        for conn, _, raw in reader.messages(connections=conns):
+            msg = reader.deserialize(raw, conn.msgtype)
+            if conn.topic == cloud_topic:
+                clouds.append((_stamp(msg.header), msg.header.frame_id, decode_pointcloud2(msg)))
+            elif conn.msgtype.endswith("Odometry"):
+                poses.append((_stamp(msg.header), _pose7(msg.pose.pose.position, msg.pose.pose.orientation), msg.child_frame_id))
+            elif conn.msgtype.endswith("PoseStamped"):
+                poses.append((_stamp(msg.header), _pose7(msg.pose.position, msg.pose.orientation), ""))
+            elif conn.msgtype.endswith("TFMessage"):
+                for tr in msg.transforms:
+                    t = tr.transform
+                    poses.append((_stamp(tr.header), _pose7(t.translation, t.rotation), tr.child_frame_id))
+            else:
+                raise ValueError(f"{path}: pose topic {pose_topic!r} has type {conn.msgtype}; "
+                                 "expected nav_msgs/Odometry, geometry_msgs/PoseStamped or tf2_msgs/TFMessage")
+    ext = None if extrinsic is None else jaxlie.SE3(np.asarray(extrinsic, np.float32))
+    frames, skipped = [], 0
+    for stamp, frame_id, pts in clouds:
+        want = tf_child or (frame_id if topics[pose_topic].endswith("TFMessage") else None)
+        cand = [(abs(ps - stamp), p) for ps, p, child in poses if want is None or child == want]
+        if not cand:
+            skipped += 1
+            continue
+        dt, pose = min(cand, key=lambda c: c[0])
+        if dt > max_dt:
+            skipped += 1
+            continue
+        if ext is not None:
+            pose = np.asarray((jaxlie.SE3(pose.astype(np.float32)) @ ext).wxyz_xyz, np.float64)
+        frames.append(Frame(pts, pose.astype(np.float32), stamp))
+    report = {"clouds": len(clouds), "poses": len(poses), "matched": len(frames), "skipped": skipped}
+    return frames, report
+
+
+def write_bag(path, frames: list[Frame], cloud_topic: str = "/camera/depth/points", pose_topic: str = "/odom",
+              frame_id: str = "camera_depth_optical_frame") -> Path:
+    """Write frames as a ROS 2 bag (sqlite3): PointCloud2 (float32 x, y, z) + Odometry of the sensor frame."""
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    T = ts.types
+    path = Path(path)
+    with Writer(path, version=8) as writer:
+        c_cloud = writer.add_connection(cloud_topic, "sensor_msgs/msg/PointCloud2", typestore=ts)
+        c_pose = writer.add_connection(pose_topic, "nav_msgs/msg/Odometry", typestore=ts)
+        fields = [T["sensor_msgs/msg/PointField"](name=n, offset=4 * i, datatype=7, count=1) for i, n in enumerate("xyz")]
+        for f in frames:
+            ns = int(round(f.stamp * 1e9))
+            stamp = T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9)
+            pts = np.ascontiguousarray(f.points, np.float32)
+            cloud = T["sensor_msgs/msg/PointCloud2"](
+                header=T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame_id), height=1, width=len(pts),
+                fields=fields, is_bigendian=False, point_step=12, row_step=12 * len(pts),
+                data=pts.view(np.uint8).reshape(-1), is_dense=False)
+            q, t = f.pose[:4], f.pose[4:]
+            cov = np.zeros(36, np.float64)
+            odom = T["nav_msgs/msg/Odometry"](
+                header=T["std_msgs/msg/Header"](stamp=stamp, frame_id="odom"), child_frame_id=frame_id,
+                pose=T["geometry_msgs/msg/PoseWithCovariance"](
+                    pose=T["geometry_msgs/msg/Pose"](
+                        position=T["geometry_msgs/msg/Point"](x=float(t[0]), y=float(t[1]), z=float(t[2])),
+                        orientation=T["geometry_msgs/msg/Quaternion"](w=float(q[0]), x=float(q[1]), y=float(q[2]), z=float(q[3]))),
+                    covariance=cov),
+                twist=T["geometry_msgs/msg/TwistWithCovariance"](
+                    twist=T["geometry_msgs/msg/Twist"](linear=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
+                                                       angular=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)),
+                    covariance=cov))
+            writer.write(c_cloud, ns, ts.serialize_cdr(cloud, cloud.__msgtype__))
+            writer.write(c_pose, ns, ts.serialize_cdr(odom, odom.__msgtype__))
+    return path
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# map output
+# ---------------------------------------------------------------------------------------------------------------
+def save_map(path, state, params=None) -> Path:
+    """Write every layer (world heights for elevation / upper_bound) plus the grid to ``.npz``."""
+    from m4jax.mapping.state import LAYERS
+
+    path = Path(path)
+    grid = state.grid()
+    arrays = {name: np.asarray(getattr(state, name)) for name in LAYERS}
+    arrays["elevation_world"] = np.asarray(state.world_elevation())
+    arrays["upper_bound_world"] = np.where(arrays["is_upper_bound"] > 0, arrays["upper_bound"] + float(state.center_z), np.nan)
+    arrays.update(resolution=np.float64(grid.resolution), origin=np.asarray(grid.origin), center_z=np.float64(state.center_z))
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez_compressed(tmp, **arrays)
+    tmp.replace(path)
+    return path
+
+
+def save_png(path, state, truth=None) -> Path:
+    """Elevation (and, with ``truth`` ``(H, W)`` on the same grid, the error) as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    grid = state.grid()
+    elev = np.asarray(state.world_elevation())
+    extent = (grid.origin[0], grid.origin[0] + grid.size[0], grid.origin[1], grid.origin[1] + grid.size[1])
+    n = 2 if truth is not None else 1
+    fig, axes = plt.subplots(1, n, figsize=(6 * n, 5), squeeze=False)
+    im = axes[0, 0].imshow(elev, origin="lower", extent=extent, cmap="terrain")
+    axes[0, 0].set_title("elevation (m); white = unknown")
+    fig.colorbar(im, ax=axes[0, 0])
+    if truth is not None:
+        err = elev - truth
+        lim = max(float(np.nanquantile(np.abs(err), 0.99)) if np.isfinite(err).any() else 0.01, 1e-3)
+        im = axes[0, 1].imshow(err, origin="lower", extent=extent, cmap="coolwarm", vmin=-lim, vmax=lim)
+        axes[0, 1].set_title("map - truth (m)")
+        fig.colorbar(im, ax=axes[0, 1])
+    for ax in axes[0]:
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def frames_iter(frames: list[Frame]) -> Iterator[Frame]:
+    yield from frames
