@@ -23,7 +23,7 @@ VIEWPORT = {"width": 960, "height": 600}  # small: software WebGL renders every 
 
 if not CHROMIUM.exists():
     pytest.skip("browser test needs Debian chromium at /usr/bin/chromium (apt-get install -y chromium)", allow_module_level=True)
-sync_api = pytest.importorskip("playwright.sync_api", reason="browser test needs the playwright Python package")
+from playwright import sync_api  # noqa: E402  (a dev dependency: missing it is a failure, not a skip)
 
 
 def _wait(pred, timeout=45.0, what="condition"):
