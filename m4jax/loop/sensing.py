@@ -42,17 +42,17 @@ class Camera:
     """Optical axis turned left of the chassis x axis (side cameras)."""
 
 
-FRONT = Camera("front", (0.18, 0.0, 0.06), np.deg2rad(25.0), np.deg2rad(90.0), np.deg2rad(50.0), 64, 28)
-LEFT = Camera("left", (0.0, 0.09, 0.06), np.deg2rad(25.0), np.deg2rad(90.0), np.deg2rad(50.0), 32, 20, np.pi / 2)
-RIGHT = Camera("right", (0.0, -0.09, 0.06), np.deg2rad(25.0), np.deg2rad(90.0), np.deg2rad(50.0), 32, 20, -np.pi / 2)
-DOWN = Camera("down", (0.0, 0.0, -0.08), np.pi / 2, np.deg2rad(90.0), np.deg2rad(90.0), 16, 16)
+FRONT = Camera("front", (0.18, 0.0, 0.06), np.deg2rad(25.0), np.deg2rad(90.0), np.deg2rad(50.0), 48, 20)
+LEFT = Camera("left", (0.0, 0.09, 0.06), np.deg2rad(25.0), np.deg2rad(90.0), np.deg2rad(50.0), 24, 12, np.pi / 2)
+RIGHT = Camera("right", (0.0, -0.09, 0.06), np.deg2rad(25.0), np.deg2rad(90.0), np.deg2rad(50.0), 24, 12, -np.pi / 2)
+DOWN = Camera("down", (0.0, 0.0, -0.08), np.pi / 2, np.deg2rad(90.0), np.deg2rad(90.0), 10, 10)
 
 
 @dataclasses.dataclass(frozen=True)
 class SensorConfig:
     cameras: tuple[Camera, ...] = (FRONT, LEFT, RIGHT, DOWN)
     """A wide front camera, two side cameras (together ~270 deg of view) and a belly camera for landing."""
-    rate_hz: float = 5.0
+    rate_hz: float = 4.0
     max_range_m: float = 8.0
     noise_a_m: float = 0.003
     noise_b_per_m: float = 0.0005

@@ -1,0 +1,121 @@
+"""``m4jax run``: the closed loop from the command line (one scenario, or all four beside the thesis's table 4.1)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+from pathlib import Path
+from typing import Literal
+
+import tyro
+
+from m4jax.loop.run import LoopConfig, run
+from m4jax.planning.cli import THESIS_TABLE, _table
+from m4jax.terrain import SCENARIOS
+
+
+@dataclasses.dataclass
+class RunArgs:
+    """Closed loop in MuJoCo: see, map, plan, morph, drive and fly a scenario to its goal, with measured energy."""
+
+    scenario: Literal["hilly", "step", "enclosure", "maze"] = "step"
+    all: bool = False
+    """Run every scenario, M4 and drone, and print the table beside the thesis's table 4.1."""
+    robot: Literal["m4", "drone", "both"] = "both"
+    """Which robot to run (``--all`` always runs both)."""
+    map: Literal["truth", "sensed"] = "sensed"
+    """``sensed``: the planner sees only what the cameras mapped; ``truth``: the terrain itself."""
+    seed: int = 0
+    replan_s: float = 2.0
+    """Fixed replanning period while driving (s of simulated time)."""
+    max_time_s: float | None = None
+    out: Path = Path("runs")
+    """Folder for the run logs ``<scenario>_<robot>_<map>.npz`` (``m4jax view --run FILE`` plays one back)."""
+    json: bool = False
+    """Print the summaries as one JSON object instead of tables."""
+    quiet: bool = False
+
+
+def _progress(label: str, quiet: bool):
+    def cb(s: dict) -> None:
+        if not quiet:
+            print(f"  [{label}] t = {s['time_s']:6.1f} s  to goal {s['goal_dist_m']:5.2f} m  "
+                  f"actuator {s['energy_actuator_J']:7.1f} J  model {s['energy_model_J']:7.1f} J  "
+                  f"modes {','.join(s['modes_used'])}  plans {s['plans']}", file=sys.stderr, flush=True)
+    return cb
+
+
+def _one(name: str, robot: str, args: RunArgs) -> dict:
+    cfg = LoopConfig(robot=robot, map=args.map, seed=args.seed, replan_s=args.replan_s, max_time_s=args.max_time_s)
+    path = args.out / f"{name}_{robot}_{args.map}.npz"
+    if not args.quiet:
+        print(f"{name} / {robot} / map {args.map} -> {path}", file=sys.stderr, flush=True)
+    s = run(name, cfg, log_path=path, progress=_progress(f"{name} {robot}", args.quiet))
+    s["log"] = str(path)
+    return s
+
+
+def _fmt(v, nd=0):
+    return "-" if v is None else f"{v:.{nd}f}"
+
+
+def summary_table(results: dict) -> str:
+    """Scenario rows: success, actuator and model energy, plan energy, thesis energy, time, distance, morphs."""
+    rows = []
+    for name, r in results.items():
+        th = THESIS_TABLE.get(name)
+        for robot in ("m4", "drone"):
+            s = r.get(robot)
+            if s is None:
+                continue
+            plan_e = s["planned"]["energy_J"]
+            rows.append((
+                name, robot, "yes" if s["success"] else "NO", _fmt(s["energy_actuator_J"]), _fmt(s["energy_model_J"]),
+                _fmt(plan_e), f"{100 * (s['energy_model_J'] / plan_e - 1):+.0f}%" if plan_e else "-",
+                _fmt(th and th[robot][0]), _fmt(s["time_s"], 1), _fmt(th and th[robot][1], 2),
+                _fmt(s["distance_m"], 1), _fmt(th and th[robot][2]), s["morphs"], ",".join(m for m in s["modes_used"]),
+            ))
+    header = ("scenario", "robot", "goal", "actuator J", "model J", "plan J", "model/plan", "thesis J", "time s",
+              "thesis s", "dist m", "thesis m", "morphs", "modes")
+    return _table(rows, header)
+
+
+def verdicts(results: dict) -> list[str]:
+    out = []
+    for name, r in results.items():
+        m4, dr = r.get("m4"), r.get("drone")
+        if m4 and dr:
+            out.append(f"{name}: M4 actuator {m4['energy_actuator_J']:.0f} J vs drone {dr['energy_actuator_J']:.0f} J "
+                       f"({'M4 lower' if m4['energy_actuator_J'] < dr['energy_actuator_J'] else 'M4 NOT lower'}); "
+                       f"model {m4['energy_model_J']:.0f} vs {dr['energy_model_J']:.0f} J; M4 flew: "
+                       f"{'fly' in m4['modes_used']}")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = tyro.cli(RunArgs, args=argv)
+    names = SCENARIOS if args.all else (args.scenario,)
+    robots = ("m4", "drone") if args.all or args.robot == "both" else (args.robot,)
+    results: dict = {}
+    try:
+        for name in names:
+            results[name] = {robot: _one(name, robot, args) for robot in robots}
+    except (ValueError, KeyError, FileNotFoundError) as err:
+        print(f"m4jax run: error: {err}", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(results))
+    else:
+        print(summary_table(results))
+        print()
+        for line in verdicts(results):
+            print(line)
+        print("\nactuator J: wheels + hips |tau qdot| + rotors P_hover (f / f_hover)^1.5 (see docs/loop.md); "
+              "model J: the planner's energy model on the executed path; plan J: the plan on the true map.")
+    ok = all(s["success"] for r in results.values() for s in r.values())
+    return 0 if ok else 3
+
+
+if __name__ == "__main__":
+    sys.exit(main())
