@@ -178,6 +178,8 @@ def write_dataset(
             p = out / s["file"]
             if p.exists() and _sha256(p) == s["sha256"]:
                 done[int(s["file"][6:11])] = s
+    else:  # claim the folder for these settings at once, so a resume after an early stop is checked too
+        _atomic_write_bytes(mpath, json.dumps(fresh, indent=1).encode())
     n_shards = -(-n // dcfg.shard_size)
 
     if backend == "mjx":
