@@ -202,36 +202,77 @@ def _conv(x: jax.Array, k: jax.Array, d: int, groups: int = 1) -> jax.Array:
     )
 
 
+def _conv1(x: jax.Array, k: jax.Array, d: int) -> jax.Array:
+    """:func:`_conv` for one input channel as 9 shifted multiply-adds: XLA fuses them into one loop, where a
+    1-channel convolution is poorly served by the convolution kernels (3-10x slower on CPU)."""
+    b, h, w, _ = x.shape
+    xp = jnp.pad(x, ((0, 0), (d, d), (d, d), (0, 0)), mode="edge")
+    out = 0.0
+    for i in range(3):
+        for j in range(3):
+            out = out + xp[:, i * d : i * d + h, j * d : j * d + w, :] * k[i, j, 0]
+    return out
+
+
 def _stack_headings(k: jax.Array, headings: tuple[int, ...]) -> jax.Array:
     """``(3, 3, I, O)`` -> ``(3, 3, I, K*O)``: the kernel rotated to each heading, stacked on the out axis."""
     return jnp.concatenate([_rotate_kernel(k, h) for h in headings], axis=-1)
 
 
-def hazard(params: dict, config: NetConfig, height: jax.Array, headings: tuple[int, ...] = (0,)) -> jax.Array:
+def _shallow_hazard(params, config, x, kernels, headings, reduce_max=False):
+    """W&H net written as scalar-weighted shifted sums over ``(B, H, W)`` planes: one fused loop per map
+    (no channel axis in memory), ~20x faster on CPU than convolution + matmul and as fast on GPU."""
+    b, hh, ww = x.shape
+    r = max(config.dilations)
+    xp = jnp.pad(x, ((0, 0), (r, r), (r, r)), mode="edge")
+    shifted = {(d, i, j): xp[:, r + (i - 1) * d : r + (i - 1) * d + hh, r + (j - 1) * d : r + (j - 1) * d + ww]
+               for d in config.dilations for i in range(3) for j in range(3)}
+    w = jax.nn.softplus(params["head_raw"])  # (D*C, modes), positive
+    out = []
+    for hd in headings:
+        per_mode = [0.0] * w.shape[1]
+        for di, d in enumerate(config.dilations):
+            k = _rotate_kernel(kernels[d], hd)[:, :, 0, :]  # (3, 3, C)
+            for c in range(k.shape[-1]):
+                acc = sum(shifted[(d, i, j)] * k[i, j, c] for i in range(3) for j in range(3))
+                a = jnp.abs(acc)
+                for m in range(w.shape[1]):
+                    per_mode[m] = per_mode[m] + w[di * k.shape[-1] + c, m] * a
+        if reduce_max:  # elementwise max over headings as we go: stays one fused loop
+            out = [tuple(per_mode) if not out else tuple(jnp.maximum(a, b) for a, b in zip(out[0], per_mode))]
+        else:
+            out.append(tuple(per_mode))
+    return jnp.stack([jnp.stack(pm, axis=-1) for pm in out], axis=3)  # (B, H, W, K or 1, modes)
+
+
+def hazard(params: dict, config: NetConfig, height: jax.Array, headings: tuple[int, ...] = (0,),
+           reduce_max: bool = False) -> jax.Array:
     """Per-cell hazard ``(B, H, W, K, modes) >= 0`` of heights ``(B, H, W)`` in metres, one slice per heading
     in ``headings`` (0..7, multiples of 45 degrees counter-clockwise from +x); score = ``exp(-hazard)``.
 
     Pure and jit-able. All headings run in one pass: each 3x3 kernel is rotated per heading and the copies
-    are stacked as extra channels (grouped convolutions in the deep net).
+    are stacked as extra channels (grouped convolutions in the deep net). ``reduce_max``: return only the
+    maximum over the headings, ``(B, H, W, 1, modes)`` (the orientation-free map).
     """
     nk = len(headings)
     b, hh, ww = height.shape
     x = (height - jnp.mean(height, axis=(1, 2), keepdims=True)) * config.height_scale
-    x = x[..., None]
-    feats = []
+    kernels = {}
     for d in config.dilations:
         k = params[f"conv_d{d}"]
-        k = k - jnp.mean(k, axis=(0, 1), keepdims=True)  # zero-sum: blind to a constant height offset
-        feats.append(_conv(x, _stack_headings(k, headings), d).reshape(b, hh, ww, nk, -1))
-    f = jnp.concatenate(feats, axis=-1)  # (B, H, W, K, D*C)
+        kernels[d] = k - jnp.mean(k, axis=(0, 1), keepdims=True)  # zero-sum: blind to a constant height offset
     if config.arch == "shallow":
-        return jnp.abs(f) @ jax.nn.softplus(params["head_raw"])
+        return _shallow_hazard(params, config, x, kernels, headings, reduce_max)
+    feats = [_conv1(x[..., None], _stack_headings(kernels[d], headings), d).reshape(b, hh, ww, nk, -1)
+             for d in config.dilations]
+    f = jnp.concatenate(feats, axis=-1)  # (B, H, W, K, D*C)
     f = jax.nn.relu(f + params["bias0"])
     for i, d in enumerate(config.hidden_dilations):
         flat = f.reshape(b, hh, ww, -1)  # heading-major channels, one group per heading
         f = _conv(flat, _stack_headings(params[f"hidden{i}"], headings), d, groups=nk).reshape(b, hh, ww, nk, -1)
         f = jax.nn.relu(f + params[f"hidden{i}_bias"])
-    return jax.nn.softplus(f @ params["head"] + params["head_bias"])
+    out = jax.nn.softplus(f @ params["head"] + params["head_bias"])
+    return jnp.max(out, axis=3, keepdims=True) if reduce_max else out
 
 
 def patch_hazard(params: dict, config: NetConfig, cell_hazard: jax.Array) -> jax.Array:
@@ -378,25 +419,24 @@ def file_sha256(path: str | os.PathLike) -> str:
 # ------------------------------------------------------------------------------------------ inference
 
 
-@functools.partial(jax.jit, static_argnames=("config", "headings", "reduce_min", "out_shape"))
+@functools.partial(jax.jit, static_argnames=("config", "headings", "reduce_min", "out_shape", "fill"))
 def _predict(params, config: NetConfig, height, valid, headings: tuple[int, ...], reduce_min: bool,
-             invalid_value, out_shape):
+             invalid_value, out_shape, fill: bool = True):
     h = height.astype(jnp.float32)
     # Invalid cells: fill with the mean of valid cells within the receptive field (then the global mean),
     # so holes neither read as cliffs nor leak NaN; their own output is set to ``invalid_value``.
     vf = valid.astype(jnp.float32)
     mean_all = jnp.sum(jnp.where(valid, h, 0.0)) / jnp.maximum(jnp.sum(vf), 1.0)
     h0 = jnp.where(valid, h - mean_all, 0.0)
-    win = 2 * config.receptive_radius + 1
-    s = jax.lax.reduce_window(h0, 0.0, jax.lax.add, (win, win), (1, 1), "SAME")
-    n = jax.lax.reduce_window(vf, 0.0, jax.lax.add, (win, win), (1, 1), "SAME")
-    h0 = jnp.where(valid, h0, jnp.where(n > 0, s / jnp.maximum(n, 1.0), 0.0))
+    if fill:  # static: skipped (with its window sums) when every cell is valid
+        win = 2 * config.receptive_radius + 1
+        s = jax.lax.reduce_window(h0, 0.0, jax.lax.add, (win, win), (1, 1), "SAME")
+        n = jax.lax.reduce_window(vf, 0.0, jax.lax.add, (win, win), (1, 1), "SAME")
+        h0 = jnp.where(valid, h0, jnp.where(n > 0, s / jnp.maximum(n, 1.0), 0.0))
     if out_shape != h0.shape:  # resample to the net's resolution
         h0 = jax.image.resize(h0, out_shape, "linear")
-    score = jnp.moveaxis(jnp.exp(-hazard(params, config, h0[None], headings)[0]), 2, 0)  # (K, H', W', modes)
-    if reduce_min:
-        score = jnp.min(score, axis=0, keepdims=True)
-    score = jnp.moveaxis(score, -1, 1)  # (K, modes, H', W')
+    hz = hazard(params, config, h0[None], headings, reduce_max=reduce_min)[0]  # (H', W', K, modes)
+    score = jnp.transpose(jnp.exp(-hz), (2, 3, 0, 1))  # (K, modes, H', W')
     if out_shape != height.shape:
         score = jax.image.resize(score, score.shape[:2] + height.shape, "linear")
     score = jnp.clip(score, 0.0, 1.0)
@@ -455,7 +495,7 @@ def predict(model, height, resolution: float, valid_mask=None, *, mode: str | No
         raise KeyError(f"the net has modes {net.config.modes}, not {mode!r}")
     ks, red = {"free": ((0, 2, 4, 6), True), "forward": ((0,), False), "all": (tuple(range(8)), False)}[headings]
     out = _predict(params, net.config, jnp.asarray(h), jnp.asarray(valid), ks, red,
-                   jnp.float32(invalid_value), out_shape)
+                   jnp.float32(invalid_value), out_shape, fill=not bool(valid.all()))
     out = out[:, mi]
     return out if headings == "all" else out[0]
 
