@@ -164,7 +164,9 @@ def test_plan_file_and_run_playback(step, tmp_path):
     poses[:, 1], poses[:, 3] = step.start[1], 1.0
     run = io.RunLog(np.linspace(0, 29, t), poses, tuple(["drive"] * 10 + ["fly"] * 20),
                     cloud_points=np.random.default_rng(0).uniform(0, 5, (3 * t, 3)).astype(np.float32),
-                    cloud_frame=np.repeat(np.arange(t), 3), map=io.MapData(step.height, step.grid, step.start, step.goal))
+                    cloud_frame=np.repeat(np.arange(t), 3), map=io.MapData(step.height, step.grid, step.start, step.goal),
+                    per_frame={"tasks": np.array(["drive"] * 10 + ["fly"] * 20), "energy_model_J": np.arange(t) * 10.0},
+                    status="crashed: test")
     io.save_run(tmp_path / "run.npz", run)
     app = show(plan=path, run=tmp_path / "run.npz")
     try:
@@ -177,6 +179,8 @@ def test_plan_file_and_run_playback(step, tmp_path):
         assert f.index == 17 and f.mode == "fly"
         np.testing.assert_allclose(f.position, poses[17, :3])
         assert len(f.cloud) == 3 and "frame 18/30" in app.playback.gui_info.content
+        assert "task fly · energy (model) 170 J" in app.playback.gui_info.content
+        assert "run status: crashed: test" in app.gui_messages.content
         assert app.url in app._repr_html_()
         app.playback.gui_frame.value = 0
         app.playback.gui_speed.value = 8.0

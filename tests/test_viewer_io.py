@@ -159,3 +159,24 @@ def test_load_map_reads_the_mapping_output(tmp_path):
     assert (m.height[~valid] == m.height[valid].min()).all()
     np.testing.assert_allclose(m.variance[valid], 0.002, rtol=1e-6)
     assert np.isnan(m.variance[~valid]).all()
+
+
+def test_load_run_reads_the_closed_loop_recorder(tmp_path):
+    """A log written by the loop's own RunRecorder (m4jax.loop.log) loads with its map, plan and extras."""
+    from m4jax.loop.log import RunRecorder
+    from m4jax.terrain.scenarios import scenario
+
+    terrain = scenario("step")
+    rec = RunRecorder(tmp_path / "run.npz", terrain, cloud_per_frame=4)
+    for i in range(6):
+        rec.frame(0.1 * i, np.array([2.0 + 0.1 * i, 6.0, 0.1, 1.0, 0.0, 0.0, 0.0]), "drive" if i < 4 else "fly",
+                  "drive" if i < 4 else "takeoff", 2.0 * i, 1.5 * i)
+        rec.points(np.random.default_rng(i).uniform(0, 5, (10, 3)))
+    rec.status = "done"
+    rec.flush()
+    run = io.load_run(tmp_path / "run.npz")
+    assert len(run.times) == 6 and run.modes[-1] == "fly" and run.status == "done"
+    assert run.map.grid == terrain.grid and run.map.start == terrain.start
+    np.testing.assert_array_equal(np.bincount(run.cloud_frame), [4] * 6)
+    assert list(run.per_frame["tasks"][-2:]) == ["takeoff", "takeoff"]
+    np.testing.assert_allclose(run.per_frame["energy_model_J"], 1.5 * np.arange(6))

@@ -20,6 +20,7 @@ Run log (the closed loop writes it; only ``times``, ``poses``, ``modes`` are req
     cloud_frame  int    (N,)     frame index in [0, T) of each point
     height, resolution, origin, variance (H, W), start, goal   the map to draw under the run
     plan_waypoints (K, 3), plan_modes (K,)                     the plan being followed
+    tasks (T,) str, energy_model_J (T,), energy_actuator_J (T,), status str ()   shown on the timeline
 """
 
 from __future__ import annotations
@@ -86,6 +87,10 @@ class RunLog:
     """``(N,)`` frame index of each point."""
     map: MapData | None = None
     plan: PlanData | None = None
+    per_frame: dict = dataclasses.field(default_factory=dict)
+    """Optional ``(T,)`` extras shown on the timeline (the loop's ``tasks``, ``energy_model_J``, ...)."""
+    status: str = ""
+    """The loop's ``status`` ("done", "crashed: ...")."""
 
     def __post_init__(self) -> None:
         t = len(self.times)
@@ -111,6 +116,10 @@ class RunLog:
     def frame_at(self, t_s: float) -> int:
         """Index of the last frame at or before time ``t_s`` (clamped)."""
         return int(np.clip(np.searchsorted(self.times, t_s, side="right") - 1, 0, len(self.times) - 1))
+
+
+PER_FRAME_KEYS = ("tasks", "energy_model_J", "energy_actuator_J")
+"""Optional per-frame arrays of a run log that the timeline shows."""
 
 
 def _open_npz(path: Path, what: str):
@@ -289,15 +298,20 @@ def load_run(path: str | os.PathLike) -> RunLog:
     plan = None
     if "plan_waypoints" in d:
         plan = PlanData(_segments(d["plan_waypoints"], d["plan_modes"], None, path))
+    t = len(np.asarray(d["times"]).reshape(-1))
+    per_frame = {k: np.asarray(d[k]).reshape(-1) for k in PER_FRAME_KEYS if k in d and np.asarray(d[k]).size == t}
+    status = str(d["status"]) if "status" in d and np.asarray(d["status"]).dtype.kind == "U" else ""
     return RunLog(
         np.asarray(d["times"], np.float64).reshape(-1), np.asarray(d["poses"], np.float64),
-        tuple(str(x) for x in modes), cloud_p, cloud_f, m, plan,
+        tuple(str(x) for x in modes), cloud_p, cloud_f, m, plan, per_frame, status,
     )
 
 
 def save_run(path: str | os.PathLike, run: RunLog) -> None:
     """Write a :class:`RunLog` in the layout :func:`load_run` reads (atomically)."""
-    arrays = dict(times=run.times, poses=run.poses, modes=np.asarray(run.modes, dtype=str))
+    arrays = dict(times=run.times, poses=run.poses, modes=np.asarray(run.modes, dtype=str), **run.per_frame)
+    if run.status:
+        arrays["status"] = np.asarray(run.status)
     if run.cloud_points is not None:
         arrays.update(cloud_points=run.cloud_points, cloud_frame=run.cloud_frame)
     if run.map is not None:

@@ -70,6 +70,8 @@ class Playback:
         self._trail_nodes: list = []
         if run.plan is not None and app.map is not None:
             app._show_plan(run.plan, None)
+        if run.status:
+            app.message(f"run status: {run.status}", error=run.status.startswith("crash"))
         self.show(0)
         self._thread = threading.Thread(target=self._loop, daemon=True)
         self._thread.start()
@@ -89,7 +91,12 @@ class Playback:
             z = f.cloud[:, 2] if len(f.cloud) else np.zeros(0)
             rgb = sc.layer_colors(z[None, :], "elevation").rgb[0] if len(z) else np.zeros((0, 3), np.uint8)
             scene.add_point_cloud("/cloud", f.cloud, rgb, point_size=0.04)
-        self.gui_info.content = f"t = {f.time_s:.2f} s · frame {f.index + 1}/{len(self.run.times)} · mode **{f.mode}**"
+        extra = ""
+        for key, label, fmt in (("tasks", "task", "s"), ("energy_model_J", "energy (model)", ".0f"), ("energy_actuator_J", "energy (actuators)", ".0f")):
+            if key in self.run.per_frame:
+                v = self.run.per_frame[key][f.index]
+                extra += f" · {label} {v:{fmt}}" + (" J" if key.startswith("energy") else "")
+        self.gui_info.content = f"t = {f.time_s:.2f} s · frame {f.index + 1}/{len(self.run.times)} · mode **{f.mode}**{extra}"
         self.frame = f
         return f
 
