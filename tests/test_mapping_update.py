@@ -237,7 +237,7 @@ def test_every_stage_matches_reference_over_a_sequence(rng):
 
 def test_fusion_is_a_product_of_gaussians(rng):
     """Three points in one cell: posterior precision = sum of precisions, mean = precision-weighted."""
-    p = MapParams(shape=SHAPE, resolution=RES, enable_visibility_cleanup=False, enable_drift_compensation=False)
+    p = P_ALL  # fresh map: no drift (no confident cells) and no clearing (the only cell is hit)
     state = init_state(p)
     sensor = np.array([0.0, 0.0, 1.0])
     world = np.array([[0.01, 0.01, 0.10], [0.02, 0.03, 0.13], [0.03, 0.02, 0.11]])
@@ -294,7 +294,7 @@ def test_moving_obstacle_is_cleared_by_rays(rng):
 
 
 def test_flat_ground_from_several_poses_converges(rng):
-    p = MapParams(shape=SHAPE, resolution=RES, noise_factor=0.01)
+    p = P_ALL
     state = init_state(p)
     errors = []
     for k in range(6):
@@ -312,7 +312,7 @@ def test_flat_ground_from_several_poses_converges(rng):
 
 
 def test_move_to_shifts_by_whole_cells_and_offsets_heights(rng):
-    p = MapParams(shape=SHAPE, resolution=RES)
+    p = P_ALL
     state = init_state(p, center=(0.0, 0.0, 0.0))
     sensor = (0.0, 0.0, 0.6)
     state = update(state, scene_cloud(rng, 3000, sensor), pose_at(sensor), p)

@@ -51,9 +51,9 @@ def ray_table(rel: jax.Array, ray_ok: jax.Array, resolution: float, n_azimuth: i
       rel: ``(N, 3)`` point minus sensor position (map frame, metres).
       ray_ok: ``(N,)`` which points cast a ray.
     Returns:
-      ``(RMQ_LEVELS + 1, n_azimuth, n_range)`` int32: level ``l``, bin ``(a, k)`` holds the :func:`float_key`
-      of the least slope of rays with azimuth bin in ``[a, a + 2**l)`` (cyclic) that end in range bin ``>= k``;
-      ``INT_MAX`` where there is none.
+      ``RMQ_LEVELS + 1`` int32 arrays ``(n_azimuth + 2**RMQ_LEVELS - 2**l, n_range)`` (azimuth padded
+      cyclically): level ``l``, bin ``(a, k)`` holds the :func:`float_key` of the least slope of rays with
+      azimuth bin in ``[a, a + 2**l)`` (mod ``n_azimuth``) that end in range bin ``>= k``; ``INT_MAX`` if none.
     """
     r = jnp.sqrt(rel[:, 0] ** 2 + rel[:, 1] ** 2)
     slope = jnp.clip(rel[:, 2] / jnp.maximum(r, 1e-6), -1e6, 1e6)
@@ -63,11 +63,15 @@ def ray_table(rel: jax.Array, ray_ok: jax.Array, resolution: float, n_azimuth: i
     idx = jnp.where(ok, az * n_range + kr, n_azimuth * n_range)
     table = jnp.full((n_azimuth * n_range + 1,), INT_MAX, jnp.int32).at[idx].min(float_key(slope), mode="promise_in_bounds")
     level = jax.lax.cummin(table[:-1].reshape(n_azimuth, n_range), axis=1, reverse=True)
+    # cyclic padding along azimuth once, then level l+1 = min of two shifted slices of level l (no rolls)
+    pad = (1 << RMQ_LEVELS) - 1
+    level = jnp.concatenate([level, level[:pad]], axis=0)  # n_azimuth >= 64 > pad
     levels = [level]
     for lv in range(RMQ_LEVELS):
-        level = jnp.minimum(level, jnp.roll(level, -(1 << lv), axis=0))
+        half = 1 << lv
+        level = jnp.minimum(level[:-half], level[half:])
         levels.append(level)
-    return jnp.stack(levels)
+    return tuple(levels)
 
 
 def _azimuth_bin(dx: jax.Array, dy: jax.Array, n_azimuth: int) -> jax.Array:
@@ -91,7 +95,8 @@ def lowest_ray(
     ``sensor_xy`` is relative to the window centre. Returns ``(has_ray, z_ray, slope, ux, uy)`` as ``(H, W)``
     arrays, where ``(ux, uy)`` is the horizontal unit direction from the sensor to the cell.
     """
-    _, n_azimuth, n_range = table.shape
+    n_range = table[0].shape[1]
+    n_azimuth = table[0].shape[0] - ((1 << RMQ_LEVELS) - 1)
     h, w = shape
     xs = (jnp.arange(w, dtype=jnp.float32) + 0.5 - w / 2) * resolution - sensor_xy[0]
     ys = (jnp.arange(h, dtype=jnp.float32) + 0.5 - h / 2) * resolution - sensor_xy[1]
@@ -100,16 +105,19 @@ def lowest_ray(
     r = jnp.sqrt(dx * dx + dy * dy)
     az = _azimuth_bin(dx, dy, n_azimuth)
     m = cell_half_width_bins(r, resolution, n_azimuth)
-    n = 2 * m + 1
-    lv = jnp.floor(jnp.log2(n.astype(jnp.float32)) + 1e-4).astype(jnp.int32)
-    lv = jnp.where((1 << (lv + 1)) <= n, lv + 1, lv)  # guard log2 rounding
-    lv = jnp.where((1 << lv) > n, lv - 1, lv)
+    n = 2 * m + 1  # bins [az - m, az + m]
     lo = (az - m) % n_azimuth
-    hi = (az + m - (1 << lv) + 1) % n_azimuth
     kr = jnp.floor(jnp.clip(r / resolution, 0, n_range)).astype(jnp.int32) + 2
     inside = kr < n_range
     k = jnp.minimum(kr, n_range - 1)
-    key = jnp.minimum(table[lv, lo, k], table[lv, hi, k])
+    key = jnp.full((h, w), INT_MAX, jnp.int32)
+    for lv, level in enumerate(table):  # the level whose span 2**lv is the largest power of two <= n
+        span = 1 << lv
+        use = (n >= span) & (n < 2 * span)
+        if lv == len(table) - 1:
+            use = n >= span
+        both = jnp.minimum(level[lo, k], level[jnp.minimum(lo + n - span, level.shape[0] - 1), k])
+        key = jnp.where(use, both, key)
     has_ray = inside & (key != INT_MAX)
     slope = jnp.where(has_ray, key_float(key), 0.0)
     z_ray = sensor_z + slope * r
