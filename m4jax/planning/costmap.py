@@ -60,72 +60,107 @@ def shift(x: jax.Array, dr: int, dc: int, fill) -> jax.Array:
     return xp[..., 1 + dr : 1 + dr + h, 1 + dc : 1 + dc + w]
 
 
-def _mode_layers(height, trav, resolution, energy: EnergyModel, preset: str):
+class _Structure(NamedTuple):
+    """What fixes the shapes and the code path (static under jit); the numbers travel as arrays, so moving
+    an energy slider replans without recompiling."""
+
+    ground: tuple[bool, ...]
+    layers: tuple[str | None, ...]
+    has_switch: tuple[tuple[bool, ...], ...]
+    radius_cells: float
+    resolution: float
+    preset: str
+
+
+def _structure(energy: EnergyModel, resolution: float, preset: str) -> _Structure:
+    names = energy.names
+    pairs = {(s.src, s.dst) for s in energy.switches}
+    return _Structure(
+        ground=tuple(m.ground for m in energy.modes),
+        layers=tuple(m.traversability for m in energy.modes),
+        has_switch=tuple(tuple((a, b) in pairs for b in names) for a in names),
+        radius_cells=energy.robot_radius_m / resolution,
+        resolution=float(resolution),
+        preset=preset,
+    )
+
+
+def _numbers(energy: EnergyModel) -> dict:
+    names = energy.names
+    morph = np.zeros((len(names), len(names)), np.float32)
+    for s in energy.switches:
+        morph[names.index(s.src), names.index(s.dst)] = s.energy_J
+    return {
+        "per_m": jnp.array([m.power_W / m.speed_mps for m in energy.modes], jnp.float32),
+        "climb": jnp.array([m.climb_J_per_m for m in energy.modes], jnp.float32),
+        "morph": jnp.asarray(morph),
+        "clearance": jnp.float32(energy.clearance_m),
+        "threshold": jnp.float32(energy.traversability_threshold),
+    }
+
+
+def _mode_layers(height, trav, st: _Structure, num: dict):
     """Per mode: allowed mask, path height z, and a per-cell weight multiplier (1 for the energy preset)."""
-    radius_cells = energy.robot_radius_m / resolution
-    foot_max = disc_max(height, radius_cells)
+    foot_max = disc_max(height, st.radius_cells)
     allowed, z, weight = [], [], []
-    for m in energy.modes:
-        if m.ground:
-            score = trav[m.traversability]
-            if preset == "thesis":
-                cost = jnp.where(score < energy.traversability_threshold, 60.0 + 0.01 * height, 1.0 - score)
+    for ground, layer in zip(st.ground, st.layers):
+        if ground:
+            score = trav[layer]
+            if st.preset == "thesis":
+                cost = jnp.where(score < num["threshold"], 60.0 + 0.01 * height, 1.0 - score)
                 high = jnp.where(cost > 60.0, cost, 0.0)
-                cost = jnp.maximum(cost, disc_max(high, radius_cells))
+                cost = jnp.maximum(cost, disc_max(high, st.radius_cells))
                 ok = cost < 60.0
                 weight.append(1.0 + cost)
             else:
-                bad = (score < energy.traversability_threshold).astype(jnp.float32)
-                ok = disc_max(bad, radius_cells) < 0.5  # inflation: keep the robot radius off bad cells
+                bad = (score < num["threshold"]).astype(jnp.float32)
+                ok = disc_max(bad, st.radius_cells) < 0.5  # inflation: keep the robot radius off bad cells
                 weight.append(jnp.ones_like(height))
             allowed.append(ok)
             z.append(height)
         else:
-            zf = foot_max + energy.clearance_m
+            zf = foot_max + num["clearance"]
             allowed.append(jnp.ones(height.shape, bool))
             z.append(zf)
-            weight.append((60.0 + 0.01 * zf) / 60.0 if preset == "thesis" else jnp.ones_like(height))
+            weight.append((60.0 + 0.01 * zf) / 60.0 if st.preset == "thesis" else jnp.ones_like(height))
     return jnp.stack(allowed), jnp.stack(z), jnp.stack(weight)
 
 
-@partial(jax.jit, static_argnames=("resolution", "energy", "preset"))
-def _build(height, trav: dict, resolution: float, energy: EnergyModel, preset: str) -> Graph:
-    allowed, z, weight = _mode_layers(height, trav, resolution, energy, preset)
-    per_m = jnp.array([m.power_W / m.speed_mps for m in energy.modes], jnp.float32)[:, None, None]
-    climb = jnp.array([m.climb_J_per_m for m in energy.modes], jnp.float32)[:, None, None]
+@partial(jax.jit, static_argnames=("st",))
+def _build(height, trav: dict, num: dict, st: _Structure) -> Graph:
+    allowed, z, weight = _mode_layers(height, trav, st, num)
+    per_m, climb = num["per_m"][:, None, None], num["climb"][:, None, None]
     moves = []
     for dr, dc in DIRS:
         z2 = shift(z, dr, dc, 0.0)
         ok2 = shift(allowed, dr, dc, False)
         w2 = shift(weight, dr, dc, 1.0)
         dz = z2 - z
-        length = jnp.sqrt((resolution * np.hypot(dr, dc)) ** 2 + dz**2)
+        length = jnp.sqrt((st.resolution * np.hypot(dr, dc)) ** 2 + dz**2)
         e = per_m * length * 0.5 * (weight + w2) + climb * jnp.maximum(dz, 0.0)
         moves.append(jnp.where(allowed & ok2, e, jnp.inf))
     move = jnp.stack(moves, axis=1)
 
-    n = len(energy.modes)
-    inf = jnp.full(height.shape, jnp.inf, jnp.float32)
+    n = len(st.ground)
     rows = []
-    for a, ma in enumerate(energy.modes):
+    for a in range(n):
         row = []
-        for b, mb in enumerate(energy.modes):
-            sw = [s for s in energy.switches if s.src == ma.name and s.dst == mb.name]
+        for b in range(n):
             if a == b:
                 row.append(jnp.zeros(height.shape, jnp.float32))
                 continue
-            if not sw:
-                row.append(inf)
+            if not st.has_switch[a][b]:
+                row.append(jnp.full(height.shape, jnp.inf, jnp.float32))
                 continue
-            e = sw[0].energy_J + jnp.zeros(height.shape, jnp.float32)
+            e = num["morph"][a, b] + jnp.zeros(height.shape, jnp.float32)
             dz = z[b] - z[a]
-            if ma.ground and not mb.ground:  # take off: climb from the ground to flight altitude
-                e = e + (mb.power_W / mb.speed_mps + mb.climb_J_per_m) * jnp.maximum(dz, 0.0)
-            elif mb.ground and not ma.ground:  # land: descend at the aerial mode's cruise power
-                e = e + ma.power_W / ma.speed_mps * jnp.maximum(-dz, 0.0)
+            if st.ground[a] and not st.ground[b]:  # take off: climb from the ground to flight altitude
+                e = e + (num["per_m"][b] + num["climb"][b]) * jnp.maximum(dz, 0.0)
+            elif st.ground[b] and not st.ground[a]:  # land: descend at the aerial mode's cruise power
+                e = e + num["per_m"][a] * jnp.maximum(-dz, 0.0)
             row.append(jnp.where(allowed[a] & allowed[b], e, jnp.inf))
         rows.append(jnp.stack(row))
-    switch = jnp.stack(rows) if n else jnp.zeros((0, 0) + height.shape)
+    switch = jnp.stack(rows)
     return Graph(move=move, switch=switch, z=z, allowed=allowed)
 
 
@@ -153,4 +188,4 @@ def build_graph(
     if missing:
         raise ValueError(f"traversability layers {sorted(missing)} are needed by the energy model's ground modes")
     trav = {k: jnp.asarray(grid.check_layer(traversability[k], f"traversability[{k!r}]")) for k in needed}
-    return _build(h, trav, grid.resolution, energy, preset)
+    return _build(h, trav, _numbers(energy), _structure(energy, grid.resolution, preset))
