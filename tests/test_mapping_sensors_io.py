@@ -158,11 +158,11 @@ def test_for_planning_policies():
     rng = np.random.default_rng(0)
     xy = rng.uniform(-0.7, 0.0, (3000, 2))  # only one quadrant observed
     s = update(init_state(p), np.c_[xy, np.full(3000, 0.1)] - [0, 0, 0.6], np.r_[1.0, 0, 0, 0, 0, 0, 0.6], p)
-    fill, known, grid = for_planning(s)
+    fill, known, grid = for_planning(s, smoothing=False)
     assert np.isfinite(fill).all() and 0.2 < known.mean() < 0.3 and grid.shape == (40, 40)
     np.testing.assert_allclose(fill[known], np.asarray(s.world_elevation())[known])
     assert np.allclose(fill[~known], 0.1, atol=0.02)  # min-filter: unknown ground ~ the lowest ground nearby
-    wall, _, _ = for_planning(s, policy="wall")
+    wall, _, _ = for_planning(s, policy="wall", smoothing=False)
     assert (wall[~known] > fill[known].max() + 1.5).all()
     with pytest.raises(ValueError, match="policy"):
         for_planning(s, policy="guess")

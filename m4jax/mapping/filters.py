@@ -64,8 +64,11 @@ def smooth(height: jax.Array, known: jax.Array) -> jax.Array:
     return jnp.where(known, tot / jnp.maximum(cnt, 1.0), height)
 
 
-def for_planning(state: MapState, policy: str = "fill", smoothing: bool = False, wall_height: float = 2.0):
+def for_planning(state: MapState, policy: str = "fill", smoothing: bool = True, wall_height: float = 2.0):
     """Export the map to the traversability / costmap stage.
+
+    ``smoothing`` (default on, as the peer's post-update filter) takes the 3x3 mean over known cells first, which
+    keeps per-cell sensor noise from reading as roughness in the traversability stage.
 
     Returns ``(height, known, grid)``: ``(H, W)`` float32 world heights, finite everywhere (see the module
     docstring for how unknown cells are set), the ``(H, W)`` bool mask of observed cells, and the window's
