@@ -40,7 +40,7 @@ def synthetic_cloud(n: int, half_extent: float, seed: int = 0) -> tuple[np.ndarr
     return pts, np.r_[1.0, 0.0, 0.0, 0.0, sensor].astype(np.float32)
 
 
-def bench_one(n: int, side: int, clearing: bool, repeat: int) -> dict:
+def bench_one(n: int, side: int, clearing: bool, repeat: int, overhead: bool = False, dump: str | None = None) -> dict:
     params = MapParams(shape=(side, side), enable_visibility_cleanup=clearing, max_height_range=2.0,
                        ramped_height_c=2.0)
     size = bucket_size(n)
@@ -60,15 +60,26 @@ def bench_one(n: int, side: int, clearing: bool, repeat: int) -> dict:
     pts2_d = jax.device_put(pad2, dev)
     stamp = jnp.float32(0.2)
 
-    def call():
-        out, info = update_padded(state, pts2_d, mask_d, pose_d, stamp, p=params)
-        jax.block_until_ready(out.elevation)
+    def call(counts: bool = False):
+        out, info = update_padded(state, pts2_d, mask_d, pose_d, stamp, p=params, counts=counts)
+        jax.block_until_ready(out)
         return info
 
-    info = call()
+    info = call(True)
     t = time_fn(call, repeat=repeat, warmup=1)
-    return {"points": n, "map": side, "clearing": clearing, "bucket": size, "ms": t * 1e3,
-            "fused": int(info.n_fused), "cleared": int(info.n_cleared)}
+    row = {"points": n, "map": side, "clearing": clearing, "bucket": size, "ms": t * 1e3,
+           "fused": int(info.n_fused), "cleared": int(info.n_cleared)}
+    if overhead:  # the same inputs through a jitted function that only copies the state: dispatch + sync floor
+        floor = jax.jit(lambda s, a, b, c, d: jax.tree.map(lambda x: x + 0, s))
+        jax.block_until_ready(floor(state, pts2_d, mask_d, pose_d, stamp))
+        row["floor_ms"] = time_fn(lambda: jax.block_until_ready(floor(state, pts2_d, mask_d, pose_d, stamp)),
+                                  repeat=repeat) * 1e3
+        row["ms_with_counts"] = time_fn(lambda: call(True), repeat=repeat) * 1e3
+        if dump and n == 100_000 and side == 200 and clearing:
+            text = update_padded.lower(state, pts2_d, mask_d, pose_d, stamp, p=params, counts=False).compile().as_text()
+            with open(f"{dump}/update_{side}_{n}_{int(clearing)}.hlo.txt", "w") as f:
+                f.write(text)
+    return row
 
 
 def determinism_check(n: int = 300_000, side: int = 200) -> dict:
@@ -105,6 +116,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--section", type=str, default=None, help="BENCHMARKS.md section (default mapping-cpu/-gpu)")
     ap.add_argument("--json", type=str, default=None, help="also write the rows to this JSON file")
     ap.add_argument("--no-check", action="store_true", help="skip the determinism check")
+    ap.add_argument("--overhead", action="store_true", help="also time the dispatch floor and the update with counts")
+    ap.add_argument("--dump-hlo", type=str, default=None, help="folder for the optimised HLO of each row (with --overhead)")
+    ap.add_argument("--clearing", type=str, default="on,off", help="which of on,off to run")
     args = ap.parse_args(argv)
     gpu = jax.default_backend() != "cpu"
     check = None if args.no_check else determinism_check(100_000 if args.quick else 300_000)
@@ -120,9 +134,9 @@ def main(argv: list[str] | None = None) -> int:
     repeat = args.repeat or (50 if gpu else 5)
     rows, raw = [], []
     for side in maps:
-        for clearing in (True, False):
+        for clearing in [c == "on" for c in args.clearing.split(",")]:
             for n in sizes:
-                r = bench_one(n, side, clearing, repeat)
+                r = bench_one(n, side, clearing, repeat, args.overhead, args.dump_hlo)
                 raw.append(r)
                 cupy = CUPY_H100_MS.get(n) if side == 200 and clearing else None
                 target = (TARGET_GPU_MS if gpu else TARGET_CPU_MS).get(n) if side == 200 and clearing else None
@@ -134,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
     header = ["map", "points", "clearing", "ms (median)", "M points/s", "cupy H100 ms", "cupy/ours",
               "target ms", "ours/target"]
     body = (f"Machine: {machine()}\n\n"
-            "Full `update` (jitted core on device-resident padded arrays; warm map). Anchors: elevation_mapping_cupy "
+            "Full `update` (jitted core on device-resident padded arrays, `counts=False`; warm map). Anchors: elevation_mapping_cupy "
             "on an H100 1.64/1.69/1.68/2.70 ms at 10k/100k/300k/1M (200² map, clearing on); targets H100 100k <= 0.34 ms, "
             "1M <= 0.9 ms; CPU (2 cores) 100k <= 33 ms. `cupy/ours` > 1 means faster than the peer (only meaningful on "
             "an H100); `ours/target` <= 1 meets the target.\n\n" + markdown_table(header, rows)

@@ -113,14 +113,21 @@ class MapParams:
             raise ValueError("MapParams.max_variance must be below initial_variance (else unknown cells look valid)")
 
     @property
+    def ray_reach(self) -> float:
+        """Longest horizontal ray that can matter: ``max_ray_length``, or the window's diagonal if shorter (a cell
+        farther than that from the sensor sees no ray, which only ever skips clearing)."""
+        diag = math.hypot(*self.shape) * self.resolution
+        return min(self.max_ray_length, diag)
+
+    @property
     def n_azimuth(self) -> int:
-        """Azimuth bins of the polar ray table (static)."""
-        return max(64, int(math.ceil(2 * math.pi * self.max_ray_length / self.resolution * self.ray_bins_per_cell)))
+        """Azimuth bins of the polar ray table (static): about one per cell of arc at :attr:`ray_reach`."""
+        return max(64, int(math.ceil(2 * math.pi * self.ray_reach / self.resolution * self.ray_bins_per_cell)))
 
     @property
     def n_range(self) -> int:
         """Range bins (one per cell of horizontal distance) of the polar ray table (static)."""
-        return int(math.ceil(self.max_ray_length / self.resolution)) + 2
+        return int(math.ceil(self.ray_reach / self.resolution)) + 2
 
 
 @jdc.pytree_dataclass

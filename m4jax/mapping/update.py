@@ -107,7 +107,8 @@ def _flat(layer: jax.Array, fill: float) -> jax.Array:
     return jnp.concatenate([layer.reshape(-1), jnp.array([fill], layer.dtype)])
 
 
-def _update(state: MapState, points: jax.Array, mask: jax.Array, pose7: jax.Array, stamp: jax.Array, p: MapParams):
+def _update(state: MapState, points: jax.Array, mask: jax.Array, pose7: jax.Array, stamp: jax.Array, p: MapParams,
+            counts: bool = True):
     h, w = state.shape
     hw = h * w
     res = state.resolution
@@ -227,6 +228,9 @@ def _update(state: MapState, points: jax.Array, mask: jax.Array, pose7: jax.Arra
         stamp=stamp,
         last_sensor=jnp.where(pose_ok, t_world, state.last_sensor),
     )
+    if not counts:  # the robot's hot path: no reductions that nobody reads
+        zero = jnp.int32(0)
+        return new, UpdateInfo(zero, zero, zero, zero, zero, zero, zero, shift)
     info = UpdateInfo(
         n_valid=jnp.sum(pt["valid"].astype(jnp.int32)),
         n_in_map=jnp.sum(in_map.astype(jnp.int32)),
@@ -240,9 +244,10 @@ def _update(state: MapState, points: jax.Array, mask: jax.Array, pose7: jax.Arra
     return new, info
 
 
-update_padded = jax.jit(_update, static_argnames=("p",))
-"""The jitted core: ``update_padded(state, points (N,3), mask (N,), pose7 wxyz_xyz, stamp, p=params)``
--> ``(state, UpdateInfo)``. Static shapes; use :func:`update` for any cloud size."""
+update_padded = jax.jit(_update, static_argnames=("p", "counts"))
+"""The jitted core: ``update_padded(state, points (N,3), mask (N,), pose7 wxyz_xyz, stamp, p=params, counts=True)``
+-> ``(state, UpdateInfo)``. Static shapes; use :func:`update` for any cloud size. ``counts=False`` skips the
+point/cell counts of :class:`UpdateInfo` (they read as 0; ``drift`` is still set)."""
 
 
 def bucket_size(n: int, smallest: int = 4096) -> int:
@@ -306,5 +311,5 @@ def update(state: MapState, points, sensor_pose, params: MapParams, stamp: float
     pts = pad(pts, ((0, size - n), (0, 0)))
     m = np.pad(m, (0, size - n))
     st = jnp.float32(np.nan if stamp is None else stamp)
-    new, info = update_padded(state, pts, m, jnp.asarray(pose7), st, p=params)
+    new, info = update_padded(state, pts, m, jnp.asarray(pose7), st, p=params, counts=with_info)
     return (new, info) if with_info else new
