@@ -51,9 +51,9 @@ def ray_table(rel: jax.Array, ray_ok: jax.Array, resolution: float, n_azimuth: i
       rel: ``(N, 3)`` point minus sensor position (map frame, metres).
       ray_ok: ``(N,)`` which points cast a ray.
     Returns:
-      ``RMQ_LEVELS + 1`` int32 arrays ``(n_azimuth + 2**RMQ_LEVELS - 2**l, n_range)`` (azimuth padded
-      cyclically): level ``l``, bin ``(a, k)`` holds the :func:`float_key` of the least slope of rays with
-      azimuth bin in ``[a, a + 2**l)`` (mod ``n_azimuth``) that end in range bin ``>= k``; ``INT_MAX`` if none.
+      int32 ``(RMQ_LEVELS, n_azimuth + 2**RMQ_LEVELS - 1, n_range)`` (azimuth padded cyclically): level ``l``,
+      bin ``(a, k)`` holds the :func:`float_key` of the least slope of rays with azimuth bin in
+      ``[a, a + 2**l)`` (mod ``n_azimuth``) that end in range bin ``>= k``; ``INT_MAX`` if none.
     """
     r = jnp.sqrt(rel[:, 0] ** 2 + rel[:, 1] ** 2)
     slope = jnp.clip(rel[:, 2] / jnp.maximum(r, 1e-6), -1e6, 1e6)
@@ -66,12 +66,13 @@ def ray_table(rel: jax.Array, ray_ok: jax.Array, resolution: float, n_azimuth: i
     # cyclic padding along azimuth once, then level l+1 = min of two shifted slices of level l (no rolls)
     pad = (1 << RMQ_LEVELS) - 1
     level = jnp.concatenate([level, level[:pad]], axis=0)  # n_azimuth >= 64 > pad
+    rows = level.shape[0]
     levels = [level]
-    for lv in range(RMQ_LEVELS):
+    for lv in range(RMQ_LEVELS - 1):  # spans 1, 2, 4, 8, 16: enough for the <= 31 bins a cell can span
         half = 1 << lv
         level = jnp.minimum(level[:-half], level[half:])
-        levels.append(level)
-    return tuple(levels)
+        levels.append(jnp.pad(level, ((0, rows - level.shape[0]), (0, 0)), constant_values=INT_MAX))
+    return jnp.stack(levels)  # one array, so a cell's lookup is two gathers whatever its level
 
 
 def _azimuth_bin(dx: jax.Array, dy: jax.Array, n_azimuth: int) -> jax.Array:
@@ -95,8 +96,8 @@ def lowest_ray(
     ``sensor_xy`` is relative to the window centre. Returns ``(has_ray, z_ray, slope, ux, uy)`` as ``(H, W)``
     arrays, where ``(ux, uy)`` is the horizontal unit direction from the sensor to the cell.
     """
-    n_range = table[0].shape[1]
-    n_azimuth = table[0].shape[0] - ((1 << RMQ_LEVELS) - 1)
+    n_range = table.shape[2]
+    n_azimuth = table.shape[1] - ((1 << RMQ_LEVELS) - 1)
     h, w = shape
     xs = (jnp.arange(w, dtype=jnp.float32) + 0.5 - w / 2) * resolution - sensor_xy[0]
     ys = (jnp.arange(h, dtype=jnp.float32) + 0.5 - h / 2) * resolution - sensor_xy[1]
@@ -110,14 +111,9 @@ def lowest_ray(
     kr = jnp.floor(jnp.clip(r / resolution, 0, n_range)).astype(jnp.int32) + 2
     inside = kr < n_range
     k = jnp.minimum(kr, n_range - 1)
-    key = jnp.full((h, w), INT_MAX, jnp.int32)
-    for lv, level in enumerate(table):  # the level whose span 2**lv is the largest power of two <= n
-        span = 1 << lv
-        use = (n >= span) & (n < 2 * span)
-        if lv == len(table) - 1:
-            use = n >= span
-        both = jnp.minimum(level[lo, k], level[jnp.minimum(lo + n - span, level.shape[0] - 1), k])
-        key = jnp.where(use, both, key)
+    lv = sum((n >= (1 << j)).astype(jnp.int32) for j in range(1, RMQ_LEVELS))  # floor(log2 n), n <= 31
+    span = jnp.left_shift(jnp.int32(1), lv)
+    key = jnp.minimum(table[lv, lo, k], table[lv, lo + n - span, k])
     has_ray = inside & (key != INT_MAX)
     slope = jnp.where(has_ray, key_float(key), 0.0)
     z_ray = sensor_z + slope * r

@@ -67,7 +67,12 @@ def _pose_parts(pose7: jax.Array):
     ok = jnp.all(jnp.isfinite(pose7)) & (norm > 1e-6) & (norm < 1e18)
     q = jnp.where(ok, q / jnp.where(ok, norm, 1.0), jnp.array([1.0, 0, 0, 0], jnp.float32))
     t = jnp.where(ok, t, 0.0)
-    rot = jaxlie.SO3(wxyz=q).as_matrix()
+    w, x, y, z = q[0], q[1], q[2], q[3]  # unit quaternion -> rotation matrix, as one expression (one kernel)
+    rot = jnp.stack([
+        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+    ]).reshape(3, 3)
     return rot, t, ok
 
 
