@@ -118,7 +118,7 @@ def _map_recorded(frames, args: MapArgs):
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = tyro.cli(MapArgs, args=list(sys.argv[1:] if argv is None else argv))
+    args = tyro.cli(MapArgs, args=list(sys.argv[1:] if argv is None else argv), prog="m4jax map")
     sources = [s for s in (args.scenario, args.bag, args.sequence) if s is not None]
     if len(sources) != 1:
         print("m4jax map: give exactly one of --scenario, --bag or --sequence", file=sys.stderr)
