@@ -139,10 +139,16 @@ def load_labels(directory: str | os.PathLike, mode: str | None = None, verify: b
             missing = [k for k in cols if k not in z.files]
             if missing:
                 raise ValueError(f"{path}: missing arrays {missing}")
+            keep = np.asarray(z["valid"]).astype(bool) if "valid" in z.files else None
             for k in cols:
-                cols[k].append(np.asarray(z[k]))
+                arr = np.asarray(z[k])
+                cols[k].append(arr if keep is None else arr[keep])
+    # Optional ``valid`` field (the MJX labeller flags rollouts that blew up numerically): those rows say
+    # nothing about the terrain and are dropped.
     data = {k: np.concatenate(v) for k, v in cols.items()}
     n = len(data["label"])
+    if n == 0:
+        raise ValueError(f"{directory}: no valid labels")
     if data["patches"].shape != (n, pcells, pcells):
         raise ValueError(f"{directory}: patches have shape {data['patches'].shape}, expected ({n}, {pcells}, {pcells})")
     if any(len(v) != n for v in data.values()):
@@ -466,3 +472,85 @@ def write_synthetic_dataset(directory: str | os.PathLike, n: int, *, seed: int =
                 "shards": shards}
     (directory / "manifest.json").write_text(json.dumps(manifest, indent=1))
     return directory
+
+
+# ------------------------------------------------------------------------------------------ compact label sets
+
+
+_COMPACT_COLS = ("label", "terrain_seed", "yaw", "advance_m", "x_m", "y_m")
+
+
+def write_compact(directory: str | os.PathLike, path: str | os.PathLike) -> Path:
+    """Save a label set without its patches (a few MB instead of ~1 GB) to carry it to a GPU machine.
+
+    Needs the labeller's ``x_m``/``y_m`` fields. :func:`read_compact` regenerates the patches from the
+    terrain seeds exactly as the labeller cut them and checks them against the sha256 stored here.
+    """
+    data = load_labels(directory)
+    extra = {}
+    man = data.manifest
+    for sh in man["shards"]:
+        with np.load(Path(directory) / sh["file"], allow_pickle=False) as z:
+            keep = np.asarray(z["valid"]).astype(bool) if "valid" in z.files else slice(None)
+            for k in ("x_m", "y_m"):
+                extra.setdefault(k, []).append(np.asarray(z[k])[keep])
+    cols = {"label": data.label, "terrain_seed": data.terrain_seed, "yaw": data.yaw, "advance_m": data.advance_m,
+            **{k: np.concatenate(v) for k, v in extra.items()}}
+    meta = {"manifest": man, "data_hash": data.data_hash,
+            "patches_sha256": hashlib.sha256(np.ascontiguousarray(data.patches).tobytes()).hexdigest()}
+    path = Path(path)
+    np.savez_compressed(path, meta=np.frombuffer(json.dumps(meta).encode(), np.uint8), **cols)
+    return path
+
+
+def _crop_module():
+    """The labeller's crop code (m4jax/sim/crops.py) without importing m4jax.sim (which needs mujoco)."""
+    import importlib.util
+
+    path = Path(netlib.__file__).resolve().parents[1] / "sim" / "crops.py"
+    spec = importlib.util.spec_from_file_location("_m4jax_sim_crops", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _rebuild_terrain(args):
+    seed, rows, lab, ds = args
+    from m4jax.terrain.generate import generate
+
+    crops = _crop_module()
+    res = float(lab["model"]["resolution_m"])
+    n = int(lab["model"]["hfield_cells"])
+    xs = (np.arange(n) - 0.5 * (n - 1)) * res  # m4jax.sim.model.hfield_xy
+    hmap = generate(int(seed), (ds["terrain_cells"],) * 2, res, **ds.get("generator", {}))
+    out = [crops.crop_np(hmap, res, np.float64(x), np.float64(y), np.float64(w), xs) for x, y, w in rows]
+    return crops.patch_from_crop(np.stack(out), int(lab["patch_cells"])).astype(np.float32)
+
+
+def read_compact(path: str | os.PathLike, workers: int = 0) -> LabelSet:
+    """Inverse of :func:`write_compact`: regenerate the patches (in ``workers`` processes) and verify them."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with np.load(path, allow_pickle=False) as z:
+        meta = json.loads(z["meta"].tobytes().decode())
+        cols = {k: np.asarray(z[k]) for k in _COMPACT_COLS}
+    man = meta["manifest"]
+    lab, ds = man["config"]["label"], man["config"]["dataset"]
+    seeds, inv = np.unique(cols["terrain_seed"], return_inverse=True)
+    jobs = []
+    for i, s in enumerate(seeds):
+        idx = np.flatnonzero(inv == i)
+        jobs.append((s, list(zip(cols["x_m"][idx], cols["y_m"][idx], cols["yaw"][idx])), lab, ds))
+    order = np.concatenate([np.flatnonzero(inv == i) for i in range(len(seeds))])
+    ctx = multiprocessing.get_context("spawn")  # not fork: the parent holds JAX's threads
+    with ProcessPoolExecutor(max_workers=workers or os.cpu_count(), mp_context=ctx) as ex:
+        parts = list(ex.map(_rebuild_terrain, jobs, chunksize=8))
+    patches = np.empty((len(order),) + parts[0].shape[1:], np.float32)
+    patches[order] = np.concatenate(parts)
+    got = hashlib.sha256(patches.tobytes()).hexdigest()
+    if got != meta["patches_sha256"]:
+        raise ValueError(f"{path}: rebuilt patches differ from the originals (sha256 {got[:12]} vs "
+                         f"{meta['patches_sha256'][:12]}); the terrain generator or crop code changed")
+    return LabelSet(patches=patches, label=cols["label"], terrain_seed=cols["terrain_seed"], yaw=cols["yaw"],
+                    advance_m=cols["advance_m"], manifest=man, data_hash=meta["data_hash"])
