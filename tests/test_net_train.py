@@ -120,3 +120,22 @@ def test_label_set_errors(dataset, tmp_path):
         load_labels(bad)
     with pytest.raises(FileNotFoundError, match="manifest"):
         load_labels(tmp_path)
+
+
+def test_report_table_and_figure(dataset, tmp_path):
+    """The report's classical row equals a brute-force per-patch classical score + pairwise AUC."""
+    from m4jax.traversability.classical import classical_traversability
+    from m4jax.traversability.report import ReportConfig, report
+
+    data = load_labels(dataset)
+    model = N.TraversabilityNet(net_config_for(_cfg(dataset, tmp_path, "r"), data),
+                                {k: np.asarray(v) for k, v in N.init_params(N.NetConfig(patch_cells=16)).items()})
+    res = report(ReportConfig(data=Path(dataset), out=tmp_path / "rep"), model=model, data=data)
+    assert Path(res["figure"]).stat().st_size > 10_000 and "| classical, footprint min |" in res["table"]
+    _, va = split_by_seed(data.terrain_seed, 0.2, 0)
+    region = footprint_mask(model.config)
+    s = np.array([np.asarray(classical_traversability(p, 0.05))[region].min() for p in data.patches[va]])
+    y = data.label[va].astype(bool)
+    pos, neg = s[y], s[~y]
+    brute = (np.sum(pos[:, None] > neg[None, :]) + 0.5 * np.sum(pos[:, None] == neg[None, :])) / (len(pos) * len(neg))
+    assert res["results"]["classical, footprint min"]["auc"] == pytest.approx(brute, abs=1e-9)

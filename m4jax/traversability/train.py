@@ -440,10 +440,11 @@ def write_synthetic_dataset(directory: str | os.PathLike, n: int, *, seed: int =
     per = int(math.ceil(n / terrains))
     offs = (np.arange(patch_cells) - (patch_cells - 1) / 2)
     oy, ox = np.meshgrid(offs, offs, indexing="ij")
-    pats, seeds, yaws = [], [], []
+    pats, seeds, yaws, xy = [], [], [], []
+    gen_opts = {"walls": False, "noise_amplitude": 0.05}
     for t in range(terrains):
         tseed = seed * 1000 + t
-        hmap = generate(tseed, (side, side), resolution, walls=False, noise_amplitude=0.05)
+        hmap = generate(tseed, (side, side), resolution, **gen_opts)
         for _ in range(per):
             cy, cx = rng.uniform(patch_cells, side - patch_cells, size=2)
             yaw = rng.uniform(-np.pi, np.pi)
@@ -454,11 +455,13 @@ def write_synthetic_dataset(directory: str | os.PathLike, n: int, *, seed: int =
             pats.append((patch - centre).astype(np.float32))
             seeds.append(tseed)
             yaws.append(yaw)
+            xy.append(((cx + 0.5) * resolution, (cy + 0.5) * resolution))  # world x, y of the start
     pats = np.stack(pats)[:n]
     label = synthetic_rule(pats, resolution, region)
     cols = {"patches": pats, "label": label, "advance_m": label.astype(np.float32) * 0.2,
             "energy_J": np.zeros(len(pats), np.float32), "terrain_seed": np.asarray(seeds[:n], np.int64),
-            "yaw": np.asarray(yaws[:n], np.float32)}
+            "yaw": np.asarray(yaws[:n], np.float32), "x_m": np.asarray(xy[:n], np.float32)[:, 0],
+            "y_m": np.asarray(xy[:n], np.float32)[:, 1]}
     shards = []
     for i, s0 in enumerate(range(0, len(pats), shard_size)):
         name = f"shard_{i:05d}.npz"
@@ -468,7 +471,8 @@ def write_synthetic_dataset(directory: str | os.PathLike, n: int, *, seed: int =
         shards.append({"file": name, "n": int(min(shard_size, len(pats) - s0)), "sha256": netlib.file_sha256(directory / name)})
     manifest = {"mode": mode, "resolution_m": resolution, "patch_cells": patch_cells, "n": int(len(pats)),
                 "seed": seed, "source": "synthetic rule (m4jax.traversability.train.synthetic_rule), not MJX",
-                "config": {"rule": "max 1-2 cell height jump in the swept footprint <= 0.06 m", "terrains": terrains},
+                "config": {"rule": "max 1-2 cell height jump in the swept footprint <= 0.06 m", "terrains": terrains,
+                           "dataset": {"terrain_cells": side, "generator": gen_opts}},
                 "shards": shards}
     (directory / "manifest.json").write_text(json.dumps(manifest, indent=1))
     return directory
