@@ -15,6 +15,7 @@ from m4jax.grid import GridSpec
 from m4jax.planning.modes import thesis_modes
 from m4jax.planning.plan import Plan, drone_plan, plan
 from m4jax.terrain import SCENARIOS, scenario
+from m4jax.traversability import traversability_source
 
 # Thesis table 4.1 (M4 vs drone): energy J, time s, length m. The hilly case has no row.
 THESIS_TABLE = {
@@ -126,7 +127,8 @@ def _print_tables(name, m4: Plan, drone: Plan) -> None:
     rows = [(lbl, f"{p.energy_J:.1f}", f"{p.time_s:.2f}", f"{p.length_m:.2f}", p.mode_switches, ",".join(sorted({s.mode for s in p.segments})))
             for lbl, p in (("M4", m4), ("drone", drone)) if p is not None]
     print(_table(rows, ("robot", "energy J", "time s", "length m", "switches", "modes")))
-    print(f"\nsolver: {m4.rounds} rounds, {m4.solve_s * 1e3:.1f} ms (first call includes jit compile)")
+    print(f"\ntraversability: {traversability_source('drive')}")
+    print(f"solver: {m4.rounds} rounds, {m4.solve_s * 1e3:.1f} ms (first call includes jit compile)")
 
 
 def _save(path: Path, height, trav, m4: Plan) -> None:
@@ -153,7 +155,8 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     if args.json:
         out = {"scenario": name, "reachable": m4.reachable, "m4": _metrics(m4),
-               "drone": _metrics(drone) if drone is not None else None, "start": list(start), "goal": list(goal), "snapped_m": m4.snapped}
+               "drone": _metrics(drone) if drone is not None else None, "start": list(start), "goal": list(goal), "snapped_m": m4.snapped,
+               "traversability": traversability_source("drive")}
         print(json.dumps(out))
     elif m4.reachable:
         _print_tables(name, m4, drone)

@@ -30,3 +30,13 @@ def default_traversability(height, grid, layers) -> dict:
                 classical = classical_traversability(height, grid.resolution)
             out[name] = classical
     return out
+
+
+def traversability_source(layer: str) -> str:
+    """Which scorer :func:`default_traversability` uses for ``layer``: the shipped net's file, or classical."""
+    try:
+        from m4jax.traversability import net
+    except ImportError:
+        return "classical"
+    path = net.weights_path(layer) if hasattr(net, "weights_path") else None
+    return f"net ({path.name})" if path is not None and path.is_file() else "classical"
