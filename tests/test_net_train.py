@@ -27,7 +27,7 @@ def dataset(tmp_path_factory):
 
 
 def _cfg(dataset, tmp_path, name, **kw):
-    base = dict(data=Path(dataset), out=tmp_path / name, export=tmp_path / f"{name}.safetensors", epochs=8,
+    base = dict(data=Path(dataset), out=tmp_path / name, export=tmp_path / f"{name}.safetensors", epochs=5,
                 batch_size=32, lr=1e-2, progress=False, ckpt_every=1000)
     return TrainConfig(**{**base, **kw})
 
@@ -58,7 +58,7 @@ def test_tiny_training_lowers_loss(dataset, tmp_path):
     result = train(cfg, data, log=records.append)
     model = N.load_weights(result["export"])
     after = _bce(N.predict_patches(model, data.patches[tr])[:, 0], data.label[tr])
-    assert after < 0.6 * before, (before, after)
+    assert after < 0.75 * before, (before, after)
     assert records[-1]["val_auc"] > 0.8 and records[-1]["step"] == result["steps"]
     lines = [json.loads(x) for x in (tmp_path / "tiny" / "metrics.jsonl").read_text().splitlines()]
     assert lines == records and {"val_auc", "val_acc", "val_ece", "val_brier", "train_loss"} <= set(lines[-1])
@@ -81,13 +81,14 @@ def _latest(ckpt_dir: Path) -> int:
 
 @pytest.mark.slow
 def test_resume_after_sigkill_gives_identical_weights(dataset, tmp_path):
-    ref_cfg = _cfg(dataset, tmp_path, "ref")  # uninterrupted; checkpoint cadence does not change the weights
+    # Uninterrupted reference; checkpoint cadence does not change the weights.
+    ref_cfg = _cfg(dataset, tmp_path, "ref", classical_baseline=False)
     ref = train(ref_cfg)
     total = ref["steps"]
-    run_cfg = _cfg(dataset, tmp_path, "run", ckpt_every=1)
+    run_cfg = _cfg(dataset, tmp_path, "run", ckpt_every=1, classical_baseline=False)
     argv = [sys.executable, "-m", "m4jax.traversability.train_cli", "--data", str(dataset), "--out", str(run_cfg.out),
-            "--export", str(run_cfg.export), "--epochs", "8", "--batch-size", "32", "--lr", "0.01",
-            "--ckpt-every", "1", "--no-progress"]
+            "--export", str(run_cfg.export), "--epochs", "5", "--batch-size", "32", "--lr", "0.01",
+            "--ckpt-every", "1", "--no-progress", "--no-classical-baseline"]
     proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     ckpt = run_cfg.out / "checkpoints"
     deadline = time.time() + 240

@@ -91,6 +91,6 @@ def run(cfg: BenchConfig = BenchConfig()) -> str:
 def main(argv: list[str] | None = None) -> int:
     import tyro
 
-    cfg = tyro.cli(BenchConfig, args=list(sys.argv[1:] if argv is None else argv))
+    cfg = tyro.cli(BenchConfig, args=list(sys.argv[1:] if argv is None else argv), prog="m4jax bench net")
     print(run(cfg))
     return 0

@@ -177,7 +177,8 @@ def report(cfg: ReportConfig, model: netlib.TraversabilityNet | None = None,
 def main(argv: list[str] | None = None) -> int:
     import tyro
 
-    cfg = tyro.cli(ReportConfig, args=list(sys.argv[1:] if argv is None else argv))
+    cfg = tyro.cli(ReportConfig, args=list(sys.argv[1:] if argv is None else argv),
+                   prog="python -m m4jax.traversability.report")
     try:
         res = report(cfg)
     except (ValueError, FileNotFoundError) as err:

@@ -12,6 +12,7 @@ killed at any moment and restarted with ``resume=True`` ends with bit-identical 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -44,10 +45,11 @@ class TrainConfig:
     """Net architecture: Wellhausen & Hutter "shallow" or the dilated "deep" variant."""
     channels: int = 0
     """First-layer channels per dilation (0: 4 for shallow, 8 for deep)."""
-    epochs: int = 20
+    epochs: int = 4
+    """Passes over the training labels (the shipped shallow nets: 4; on 2 CPU cores ~13 min for drive)."""
     batch_size: int = 256
-    lr: float = 3e-3
-    """Peak learning rate (AdamW, linear warm-up then cosine decay)."""
+    lr: float = 1e-2
+    """Peak learning rate (AdamW, linear warm-up then cosine decay); 3e-3 suits the deep net."""
     weight_decay: float = 1e-4
     val_fraction: float = 0.2
     """Fraction of terrain seeds held out for validation."""
@@ -65,6 +67,8 @@ class TrainConfig:
     """Show a progress bar on stderr."""
     max_steps: int = 0
     """Stop after this many steps in total (0: all epochs)."""
+    classical_baseline: bool = True
+    """Also score the classical baseline on the held-out set (stored in the weights' metrics)."""
 
     def run_dir(self) -> Path:
         return Path(self.out) if self.out is not None else Path("out") / f"train_{self.mode}"
@@ -79,7 +83,7 @@ class TrainConfig:
     def identity(self) -> dict:
         """The fields that change the trained weights (must match when resuming)."""
         d = dataclasses.asdict(self)
-        for k in ("resume", "progress", "out", "export", "max_steps"):
+        for k in ("resume", "progress", "out", "export", "max_steps", "classical_baseline"):
             d.pop(k)
         d["data"] = str(Path(self.data).resolve())
         return d
@@ -247,12 +251,29 @@ def _loss(params, config, x, y):
     return -jnp.mean(y * (-hz) + (1.0 - y) * jnp.log(-jnp.expm1(-hz)))
 
 
-def _optimizer(cfg: TrainConfig, total_steps: int):
+@functools.lru_cache(maxsize=8)
+def _optimizer(lr: float, weight_decay: float, total_steps: int):
     import optax
 
     warm = max(1, min(200, total_steps // 20))
-    sched = optax.warmup_cosine_decay_schedule(0.0, cfg.lr, warm, max(total_steps, warm + 1), cfg.lr * 0.02)
-    return optax.chain(optax.clip_by_global_norm(1.0), optax.adamw(sched, weight_decay=cfg.weight_decay))
+    sched = optax.warmup_cosine_decay_schedule(0.0, lr, warm, max(total_steps, warm + 1), lr * 0.02)
+    return optax.chain(optax.clip_by_global_norm(1.0), optax.adamw(sched, weight_decay=weight_decay))
+
+
+@functools.lru_cache(maxsize=8)
+def _train_step(ncfg: netlib.NetConfig, lr: float, weight_decay: float, total_steps: int):
+    """The jitted update, cached so runs with the same settings in one process compile once."""
+    import optax
+
+    tx = _optimizer(lr, weight_decay, total_steps)
+
+    @jax.jit
+    def step(params, opt_state, x, y):
+        loss, grads = jax.value_and_grad(_loss)(params, ncfg, x, y)
+        updates, opt_state = tx.update(grads, opt_state, params)
+        return optax.apply_updates(params, updates), opt_state, loss
+
+    return step
 
 
 def _batch_indices(cfg: TrainConfig, n_train: int, step: int) -> tuple[np.ndarray, np.ndarray]:
@@ -315,7 +336,7 @@ def train(cfg: TrainConfig, data: LabelSet | None = None, log=None) -> dict:
     spe = len(tr_idx) // cfg.batch_size
     total = cfg.epochs * spe
     stop = min(total, cfg.max_steps) if cfg.max_steps > 0 else total
-    tx = _optimizer(cfg, total)
+    tx = _optimizer(cfg.lr, cfg.weight_decay, total)
 
     params = {k: jnp.asarray(v) for k, v in netlib.init_params(ncfg, cfg.seed).items()}
     opt_state = tx.init(params)
@@ -333,11 +354,7 @@ def train(cfg: TrainConfig, data: LabelSet | None = None, log=None) -> dict:
     elif mpath.is_file():
         mpath.unlink()
 
-    @jax.jit
-    def train_step(params, opt_state, x, y):
-        loss, grads = jax.value_and_grad(_loss)(params, ncfg, x, y)
-        updates, opt_state = tx.update(grads, opt_state, params)
-        return optax.apply_updates(params, updates), opt_state, loss
+    train_step = _train_step(ncfg, cfg.lr, cfg.weight_decay, total)
 
     def evaluate(params, step, train_loss):
         net = netlib.TraversabilityNet(ncfg, {k: np.asarray(v) for k, v in params.items()})
@@ -381,11 +398,9 @@ def train(cfg: TrainConfig, data: LabelSet | None = None, log=None) -> dict:
     final = netlib.TraversabilityNet(ncfg, {k: np.asarray(v) for k, v in params.items()})
     region = footprint_mask(ncfg)
     classical = {}
-    try:
+    if cfg.classical_baseline:
         cs = classical_patch_scores(x_va, ncfg.resolution_m, region)
         classical = {f"classical_{k}_auc": roc_auc(v, y_va) for k, v in cs.items()}
-    except ImportError:  # classical module not present in this checkout
-        pass
     manifest = data.manifest
     meta = {
         "mode": cfg.mode, "resolution_m": ncfg.resolution_m, "data_hash": data.data_hash,

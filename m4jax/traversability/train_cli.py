@@ -11,7 +11,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from m4jax.traversability.train import TrainConfig, train
 
-    cfg = tyro.cli(TrainConfig, args=list(sys.argv[1:] if argv is None else argv),
+    cfg = tyro.cli(TrainConfig, args=list(sys.argv[1:] if argv is None else argv), prog="m4jax train",
                    description="Train the traversability net on MJX label shards; export models/traversability_<mode>.safetensors.")
     try:
         result = train(cfg)
