@@ -34,8 +34,10 @@ def main(compact: str, data_dir: str) -> int:
     data = T.read_compact(compact, workers=os.cpu_count() or 8)
     print(f"rebuilt {len(data.label)} patches in {time.time() - t0:.0f}s (sha256 verified)", flush=True)
     runs = [
-        ("deep", dict(arch="deep", epochs=12, batch_size=512, lr=3e-3)),
-        ("shallow", dict(arch="shallow", epochs=12, batch_size=512, lr=1e-2)),
+        # Measured on an H200: ~65 ms per deep step at batch 512 (4 epochs = 1604 steps, ~105 s); 12 epochs
+        # did not fit one 290 s call, so keep the first run short and exported before anything else.
+        ("deep", dict(arch="deep", epochs=4, batch_size=512, lr=3e-3)),
+        ("shallow", dict(arch="shallow", epochs=6, batch_size=512, lr=1e-2)),
     ]
     if SMOKE:
         runs = [(n, {**kw, "epochs": 1, "batch_size": 64}) for n, kw in runs]
