@@ -179,3 +179,22 @@ def test_roc_auc_matches_pairwise_brute_force():
     brute = (np.sum(pos[:, None] > neg[None, :]) + 0.5 * np.sum(pos[:, None] == neg[None, :])) / (len(pos) * len(neg))
     assert roc_auc(s, y) == pytest.approx(brute, abs=1e-12)
     assert np.isnan(roc_auc(s, np.ones(300, bool)))
+
+
+def test_one_output_per_mode(terrain):
+    cfg = N.NetConfig(modes=("drive", "crouch"), patch_cells=16)
+    m = N._as_model(N.build(cfg, seed=1))
+    head = np.asarray(m.params["head_raw"]).copy()
+    head[:, 1] = np.linspace(-4.0, 1.0, len(head))  # a different head for the second mode
+    m = N.TraversabilityNet(cfg, {**m.params, "head_raw": head})
+    layers = N.predict_layers(m, terrain, 0.05)
+    assert set(layers) == {"drive", "crouch"}
+    # Each layer is the +x net with that mode's head column alone.
+    for i, mode in enumerate(cfg.modes):
+        single = N.TraversabilityNet(N.NetConfig(patch_cells=16, modes=(mode,)),
+                                     {**m.params, "head_raw": m.params["head_raw"][:, i : i + 1],
+                                      "readout": m.params["readout"][..., i : i + 1]})
+        np.testing.assert_allclose(np.asarray(layers[mode]), np.asarray(N.predict(single, terrain, 0.05)), atol=1e-6)
+    assert not np.allclose(np.asarray(layers["drive"]), np.asarray(layers["crouch"]))
+    with pytest.raises(KeyError, match="fly"):
+        N.predict(m, terrain, 0.05, mode="fly")

@@ -45,6 +45,8 @@ class TrainConfig:
     """Net architecture: Wellhausen & Hutter "shallow" or the dilated "deep" variant."""
     channels: int = 0
     """First-layer channels per dilation (0: 4 for shallow, 8 for deep)."""
+    hidden: int = 16
+    """Deep net: channels of the hidden dilated layers."""
     epochs: int = 4
     """Passes over the training labels (the shipped shallow nets: 4; on 2 CPU cores ~13 min for drive)."""
     batch_size: int = 256
@@ -289,7 +291,7 @@ def _batch_indices(cfg: TrainConfig, n_train: int, step: int) -> tuple[np.ndarra
 def net_config_for(cfg: TrainConfig, data: LabelSet) -> netlib.NetConfig:
     channels = cfg.channels or (4 if cfg.arch == "shallow" else 8)
     return netlib.NetConfig(arch=cfg.arch, modes=(cfg.mode,), resolution_m=data.resolution_m,
-                            channels=channels, patch_cells=int(data.manifest["patch_cells"]))
+                            channels=channels, hidden=cfg.hidden, patch_cells=int(data.manifest["patch_cells"]))
 
 
 def _checkpointer(run_dir: Path):
