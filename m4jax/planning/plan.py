@@ -21,7 +21,9 @@ class Plan:
 
     reachable: bool
     energy_J: float
-    """Energy of the pruned path under the energy model (<= graph_cost_J)."""
+    """Energy of the pruned 3-D path under the energy model. Pruning never adds energy to the path it
+    evaluates, but the evaluation (bilinear ground heights along segments) can differ from the grid graph's
+    cell-centre edges by a fraction of a percent, so it may sit slightly above ``graph_cost_J``."""
     time_s: float
     length_m: float
     mode_switches: int
