@@ -31,19 +31,25 @@ from m4jax.planning.costmap import DIRS
 INF = jnp.inf
 
 
-def _to_lines(x, axis_lines: int, pad_value=INF):
-    """(M, H, W) -> flat lines: one line per index of ``axis_lines`` (1 = rows, 2 = columns), each line the M
-    modes' cells laid end to end with one ``pad_value`` separator after each mode: (n_lines, M * (K + 1))."""
+def _to_lines(x, axis_lines: int):
+    """(M, H, W) -> flat lines: one line per index of ``axis_lines`` (1 = rows, 2 = columns), each line the
+    M modes' cells laid end to end: (n_lines, M * K). Neighbour reads roll around the line ends and across
+    modes, but every such move points off the map, so its weight is already inf in the graph."""
     x = jnp.moveaxis(x, axis_lines, 0)  # (n, M, K)
-    n, m, k = x.shape
-    x = jnp.concatenate([x, jnp.full((n, m, 1), pad_value, x.dtype)], axis=2)
-    return x.reshape(n, m * (k + 1))
+    return x.reshape(x.shape[0], -1)
 
 
 def _from_lines(x, m: int, axis_lines: int):
-    n = x.shape[0]
-    x = x.reshape(n, m, -1)[:, :, :-1]
-    return jnp.moveaxis(x, 0, axis_lines)
+    """Inverse of :func:`_to_lines`: a pure transpose (no slicing, which would make XLA write the scan's
+    output strided; measured several times slower on CPU)."""
+    return jnp.moveaxis(x.reshape(x.shape[0], m, -1), 0, axis_lines)
+
+
+def _swap_lines(x, m: int):
+    """Row lines (H, M*W) <-> column lines (W, M*H): one plain 2-D transpose per mode. XLA's CPU backend
+    does these fast on a scan's output, where a single 3-D transpose made it ~2.5x slower (measured)."""
+    k = x.shape[1] // m
+    return jnp.concatenate([x[:, i * k : (i + 1) * k].T for i in range(m)], axis=1)
 
 
 def _line_weights(move, switch):
@@ -77,21 +83,31 @@ def _sweep(v, weights, reverse: bool, k: int):
         return x, x
 
     _, out = jax.lax.scan(step, jnp.full_like(v[0], INF), (v, w_lo, w_mid, w_hi), reverse=reverse)
-    for delta, s_d in enumerate(sw, start=1):  # morph a -> a + delta: that mode's cell sits delta*(k+1) further
-        out = jnp.minimum(out, s_d + jnp.roll(out, -delta * (k + 1), axis=1))
+    for delta, s_d in enumerate(sw, start=1):  # morph a -> a + delta: that mode's cell sits delta*k further
+        out = jnp.minimum(out, s_d + jnp.roll(out, -delta * k, axis=1))
     return out
 
 
-def _round_lines(v, pre):
-    m, h, w = v.shape
+def _isolated_swap(x, m: int, one):
+    """:func:`_swap_lines` inside a one-trip while loop (``one`` is a traced 1). Fused with the sweep that
+    produced ``x``, XLA's CPU backend lays the scan output out for the transpose and every scan step then
+    writes strided: a round took ~2x longer (measured at 1024^2). The loop boundary keeps them apart."""
+    n, k = x.shape[0], x.shape[1] // m
+    # Carried flat: the loop's carry must keep one shape, and (H, M*W) -> (W, M*H) changes it.
+    flat = jax.lax.fori_loop(0, one, lambda _, f: _swap_lines(f.reshape(n, m * k), m).reshape(-1), x.reshape(-1))
+    return flat.reshape(k, m * n)
+
+
+def _round_lines(x, pre, m: int, one):
+    """One round of four sweeps, from row lines (H, M*W) to row lines."""
     down, up, right, left = pre
-    x = _to_lines(v, 1)
+    h, w = x.shape[0], x.shape[1] // m
     x = _sweep(x, down, reverse=True, k=w)
     x = _sweep(x, up, reverse=False, k=w)
-    x = _to_lines(_from_lines(x, m, 1), 2)
+    x = _isolated_swap(x, m, one)
     x = _sweep(x, right, reverse=True, k=h)
     x = _sweep(x, left, reverse=False, k=h)
-    return _from_lines(x, m, 2)
+    return _isolated_swap(x, m, one)
 
 
 # ---- fully parallel schedule -------------------------------------------------------------------------
@@ -160,15 +176,19 @@ def solve_value(move, switch, goal_value, *, method: str = "lines", max_rounds: 
     Returns:
         ``(value, rounds)``; rounds == max_rounds means it stopped before converging.
     """
+    m = move.shape[0]
     v0 = jnp.asarray(goal_value, jnp.float32)
+    v0 = jnp.minimum(v0, jnp.min(switch + v0[None], axis=1))
     if method == "lines":
         pre = _line_weights(move, switch)
-        step = lambda v: _round_lines(v, pre)  # noqa: E731
+        step = lambda x, k: _round_lines(x, pre, m, jnp.minimum(k, 0) + 1)  # noqa: E731
+        to, back = (lambda v: _to_lines(v, 1)), (lambda x: _from_lines(x, m, 1))  # noqa: E731
     elif method == "scan":
-        step = lambda v: _round_scan(v, move, switch)  # noqa: E731
+        step = lambda v, k: _round_scan(v, move, switch)  # noqa: E731
+        to = back = lambda v: v  # noqa: E731
     else:
         raise ValueError(f"unknown method {method!r}; use 'lines' or 'scan'")
-    v0 = jnp.minimum(v0, jnp.min(switch + v0[None], axis=1))
+    v0 = to(v0)
 
     def cond(c):
         _, changed, k = c
@@ -176,11 +196,11 @@ def solve_value(move, switch, goal_value, *, method: str = "lines", max_rounds: 
 
     def body(c):
         v, _, k = c
-        nv = step(v)
+        nv = step(v, k)
         return nv, jnp.any(nv != v), k + 1
 
     v, _, rounds = jax.lax.while_loop(cond, body, (v0, jnp.array(True), jnp.array(0)))
-    return v, rounds
+    return back(v), rounds
 
 
 def default_method() -> str:
