@@ -159,13 +159,15 @@ def test_default_model_none_without_file_and_loads_shipped(monkeypatch, tmp_path
     N.default_model.cache_clear()
 
 
-def test_shipped_weights_if_present_are_valid():
-    path = N.weights_path("drive")
+@pytest.mark.parametrize("mode,variant", [("drive", ""), ("crouch", ""), ("drive", "deep")])
+def test_shipped_weights_if_present_are_valid(mode, variant):
+    path = N.weights_path(mode, variant)
     if path is None or not path.is_file():
-        pytest.skip("no shipped drive weights in this checkout")
+        pytest.skip(f"no shipped {mode} {variant} weights in this checkout")
     m = N.load_weights(path)
     meta = m.metadata
-    assert meta["mode"] == "drive" and "data_hash" in meta and "val_auc" in meta["metrics"]
+    assert meta["mode"] == mode and "data_hash" in meta and "val_auc" in meta["metrics"]
+    assert meta["metrics"]["val_auc"] > meta["metrics"]["classical_mean_auc"] > 0.5
     out = np.asarray(N.predict(m, np.zeros((20, 20), np.float32), m.config.resolution_m))
     assert np.all(out > 0.5)  # flat ground is traversable
     json.dumps(meta)

@@ -389,20 +389,23 @@ def load_weights(path: str | os.PathLike) -> TraversabilityNet:
     return TraversabilityNet(config, tensors, meta)
 
 
-def weights_path(mode: str) -> Path | None:
-    """Where the shipped weights for ``mode`` live (``models/traversability_<mode>.safetensors``)."""
+def weights_path(mode: str, variant: str = "") -> Path | None:
+    """Where the shipped weights for ``mode`` live: ``models/traversability_<mode>[_<variant>].safetensors``."""
     from m4jax._paths import data_dir
 
     try:
-        return data_dir("models") / f"traversability_{mode}.safetensors"
+        return data_dir("models") / f"traversability_{mode}{'_' + variant if variant else ''}.safetensors"
     except FileNotFoundError:
         return None
 
 
 @functools.lru_cache(maxsize=8)
-def default_model(mode: str = "drive") -> TraversabilityNet | None:
-    """The shipped net for ``mode``, or ``None`` when none is shipped (callers fall back to classical)."""
-    path = weights_path(mode)
+def default_model(mode: str = "drive", variant: str = "") -> TraversabilityNet | None:
+    """The shipped net for ``mode``, or ``None`` when none is shipped (callers fall back to classical).
+
+    ``variant="deep"`` picks the optional deeper net (``traversability_<mode>_deep.safetensors``) where shipped.
+    """
+    path = weights_path(mode, variant) if variant else weights_path(mode)
     if path is None or not path.is_file():
         return None
     return load_weights(path)
