@@ -47,12 +47,16 @@ def run(cfg: BenchConfig = BenchConfig()) -> str:
     from m4jax.bench._report import machine, markdown_table, time_fn, write_section
     from m4jax.traversability import net as N
 
-    shipped = N.default_model("drive")
     nets = []
-    if shipped is not None:
-        nets.append((f"shipped drive ({shipped.config.arch})", shipped))
+    for variant in ("", "deep"):
+        model = N.default_model("drive", variant)
+        if model is not None:
+            c = model.config
+            width = f"{c.channels} ch" if c.arch == "shallow" else f"{c.channels}/{c.hidden} ch"
+            nets.append((f"shipped drive{' ' + variant if variant else ''} ({c.arch}, {width})", model))
+    have = {m.config.arch for _, m in nets}
     for arch in ("shallow", "deep"):
-        if shipped is None or shipped.config.arch != arch:
+        if arch not in have:
             cfg_n = N.NetConfig(arch=arch, channels=4 if arch == "shallow" else 8)
             nets.append((f"{arch} (untrained weights, same cost)", N._as_model(N.build(cfg_n))))
     gpu = jax.default_backend() != "cpu"
@@ -61,9 +65,6 @@ def run(cfg: BenchConfig = BenchConfig()) -> str:
         params = {k: jnp.asarray(v) for k, v in net.params.items()}
         res = net.config.resolution_m
         for n in cfg.sizes:
-            if not gpu and net.config.arch == "deep" and n > 1000:
-                rows.append([name, f"{n}^2", "-", "-", "-", "skipped on CPU (tens of seconds)"])
-                continue
             h = _terrain(n, res)
             hj, vj = jnp.asarray(h), jnp.ones(h.shape, bool)
             t_api = time_fn(lambda: N.predict(net, h, res).block_until_ready(), repeat=cfg.repeat)

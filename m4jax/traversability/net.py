@@ -254,6 +254,20 @@ def hazard(params: dict, config: NetConfig, height: jax.Array, headings: tuple[i
     are stacked as extra channels (grouped convolutions in the deep net). ``reduce_max``: return only the
     maximum over the headings, ``(B, H, W, 1, modes)`` (the orientation-free map).
     """
+    if config.arch == "deep" and len(headings) > 1 and all(h % 2 == 0 for h in headings):
+        # Axis headings of the deep net: run the +x net on the map turned by quarter turns (exactly the same
+        # function as rotated kernels, see the tests) -- 3x faster on CPU than grouped convolutions.
+        outs = []
+        for hd in headings:
+            xr = height
+            for _ in range(hd // 2):  # frame whose +x is heading hd: a'[i, j] = a[j, W-1-i]
+                xr = jnp.swapaxes(xr[:, :, ::-1], 1, 2)
+            o = hazard(params, config, xr, (0,))
+            for _ in range(hd // 2):  # and back: out[r, c] = out'[W-1-c, r]
+                o = jnp.swapaxes(o, 1, 2)[:, :, ::-1]
+            outs.append(o)
+        out = jnp.concatenate(outs, axis=3)
+        return jnp.max(out, axis=3, keepdims=True) if reduce_max else out
     nk = len(headings)
     b, hh, ww = height.shape
     x = (height - jnp.mean(height, axis=(1, 2), keepdims=True)) * config.height_scale
