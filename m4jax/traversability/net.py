@@ -365,6 +365,9 @@ def save_weights(path: str | os.PathLike, model, metadata: dict | None = None) -
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     save_file(tensors, str(tmp), metadata=header)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # safetensors creates the file 0600; shipped weights must be world-readable
     os.replace(tmp, path)
     return path
 
