@@ -112,3 +112,17 @@ def test_vmap_over_maps_matches_single_solves():
     for i, g in enumerate(graphs):
         single, _ = solve_value(g.move, g.switch, gv)
         np.testing.assert_array_equal(np.asarray(batched[i]), np.asarray(single))
+
+
+def test_finite_costs_on_edges_leaving_the_map_are_ignored():
+    """A hand-made graph may put finite costs on moves that leave the map; they must not wrap around."""
+    rng = np.random.default_rng(7)
+    m, h, w = 2, 12, 9
+    move = jnp.asarray(rng.uniform(0.1, 1.0, (m, 8, h, w)).astype(np.float32))
+    switch = jnp.asarray(rng.uniform(0.5, 2.0, (m, m, h, w)).astype(np.float32))
+    switch = switch.at[jnp.arange(m), jnp.arange(m)].set(0.0)
+    gv = goal_values((m, h, w), jnp.array([3, 4]), jnp.array([True, False]))
+    ref = dijkstra_value(move, switch, (3, 4), [0])
+    for method in ("lines", "scan"):
+        v, _ = solve_value(move, switch, gv, method=method)
+        np.testing.assert_allclose(np.asarray(v), ref, rtol=1e-5)

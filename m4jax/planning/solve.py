@@ -53,10 +53,15 @@ def _swap_lines(x, m: int):
 
 
 def _line_weights(move, switch):
-    """Pre-arrange costs for the four line sweeps, once per solve, as contiguous (n_lines, L) arrays: the
+    """Pre-arrange costs for the four line sweeps, once per solve, as contiguous (n_lines, M*K) arrays: the
     weights to the neighbour at k-1, k, k+1 on the line just updated, and switch costs a -> a+delta."""
-    m = move.shape[0]
+    m, _, h, w = move.shape
     idx = {d: i for i, d in enumerate(DIRS)}
+    # Line reads roll around the line ends; moves that leave the map must weigh inf for that to be harmless.
+    # The costmap already makes them inf; enforce it so any user-supplied graph is solved as scipy would.
+    r, c = jnp.arange(h)[:, None], jnp.arange(w)[None, :]
+    on_map = jnp.stack([(r + dr >= 0) & (r + dr < h) & (c + dc >= 0) & (c + dc < w) for dr, dc in DIRS])
+    move = jnp.where(on_map[None], move, INF)
     sweeps = []
     for axis, dirs in ((1, ((1, -1), (1, 0), (1, 1))), (1, ((-1, -1), (-1, 0), (-1, 1))),
                        (2, ((-1, 1), (0, 1), (1, 1))), (2, ((-1, -1), (0, -1), (1, -1)))):
@@ -71,7 +76,7 @@ def _line_weights(move, switch):
 def _sweep(v, weights, reverse: bool, k: int):
     """One Gauss-Seidel sweep over lines, then one relaxation across modes over the whole array.
 
-    ``v``: (n_lines, L) in the flat layout of :func:`_to_lines`. Morphs are relaxed once per sweep rather than
+    ``v``: (n_lines, M*K) in the flat layout of :func:`_to_lines`. Morphs are relaxed once per sweep rather than
     per line: that halves the work of the sequential inner step, and a value that crosses a morph simply
     continues in the next sweep.
     """
