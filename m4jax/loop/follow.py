@@ -93,6 +93,10 @@ class FollowerConfig:
     settle_s: float = 0.3
     """Pause after a morph or touchdown before the next task."""
     yaw_torque_m: float = 0.02
+    fly_timeout_s: float = 15.0
+    """A fly task that has not reached its end after (path length / fly speed) x 2 + this gives up and lands where
+    it is (the loop replans on the ground), so a flight blocked by terrain the map did not show cannot hover for
+    ever."""
 
 
 class Follower:
@@ -113,6 +117,7 @@ class Follower:
         self._yaw_hold = world.yaw()
         self._z_ref = None
         self.height_map = None  # callable xy -> footprint max (sensed map) for the fly clearance rule
+        self.landing_spot = None  # callable xy -> nearest xy whose footprint is clear of higher terrain (or None)
         m = world.model
         mujoco.mj_forward(m, world.data)
         M = np.zeros((m.nv, m.nv))
@@ -120,6 +125,7 @@ class Follower:
         self.inertia = np.diag(M)[3:6].copy()
         self.done = False
         self.failed = ""
+        self.fly_timeouts = 0
 
     # -- queue -------------------------------------------------------------------------------------------------
     def set_tasks(self, tasks: list[Task]) -> None:
@@ -141,6 +147,10 @@ class Follower:
             self._z_ref = float(self.w.data.qpos[2])
         if self.task.kind == "land":
             self._z_ref = float(self.w.data.qpos[2])
+            if self.landing_spot is not None:
+                spot = self.landing_spot(self.task.waypoints[0, :2])
+                if spot is not None:
+                    self.task = Task("land", np.array([[spot[0], spot[1], self.task.waypoints[0, 2]]]))
 
     @property
     def mode(self) -> str:
@@ -241,8 +251,23 @@ class Follower:
         v_ref = tangent * self._sv
         v_ref[2] = 0.0
         self._air(p_ref, v_ref)
+        if self.t_task > 2.0 * total / cfg.fly_speed_mps + cfg.fly_timeout_s:
+            self._give_up_flight(pos)
+            return
         if self._s >= total and np.linalg.norm(pos[:2] - pts[-1, :2]) < cfg.reach_m and np.linalg.norm(d.qvel[:3]) < 0.3:
             self._next()
+
+    def _give_up_flight(self, pos: np.ndarray) -> None:
+        """Fly timeout: land here instead of at the planned point (the rest of the queue is kept; the loop replans
+        once the robot drives again)."""
+        self.fly_timeouts += 1
+        while self.tasks and self.tasks[0].kind == "fly":
+            self.tasks.pop(0)
+        if self.tasks and self.tasks[0].kind == "land":
+            self.tasks[0] = Task("land", np.array([[pos[0], pos[1], 0.0]]))
+        else:
+            self.tasks.insert(0, Task("land", np.array([[pos[0], pos[1], 0.0]])))
+        self._next()
 
     def _land(self, task: Task, dt: float) -> None:
         w, d, cfg = self.w, self.w.data, self.cfg
@@ -258,9 +283,12 @@ class Follower:
                 d.ctrl[w.thrust] = 0.0
                 self._next()
             return
-        # Descend until touchdown, whatever the map said the ground height was (a sensed map may be wrong).
-        self._z_ref = max(self._z_ref - cfg.descent_mps * dt, float(d.qpos[2]) - 0.3)
-        self._air(np.array([*xy, self._z_ref]), np.array([0.0, 0.0, -cfg.descent_mps]))
+        # Move over the landing spot at altitude, then descend until touchdown, whatever the map said the ground
+        # height was (a sensed map may be wrong).
+        over = np.linalg.norm(d.qpos[:2] - xy) < 0.15
+        if over:
+            self._z_ref = max(self._z_ref - cfg.descent_mps * dt, float(d.qpos[2]) - 0.3)
+        self._air(np.array([*xy, self._z_ref]), np.array([0.0, 0.0, -cfg.descent_mps if over else 0.0]))
 
 
 def _along(pts, seg, s):

@@ -112,6 +112,35 @@ def _footprint_max_fn(mapper, radius_m: float, ahead_m: float = 1.5):
     return fn
 
 
+def _landing_spot_fn(mapper, radius_m: float, search_m: float = 1.0, step_m: float = 0.15):
+    """xy -> the nearest cell within ``search_m`` of xy whose disc of ``radius_m`` holds no terrain more than
+    ``step_m`` above the lowest terrain at that cell (so the rotors clear the walls while landing); None if none."""
+    from scipy import ndimage
+
+    grid = mapper.grid
+    k = int(np.ceil(radius_m / grid.resolution))
+    yy, xx = np.mgrid[-k:k + 1, -k:k + 1]
+    disc = yy**2 + xx**2 <= k * k
+
+    def fn(xy):
+        h = mapper.height()
+        clear = ndimage.maximum_filter(h, footprint=disc, mode="nearest") - ndimage.minimum_filter(h, size=3) <= step_m
+        r, c = grid.world_to_cell(np.asarray(xy, float))
+        s = int(np.ceil(search_m / grid.resolution))
+        r0, r1 = max(r - s, 0), min(r + s + 1, grid.shape[0])
+        c0, c1 = max(c - s, 0), min(c + s + 1, grid.shape[1])
+        rr, cc = np.nonzero(clear[r0:r1, c0:c1])
+        if len(rr) == 0:
+            return None
+        dist = np.hypot(rr + r0 - r, cc + c0 - c)
+        i = int(np.argmin(dist))
+        if dist[i] > s:
+            return None
+        return np.asarray(grid.cell_to_world(np.array([rr[i] + r0, cc[i] + c0])), float)
+
+    return fn
+
+
 def run(terrain: Terrain | str, cfg: LoopConfig = LoopConfig(), energy: EnergyModel | None = None,
         log_path=None, progress: Callable[[dict], None] | None = None) -> dict:
     """Run the closed loop once; return the summary dict (also stored in the log). See the module docstring."""
@@ -140,6 +169,7 @@ def run(terrain: Terrain | str, cfg: LoopConfig = LoopConfig(), energy: EnergyMo
         grid, RayCameras(cfg.sensors, cfg.seed), ground_z=world.ground_z(terrain.start))
     follower = Follower(world, cfg.follower, flight_posture=drone)
     follower.height_map = _footprint_max_fn(mapper, cfg.follower.footprint_m)
+    follower.landing_spot = _landing_spot_fn(mapper, cfg.follower.footprint_m + 0.1)
     meter = EnergyMeter(world, energy)
     m, d = world.model, world.data
     dt = float(m.opt.timestep)
@@ -265,6 +295,7 @@ def _summary(terrain, cfg, energy, world: World, rec: RunRecorder, meter, truth_
                     "modes": sorted({s.mode for s in truth_plan.segments})},
         "first_loop_plan_energy_J": round(fp.energy_J, 1) if fp is not None else None,
         "plans": st["plans"], "plan_failures": st["plan_failures"], "invalid_replans": st["invalid_replans"],
+        "fly_timeouts": follower.fly_timeouts,
         "modes_used": sorted(set(modes)), "wall_s": round(time.perf_counter() - wall0, 1),
         "plan_wall_s": round(st["plan_wall_s"], 1),
     }

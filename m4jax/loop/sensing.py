@@ -126,6 +126,43 @@ def inpaint_nearest(height: np.ndarray, known: np.ndarray, fallback: float) -> n
     return height[idx[0], idx[1]].astype(np.float32)
 
 
+def inpaint_low(height: np.ndarray, known: np.ndarray, fallback: float, radius_cells: int) -> np.ndarray:
+    """Unknown cells take the LOWEST known height within ``radius_cells`` of their nearest known cell.
+
+    Known cells keep their value. Behind a wall seen only from one side, the nearest known cells are the wall's
+    top, but the lowest known cell near them is the ground in front of it, so the unseen space inpaints at ground
+    level instead of as a plateau at wall height. ``fallback`` everywhere when nothing is known."""
+    if known.all():
+        return height.astype(np.float32)
+    if not known.any():
+        return np.full(height.shape, fallback, np.float32)
+    from scipy import ndimage
+
+    r = int(radius_cells)
+    yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
+    low = ndimage.minimum_filter(np.where(known, height, np.inf), footprint=yy**2 + xx**2 <= r * r, mode="nearest")
+    idx = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
+    fill = low[idx[0], idx[1]]
+    return np.where(known, height, fill).astype(np.float32)
+
+
+def inpaint_ground(height: np.ndarray, known: np.ndarray, fallback: float, resolution: float,
+                   threshold: float = 0.5) -> np.ndarray:
+    """Unknown cells take the height of the nearest known cell that is *drivable ground* (classical traversability
+    >= ``threshold`` on the nearest-neighbour map), not of the nearest known cell: a wall face or a wall top seen
+    from below is never copied into the unseen space behind it. Known cells keep their value; with no drivable
+    known cell this is :func:`inpaint_nearest`."""
+    from m4jax.traversability import classical_traversability
+
+    nn = inpaint_nearest(height, known, fallback)
+    if known.all() or not known.any():
+        return nn
+    free = known & (np.asarray(classical_traversability(nn, resolution)) >= threshold)
+    if not free.any():
+        return nn
+    return np.where(known, height, inpaint_nearest(height, free, fallback)).astype(np.float32)
+
+
 class TruthMap:
     """The ground truth, known from the start (``--map truth``)."""
 
@@ -150,7 +187,7 @@ class SensedMap:
 
     kind = "sensed"
 
-    def __init__(self, grid: GridSpec, cameras: RayCameras, ground_z: float = 0.0):
+    def __init__(self, grid: GridSpec, cameras: RayCameras, ground_z: float = 0.0, low_radius_m: float = 0.6):
         from m4jax.mapping import MapParams, init_state
 
         if abs(grid.origin[0] / grid.resolution - round(grid.origin[0] / grid.resolution)) > 1e-6 or \
@@ -165,6 +202,7 @@ class SensedMap:
         if self.state.grid() != grid:
             raise RuntimeError(f"mapping window {self.state.grid()} does not line up with the scenario grid {grid}")
         self.ground_z = float(ground_z)
+        self.low_radius_cells = max(int(round(low_radius_m / grid.resolution)), 1)
         self._cache = None
 
     def observe(self, world: World, stamp: float) -> np.ndarray:
@@ -186,7 +224,7 @@ class SensedMap:
         if self._cache is None:
             elev = np.asarray(self.state.world_elevation(), np.float64)
             known = np.isfinite(elev)
-            filled = inpaint_nearest(np.where(known, elev, 0.0), known, self.ground_z)
+            filled = inpaint_ground(np.where(known, elev, 0.0), known, self.ground_z, self.grid.resolution)
             ub = np.asarray(self.state.is_upper_bound) > 0.5
             cap = np.asarray(self.state.upper_bound) + float(self.state.center_z)
             filled = np.where(~known & ub, np.minimum(filled, cap), filled).astype(np.float32)
