@@ -30,6 +30,8 @@ class RunArgs:
     replan_s: float = 2.0
     """Fixed replanning period while driving (s of simulated time)."""
     max_time_s: float | None = None
+    plan_drive_W: float | None = None
+    """Drive power the M4's planner assumes (default: the energy model's 1 W)."""
     out: Path = Path("runs")
     """Folder for the run logs ``<scenario>_<robot>_<map>.npz`` (``m4jax view --run FILE`` plays one back)."""
     json: bool = False
@@ -47,7 +49,8 @@ def _progress(label: str, quiet: bool):
 
 
 def _one(name: str, robot: str, args: RunArgs) -> dict:
-    cfg = LoopConfig(robot=robot, map=args.map, seed=args.seed, replan_s=args.replan_s, max_time_s=args.max_time_s)
+    cfg = LoopConfig(robot=robot, map=args.map, seed=args.seed, replan_s=args.replan_s, max_time_s=args.max_time_s,
+                     plan_drive_W=args.plan_drive_W)
     path = args.out / f"{name}_{robot}_{args.map}.npz"
     if not args.quiet:
         print(f"{name} / {robot} / map {args.map} -> {path}", file=sys.stderr, flush=True)

@@ -46,11 +46,18 @@ class LoopConfig:
     seed: int = 0
     replan_s: float = 2.0
     """Fixed replanning period (s of simulated time) while driving."""
+    keep_margin_m: float | None = None
+    """Hysteresis of the periodic replan (None: off, every periodic plan is taken): the current plan is kept while its whole remaining ground path is still
+    allowed on the map and the new plan would save less than this many metres of driving (in the planner's
+    energy). A replan forced by an invalid path is always taken."""
     log_hz: float = 10.0
     flush_s: float = 5.0
     """Rewrite the log file every this many simulated seconds."""
     max_time_s: float | None = None
     """Give up after this long (default: 2.5 x (truth) or 4 x (sensed) the true-map plan's time, + 30 s)."""
+    plan_drive_W: float | None = None
+    """Drive power the M4's loop planner uses (W at the drive speed); ``None``: the energy model's. The metrics and
+    the reference plan always use the energy model."""
     goal_tol_m: float = 0.35
     snap_tolerance_m: float = 0.8
     """Start/goal cells the current map forbids snap to the nearest allowed cell within this (m)."""
@@ -155,13 +162,16 @@ def run(terrain: Terrain | str, cfg: LoopConfig = LoopConfig(), energy: EnergyMo
     rec = RunRecorder(log_path, terrain, seed=cfg.seed)
     wall0 = time.perf_counter()
 
-    def make_plan(height, xy, *, snap):
-        if drone:
-            return drone_plan(height, grid, xy, terrain.goal, energy=energy)
-        trav = {"drive": classical_traversability(height, grid.resolution)}
-        return plan(height, grid, xy, terrain.goal, energy=energy, traversability=trav, snap_tolerance_m=snap)
+    loop_energy = energy if cfg.plan_drive_W is None else dataclasses.replace(energy, modes=tuple(
+        dataclasses.replace(md, power_W=float(cfg.plan_drive_W)) if md.ground else md for md in energy.modes))
 
-    truth_plan = make_plan(terrain.height, terrain.start, snap=cfg.snap_tolerance_m)
+    def make_plan(height, xy, *, snap, model=loop_energy):
+        if drone:
+            return drone_plan(height, grid, xy, terrain.goal, energy=model)
+        trav = {"drive": classical_traversability(height, grid.resolution)}
+        return plan(height, grid, xy, terrain.goal, energy=model, traversability=trav, snap_tolerance_m=snap)
+
+    truth_plan = make_plan(terrain.height, terrain.start, snap=cfg.snap_tolerance_m, model=energy)
     if not truth_plan.reachable:
         raise ValueError(f"scenario {terrain.name!r}: the goal is unreachable even on the true map")
     rec.truth_plan = (np.asarray(truth_plan.waypoints, np.float32), list(truth_plan.modes))
@@ -175,7 +185,8 @@ def run(terrain: Terrain | str, cfg: LoopConfig = LoopConfig(), energy: EnergyMo
     dt = float(m.opt.timestep)
     t_max = cfg.max_time_s or (2.5 if cfg.map == "truth" else 4.0) * truth_plan.time_s + 30.0
     st = dict(t=0.0, plans=0, plan_failures=0, invalid_replans=0, e_model=0.0, last_frame=None, pending_pts=None,
-              first_plan=None, morphs=0, forbidden=None, plan_wall_s=0.0)
+              first_plan=None, morphs=0, forbidden=None, plan_wall_s=0.0, kept=0, odo=0.0, cur_E=None, odo0=0.0)
+    drive_J_per_m = next(md.power_W / md.speed_mps for md in loop_energy.modes if md.ground)
 
     def replan(reason: str) -> bool:
         xy = d.qpos[:2].copy()
@@ -191,6 +202,15 @@ def run(terrain: Terrain | str, cfg: LoopConfig = LoopConfig(), energy: EnergyMo
         if not p.reachable:
             st["plan_failures"] += 1
             return False
+        if cfg.keep_margin_m is not None and reason == "periodic" and st["cur_E"] is not None \
+                and follower.kind == "drive":
+            remaining = st["cur_E"] - drive_J_per_m * (st["odo"] - st["odo0"])
+            forb = _forbidden(mapper.height(), grid.resolution, energy)
+            valid = not _path_blocked(follower.task.waypoints[:, :2], xy, forb, grid, horizon_m=np.inf)
+            if valid and p.energy_J > remaining - cfg.keep_margin_m * drive_J_per_m:
+                st["kept"] += 1
+                return True
+        st["cur_E"], st["odo0"] = float(p.energy_J), st["odo"]
         st["plans"] += 1
         st["first_plan"] = st["first_plan"] or p
         rec.plan(st["t"], p)
@@ -240,7 +260,10 @@ def run(terrain: Terrain | str, cfg: LoopConfig = LoopConfig(), energy: EnergyMo
             if follower.done and st["plans"]:
                 break
             follower.step(dt)
+            xy_before = d.qpos[:2].copy()
             mujoco.mj_step(m, d)
+            if follower.kind == "drive":
+                st["odo"] += float(np.hypot(*(d.qpos[:2] - xy_before)))
             meter.step(dt)
             st["t"] = t + dt
             if follower.kind != prev_kind:
@@ -295,7 +318,7 @@ def _summary(terrain, cfg, energy, world: World, rec: RunRecorder, meter, truth_
                     "modes": sorted({s.mode for s in truth_plan.segments})},
         "first_loop_plan_energy_J": round(fp.energy_J, 1) if fp is not None else None,
         "plans": st["plans"], "plan_failures": st["plan_failures"], "invalid_replans": st["invalid_replans"],
-        "fly_timeouts": follower.fly_timeouts,
+        "fly_timeouts": follower.fly_timeouts, "plans_kept": st["kept"],
         "modes_used": sorted(set(modes)), "wall_s": round(time.perf_counter() - wall0, 1),
         "plan_wall_s": round(st["plan_wall_s"], 1),
     }

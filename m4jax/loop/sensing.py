@@ -9,11 +9,13 @@ Map. ``--map truth`` hands the planner the terrain itself. ``--map sensed`` fuse
 ``m4jax.mapping.update`` into one fixed window covering the scenario grid (same cells, same origin), and the
 planner gets :meth:`SensedMap.height`.
 
-Unknown-cell policy (stated, as Nav2's ``allow_unknown``): **optimistic**. A cell never observed takes the height
-of the nearest observed cell (nearest-neighbour inpainting), capped by the mapper's upper bound where a ray
-passed over it, and is scored by the same traversability as observed cells; so unknown flat-looking ground is
-drivable and the planner heads into it, and the loop replans as soon as observations contradict the plan. The
-robot's own footprint, which the cameras cannot see, is inpainted the same way.
+Unknown-cell policy (stated, as Nav2's ``allow_unknown``): **optimistic, from drivable ground**. A cell never
+observed takes the height of the nearest observed cell that is drivable ground (classical traversability >= 0.5),
+capped by the mapper's upper bound where a ray passed over it, and is scored by the same traversability as
+observed cells (:func:`inpaint_ground`). Wall faces and wall tops are never carried into the unseen space behind
+a wall, so the planner assumes unseen ground is drivable, heads into it, and the loop replans as soon as
+observations contradict the plan. The robot's own footprint, which the cameras cannot see, is inpainted the same
+way.
 """
 
 from __future__ import annotations
@@ -147,11 +149,16 @@ def inpaint_low(height: np.ndarray, known: np.ndarray, fallback: float, radius_c
 
 
 def inpaint_ground(height: np.ndarray, known: np.ndarray, fallback: float, resolution: float,
-                   threshold: float = 0.5) -> np.ndarray:
-    """Unknown cells take the height of the nearest known cell that is *drivable ground* (classical traversability
-    >= ``threshold`` on the nearest-neighbour map), not of the nearest known cell: a wall face or a wall top seen
-    from below is never copied into the unseen space behind it. Known cells keep their value; with no drivable
-    known cell this is :func:`inpaint_nearest`."""
+                   robot_rc: tuple[int, int] | None = None, threshold: float = 0.5, rise_m: float = 0.25) -> np.ndarray:
+    """Unknown cells take the height of the nearest known cell of the robot's *drivable ground*, not of the nearest
+    known cell: the sources are the known cells with classical traversability >= ``threshold`` (on the
+    nearest-neighbour map) that are 8-connected to the robot's (at ``robot_rc``; every drivable known cell when
+    None), or not higher than the robot's ground + ``rise_m``. A wall face, or a patch of wall top seen from below,
+    is never copied into the unseen space behind it; lower ground seen beyond a drop is, so a drop-off shows up
+    as a cliff in the unknown before the robot reaches it.
+    Known cells keep their value; with no drivable known cell this is :func:`inpaint_nearest`."""
+    from scipy import ndimage
+
     from m4jax.traversability import classical_traversability
 
     nn = inpaint_nearest(height, known, fallback)
@@ -160,6 +167,13 @@ def inpaint_ground(height: np.ndarray, known: np.ndarray, fallback: float, resol
     free = known & (np.asarray(classical_traversability(nn, resolution)) >= threshold)
     if not free.any():
         return nn
+    if robot_rc is not None:
+        labels, _ = ndimage.label(free, structure=np.ones((3, 3), bool))
+        r = int(np.clip(robot_rc[0], 0, free.shape[0] - 1))
+        c = int(np.clip(robot_rc[1], 0, free.shape[1] - 1))
+        idx = ndimage.distance_transform_edt(~free, return_distances=False, return_indices=True)
+        rr, cc = idx[0][r, c], idx[1][r, c]
+        free = free & ((labels == labels[rr, cc]) | (nn <= nn[rr, cc] + rise_m))
     return np.where(known, height, inpaint_nearest(height, free, fallback)).astype(np.float32)
 
 
@@ -186,6 +200,9 @@ class SensedMap:
     """An elevation map fused from the cameras (``--map sensed``) on the scenario's grid."""
 
     kind = "sensed"
+    connected_sources = False
+    """True: inpaint only from the robot's connected drivable ground plus lower ground (tried: hilly and the maze
+    then flew, enclosure explored more); False (default): from every observed drivable cell."""
 
     def __init__(self, grid: GridSpec, cameras: RayCameras, ground_z: float = 0.0, low_radius_m: float = 0.6):
         from m4jax.mapping import MapParams, init_state
@@ -204,12 +221,14 @@ class SensedMap:
         self.ground_z = float(ground_z)
         self.low_radius_cells = max(int(round(low_radius_m / grid.resolution)), 1)
         self._cache = None
+        self.robot_rc = None
 
     def observe(self, world: World, stamp: float) -> np.ndarray:
         """Capture both cameras, fuse them, return the world points (for the run log)."""
         from m4jax.mapping import update
 
         world_pts = []
+        self.robot_rc = tuple(int(v) for v in self.grid.world_to_cell(world.data.qpos[:2]))
         for pts, pose7 in self.cameras.capture(world):
             if len(pts) == 0:
                 continue
@@ -224,7 +243,8 @@ class SensedMap:
         if self._cache is None:
             elev = np.asarray(self.state.world_elevation(), np.float64)
             known = np.isfinite(elev)
-            filled = inpaint_ground(np.where(known, elev, 0.0), known, self.ground_z, self.grid.resolution)
+            filled = inpaint_ground(np.where(known, elev, 0.0), known, self.ground_z, self.grid.resolution,
+                                    self.robot_rc if self.connected_sources else None)
             ub = np.asarray(self.state.is_upper_bound) > 0.5
             cap = np.asarray(self.state.upper_bound) + float(self.state.center_z)
             filled = np.where(~known & ub, np.minimum(filled, cap), filled).astype(np.float32)
