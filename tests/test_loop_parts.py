@@ -11,7 +11,7 @@ from m4jax.grid import GridSpec
 from m4jax.loop import control as C
 from m4jax.loop.follow import tasks_from_plan
 from m4jax.loop.metrics import model_energy
-from m4jax.loop.sensing import RayCameras, inpaint_nearest
+from m4jax.loop.sensing import RayCameras, inpaint_ground, inpaint_nearest
 from m4jax.loop.world import SPIN, build_world
 from m4jax.planning.modes import thesis_modes
 from m4jax.terrain import Terrain
@@ -124,3 +124,27 @@ def test_ground_command_turns_toward_the_path_and_stops_at_the_end():
     assert v == 0.0  # facing away: turn on the spot
     left, right = C.wheel_speeds(0.0, 1.0, 0.09, g)[[0, 2]]
     assert left == pytest.approx(-right) and right > 0
+
+
+def test_inpaint_ground_never_carries_a_wall_into_the_unseen_space():
+    # Gentle ground (1 cm per row), a 1 m wall one cell thick at column 9, seen from the left; columns 10+ unseen.
+    from m4jax.traversability import classical_traversability
+
+    H, W = 16, 20
+    h = np.repeat((0.01 * np.arange(H))[:, None], W, axis=1).astype(np.float32)
+    h[:, 9] = 1.0
+    known = np.zeros((H, W), bool)
+    known[:, :10] = True
+    out = inpaint_ground(np.where(known, h, 0.0), known, 0.0, 0.1)
+    # Brute-force reference: every unknown cell copies the Euclidean-nearest known cell that scores >= 0.5.
+    nn = inpaint_nearest(np.where(known, h, 0.0), known, 0.0)
+    free = known & (np.asarray(classical_traversability(nn, 0.1)) >= 0.5)
+    fr, fc = np.nonzero(free)
+    ref = h.copy()
+    for r in range(H):
+        for c in range(10, W):
+            d2 = (fr - r) ** 2 + (fc - c) ** 2
+            ref[r, c] = h[fr[np.argmin(d2)], fc[np.argmin(d2)]]
+    np.testing.assert_array_equal(out[known], h[known])
+    assert out[:, 10:].max() < 0.2  # ground level behind the wall, not a plateau at wall height
+    np.testing.assert_allclose(out, ref, atol=0.011)  # ties between equidistant sources differ by one row's 1 cm
