@@ -5,7 +5,6 @@ import json
 import numpy as np
 import pytest
 
-from m4jax.grid import GridSpec
 from m4jax.planning import drone_plan, plan, thesis_modes
 from m4jax.planning.cli import main as plan_cli
 from m4jax.terrain import SCENARIOS, scenario

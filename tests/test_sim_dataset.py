@@ -5,7 +5,6 @@ every line of the writer but the rollout call.
 """
 
 import json
-import os
 import signal
 import subprocess
 import sys

@@ -163,7 +163,7 @@ class Follower:
 
     # -- control -----------------------------------------------------------------------------------------------
     def step(self, dt: float) -> None:
-        w, d, cfg = self.w, self.w.data, self.cfg
+        w, d = self.w, self.w.data
         d.ctrl[w.hip] = HIP_SIGN * self.hip
         task = self.task
         if task is None:

@@ -77,7 +77,7 @@ class M4Env:
         x = d.qpos[0]
         in_window = t > cfg.n_settle
         power = jnp.sum(jnp.abs(d.qfrc_actuator[self._nv_free :] * d.qvel[self._nv_free :]))
-        w, xq, yq, zq = d.qpos[3], d.qpos[4], d.qpos[5], d.qpos[6]
+        xq, yq = d.qpos[4], d.qpos[5]
         up_z = 1.0 - 2.0 * (xq * xq + yq * yq)  # z component of the body z axis
         return RolloutState(
             data=d,

@@ -306,7 +306,6 @@ def train(cfg: TrainConfig, data: LabelSet | None = None, log=None) -> dict:
 
     ``log`` (optional) is called with each metrics record (a dict) as it is written.
     """
-    import optax
     import orbax.checkpoint as ocp
     from tqdm import tqdm
 

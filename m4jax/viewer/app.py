@@ -18,7 +18,7 @@ import numpy as np
 
 from m4jax.planning.modes import EnergyModel, thesis_modes
 from m4jax.viewer import scene as sc
-from m4jax.viewer.io import MapData, PlanData, RunLog, load_map
+from m4jax.viewer.io import MapData, RunLog, load_map
 from m4jax.viewer.layers import map_layers, plan_layers
 
 _MAX_MESSAGES = 6
