@@ -36,6 +36,7 @@ import jax_dataclasses as jdc
 import jaxlie
 import numpy as np
 
+from m4jax._rotate import rotate
 from m4jax.mapping.raycast import (
     INT_MIN,
     float_key,
@@ -93,7 +94,7 @@ def _point_stage(state: MapState, points: jax.Array, mask: jax.Array, pose7: jax
     sensor = jnp.concatenate([t[:2] - state.center_xy(), t[2:] - state.center_z])  # window frame
     pts_ok = jnp.all(jnp.isfinite(points), axis=1) & mask & pose_ok
     ps = jnp.where(pts_ok[:, None], points, 0.0)
-    rel = ps @ rot.T  # point minus sensor, map axes
+    rel = rotate(ps, rot)  # point minus sensor, map axes (not `ps @ rot.T`: TF32 on a GPU)
     d = jnp.sqrt(jnp.sum(ps * ps, axis=1))
     pts_ok &= jnp.all(jnp.isfinite(rel), axis=1) & jnp.isfinite(d)
     rel = jnp.where(pts_ok[:, None], rel, 0.0)
@@ -121,6 +122,21 @@ def _point_stage(state: MapState, points: jax.Array, mask: jax.Array, pose7: jax
 def _at(layer: jax.Array, idx: jax.Array, fill: float) -> jax.Array:
     """``layer`` read at flat cell ``idx``; ``fill`` for the dummy index ``H*W`` (points outside the map)."""
     return layer.reshape(-1).at[idx].get(mode="fill", fill_value=fill)
+
+
+def _write_in_place(*layers: jax.Array) -> jax.Array:
+    """The (6, H, W) output written layer by layer in place. On the CPU a stack (a concatenate) fuses the whole
+    per-cell stage, ray-table lookups included, into one loop that recomputes it for every layer (3x slower)."""
+    out = jnp.zeros((len(layers), *layers[0].shape), jnp.float32)
+    for k, layer in enumerate(layers):
+        out = jax.lax.dynamic_update_slice(out, layer[None], (k, 0, 0))
+    return out
+
+
+def _stack(*layers: jax.Array) -> jax.Array:
+    """On a GPU the same recomputation is a few microseconds, and one kernel instead of seven (a pad and six
+    in-place writes) saves more: each kernel costs launch time on the device and graph time on the host."""
+    return jnp.stack(layers)
 
 
 def _update(layers: jax.Array, origin_cell: jax.Array, scalars: jax.Array, points: jax.Array, mask: jax.Array,
@@ -247,11 +263,8 @@ def _update(layers: jax.Array, origin_cell: jax.Array, scalars: jax.Array, point
     is_ub = jnp.where(reset, is_ub, 0.0)  # a valid cell needs no bound
     ub = jnp.where(is_ub > 0, ub, 0.0)
 
-    # One (6, H, W) output buffer, written layer by layer in place: a stack (a concatenate) would fuse the whole
-    # per-cell stage, ray-table lookups included, into one kernel that recomputes it for every layer.
-    layers = jnp.zeros((6, h, w), jnp.float32)
-    for k, layer in enumerate((elevation, variance, is_valid, time, ub, is_ub)):
-        layers = jax.lax.dynamic_update_slice(layers, layer[None], (k, 0, 0))
+    layers = jax.lax.platform_dependent(elevation, variance, is_valid, time, ub, is_ub, cpu=_write_in_place,
+                                        default=_stack)
     last_sensor = jnp.where(pose_ok, t_world, state.last_sensor)
     scalars = jnp.concatenate([state.center_z[None], stamp[None], last_sensor])
     if not counts:  # the robot's hot path: no reductions that nobody reads

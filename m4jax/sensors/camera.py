@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import jaxlie
 import numpy as np
 
+from m4jax._rotate import rotate
 from m4jax.grid import GridSpec
 
 # optical axes (x right, y down, z forward) expressed in the body frame (x forward, y left, z up)
@@ -125,7 +126,7 @@ def height_at(height, grid: GridSpec, x, y) -> np.ndarray:
 def _render(cam: DepthCamera, resolution: float, height, origin, pose7, key):
     pose = jaxlie.SE3(pose7)
     rays = jnp.asarray(cam.pixel_rays())  # (P, 3), z = 1
-    dirs = rays @ pose.rotation().as_matrix().T  # world direction per unit depth
+    dirs = rotate(rays, pose.rotation().as_matrix())  # world direction per unit depth (no TF32 matmul on a GPU)
     o = pose.translation()
     n_steps = int(math.ceil((cam.max_depth - cam.min_depth) / cam.march_step))
 
