@@ -152,3 +152,31 @@ def test_finite_costs_on_edges_leaving_the_map_are_ignored():
     for method in ("lines", "scan", "tiles"):
         v, _ = solve_value(move, switch, gv, method=method, tile=4)
         np.testing.assert_allclose(np.asarray(v), ref, rtol=1e-5)
+
+
+def test_tiles_pass_paths_through_tile_corners():
+    """Corridors one cell wide along both diagonals of a 16 x 16 map cut into 4 x 4 tiles: every step from one
+    tile to the next is a diagonal move through a tile corner, so a neighbour is reached only through the
+    corner cells of the halo (the keys of the diagonal neighbours)."""
+    from m4jax.planning.costmap import DIRS
+
+    n = 16
+    r, c = np.mgrid[0:n, 0:n]
+    free = (r == c) | (r + c == n - 1)
+    rng = np.random.default_rng(7)
+    move = np.full((1, 8, n, n), np.inf, np.float32)
+    for k, (dr, dc) in enumerate(DIRS):
+        rr, cc = r + dr, c + dc
+        inside = (rr >= 0) & (rr < n) & (cc >= 0) & (cc < n)
+        ok = free & inside & free[np.clip(rr, 0, n - 1), np.clip(cc, 0, n - 1)]
+        move[0, k][ok] = rng.uniform(0.5, 1.5, ok.sum())
+    switch = np.full((1, 1, n, n), np.inf, np.float32)
+    for goal in [(0, 0), (0, n - 1)]:
+        gv = goal_values((1, n, n), jnp.array(goal), jnp.array([True]))
+        v, _ = solve_value(jnp.asarray(move), jnp.asarray(switch), gv, method="tiles", tile=4, batch=2)
+        ref = dijkstra_value(move, switch, goal, [0])
+        v = np.asarray(v)
+        assert (np.isfinite(v) == np.isfinite(ref)).all()
+        assert np.isfinite(ref[0, n - 1, n - 1]) and np.isfinite(ref[0, n - 1, 0])  # both corridors reach the goal
+        fin = np.isfinite(ref)
+        np.testing.assert_allclose(v[fin], ref[fin], rtol=1e-5)

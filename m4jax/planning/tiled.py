@@ -1,11 +1,11 @@
 """Exact cost-to-go by tile-ordered relaxation: the ``"tiles"`` schedule of :func:`m4jax.planning.solve_value`.
 
-The map is cut into ``T x T`` tiles. A tile is *pending* while a value on its one-cell halo (its neighbours'
-edge cells) has dropped since the tile was last relaxed; its key is the least such value. Each iteration
-takes the ``P`` pending tiles with the smallest keys (no heap: one ``top_k`` over the tile keys), relaxes all
-of them at once to their local fixed point with the same four Gauss-Seidel cone sweeps as ``"lines"``
-(rows down/up, columns right/left, then morphs), writes their interiors back and marks the neighbours whose
-halo changed. The loop ends when no tile is pending, i.e. every tile is at its fixed point given its halo:
+The map is cut into ``T x T`` tiles. A tile is *pending* while one of its cells can be improved by one move
+into a neighbouring tile (its one-cell halo); its key is the least such improved value. Each iteration takes
+the ``P`` pending tiles with the smallest keys (no heap: one ``top_k`` over the tile keys), relaxes all of
+them at once with the same four Gauss-Seidel cone sweeps as ``"lines"`` (rows down/up, columns right/left,
+then morphs), writes their interiors back and marks the neighbours that a new value can improve
+(:func:`_ring_gain`). The loop ends when no tile is pending, i.e. every tile is at its fixed point given its halo:
 the global fixed point, the exact shortest-path values (all costs >= 0), bit-for-bit independent of the
 order in which tiles were taken.
 
@@ -133,10 +133,81 @@ def _prepare(move, switch, tile: int):
         return jnp.swapaxes(win, 1, 3)
 
     w8 = tuple(windows(mv[:, i]) for i in range(len(DIRS)))  # row layout, DIRS order (row sweeps use 6 of them)
+    ring = []  # the halo cells' own weights of the moves into the tile, per side (see _ring_gain), (nT, M, S) each
+    for side, dirs in _RING_DIRS.items():
+        for d in dirs:
+            win = halo_axis(halo_axis(mv[:, _IDX[d]], 1), 3)  # (M, ny, S, nx, S), halo not masked
+            if side in ("top", "bottom"):
+                line = win[:, :, 0 if side == "top" else s - 1]  # (M, ny, nx, S)
+                ring.append(jnp.transpose(line, (1, 2, 0, 3)).reshape(ny * nx, m, s))
+            else:
+                line = win[..., 0 if side == "left" else s - 1]  # (M, ny, S, nx)
+                ring.append(jnp.transpose(line, (1, 3, 0, 2)).reshape(ny * nx, m, s))
     wc = tuple(tuple(transposed(w8[_IDX[d]]) for d in _COL_DIRS[k]) for k in (1, -1))
     sw = [windows(jnp.pad(jnp.stack([switch[a, (a + d) % m] for a in range(m)]), ((0, 0),) + pad,
                           constant_values=INF)) for d in range(1, m)]  # (M, Hp, Wp) each
-    return w8, wc, tuple(sw), tuple(transposed(a) for a in sw), ny, nx
+    return w8, wc, tuple(sw), tuple(transposed(a) for a in sw), jnp.stack(ring, axis=1), ny, nx
+
+
+# Per side of a window, the moves from its halo cells into the tile: top row (1, dc), bottom row (-1, dc), left
+# column (dr, 1), right column (dr, -1), for offsets -1, 0, 1 along the side.
+_RING_DIRS = {
+    "top": ((1, -1), (1, 0), (1, 1)),
+    "bottom": ((-1, -1), (-1, 0), (-1, 1)),
+    "left": ((-1, 1), (0, 1), (1, 1)),
+    "right": ((-1, -1), (0, -1), (1, -1)),
+}
+
+
+def _along(a, k: int):
+    """``a[..., j + k]`` along the last axis, inf beyond the ends."""
+    if k == 0:
+        return a
+    fill = jnp.full(a.shape[:-1] + (abs(k),), INF, a.dtype)
+    return jnp.concatenate([a[..., k:], fill], -1) if k > 0 else jnp.concatenate([fill, a[..., :k]], -1)
+
+
+def _ring_gain(x0, x, ring):
+    """Per side, the halo cells (neighbours' edge cells) that the relaxed tile can improve by one move into it.
+
+    A neighbour at its fixed point can only leave it through a cell next to the values that just changed, so it
+    needs relaxing again iff one of its cells in this halo improves in one step: ``min_d w_d(h) + x(h + d) <
+    x0(h)``. That keeps a neighbour that merely saw new, but no better, values from being relaxed again (most of
+    the work when neighbours were marked by any value that dropped). Returns ``{side: (P, S)}``, the improved
+    value where the halo cell improves (min over modes), else inf; ``x0``, ``x``: (P, S, M, S) before/after,
+    ``ring``: (P, 12, M, S) from :func:`_prepare`."""
+    s = x.shape[1]
+    lines = {  # (halo line before, the tile's line next to it after), each (P, M, S) along the side
+        "top": (x0[:, 0], x[:, 1]),
+        "bottom": (x0[:, s - 1], x[:, s - 2]),
+        "left": (jnp.swapaxes(x0[..., 0], 1, 2), jnp.swapaxes(x[..., 1], 1, 2)),
+        "right": (jnp.swapaxes(x0[..., s - 1], 1, 2), jnp.swapaxes(x[..., s - 2], 1, 2)),
+    }
+    gain = {}
+    for k, (side, (halo, inner)) in enumerate(lines.items()):
+        cand = None
+        for o in (-1, 0, 1):  # the move's offset along the side
+            term = ring[:, 3 * k + o + 1] + _along(inner, o)
+            cand = term if cand is None else jnp.minimum(cand, term)
+        gain[side] = jnp.min(jnp.where(cand < halo, cand, INF), axis=1)
+    return gain
+
+
+def _neighbour_keys(gain, s: int):
+    """The new key each of the eight neighbours gets from :func:`_ring_gain` (the corners belong to two sides)."""
+    mid = slice(1, s - 1)
+    lo, hi = 0, s - 1
+    g = gain
+    return {
+        (-1, 0): jnp.min(g["top"][:, mid], axis=1),
+        (1, 0): jnp.min(g["bottom"][:, mid], axis=1),
+        (0, -1): jnp.min(g["left"][:, mid], axis=1),
+        (0, 1): jnp.min(g["right"][:, mid], axis=1),
+        (-1, -1): jnp.minimum(g["top"][:, lo], g["left"][:, lo]),
+        (-1, 1): jnp.minimum(g["top"][:, hi], g["right"][:, lo]),
+        (1, -1): jnp.minimum(g["bottom"][:, lo], g["left"][:, hi]),
+        (1, 1): jnp.minimum(g["bottom"][:, hi], g["right"][:, hi]),
+    }
 
 
 def _neighbours(ny: int, nx: int):
@@ -163,10 +234,10 @@ def _window(vt, idx, nb):
 
 
 def auto_batch(n_tiles: int) -> int:
-    """Tiles relaxed at once: ~sqrt(tiles), 8..64. Measured on the 2-core VM (32 x 32 tiles): 8 best at
-    256^2 (64 tiles), 16 at 512^2, 32 at 1024^2, 64 at 2048^2. Bigger batches relax tiles before their
-    inputs settle (more relaxations per tile); smaller ones pay the per-batch cost more often."""
-    return int(min(64, max(8, round(n_tiles ** 0.5))))
+    """Tiles relaxed at once: ~sqrt(tiles) / 2, 4..64. Measured on the 2-core VM (32 x 32 tiles; minimum of 3-7
+    runs): 4-6 best at 256^2 (64 tiles), 4-12 equal at 512^2, 8-16 at 1024^2, 32 at 2048^2. Bigger batches relax
+    tiles before their inputs settle (more relaxations per tile); smaller ones pay the per-batch cost more often."""
+    return int(min(64, max(4, round(n_tiles**0.5 / 2))))
 
 
 def solve_tiles(move, switch, goal_value, *, tile: int = 32, batch: int | None = None, local_rounds: int = 1,
@@ -189,7 +260,7 @@ def solve_tiles(move, switch, goal_value, *, tile: int = 32, batch: int | None =
 def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_iters):
     m, _, h, w = move.shape
     t = tile
-    w8, wc, swr, swc, ny, nx = _prepare(move, switch, t)
+    w8, wc, swr, swc, ring, ny, nx = _prepare(move, switch, t)
     nt = ny * nx
     p = min(batch, nt)
     nb = {k: jnp.asarray(v) for k, v in _neighbours(ny, nx).items()}
@@ -201,29 +272,24 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
     # Pending at the start: every tile whose window (halo included) holds a finite value, keyed by the least.
     inner = jnp.min(vt, axis=(1, 2, 3))
     pending = jnp.append(jnp.min(jnp.stack([inner[v] for v in nb.values()]), axis=0), INF)
-    edge = {-1: slice(0, 1), 0: slice(None), 1: slice(-1, None)}
     take = lambda tree, idx: jax.tree.map(lambda a: a[idx], tree)  # noqa: E731
 
     def relax(state):
         vt, pending, it = state
         _, idx = jax.lax.top_k(-pending[:nt], p)
         x0 = _window(vt, idx, nb)
-        w8_b, wc_b, swr_b, swc_b = take((w8, wc, swr, swc), idx)
+        w8_b, wc_b, swr_b, swc_b, ring_b = take((w8, wc, swr, swc, ring), idx)
         wr_b = tuple(tuple(w8_b[_IDX[d]] for d in _ROW_DIRS[k]) for k in (1, -1))  # the row sweeps' six of w8
         x = x0
         for _ in range(local_rounds):
             x = _local_round(x, wr_b, wc_b, swr_b, swc_b)
         best, xi = _best_step(x, w8_b, swr_b)
         left = jnp.min(jnp.where(best < xi, best, INF), axis=(1, 2, 3))  # (P,) inf = at its fixed point
-        new, old = x[:, 1:-1, :, 1:-1], x0[:, 1:-1, :, 1:-1]  # (P, T, M, T)
-        dropped = jnp.where(new < old, new, INF)
-        vt = vt.at[idx].set(new)
+        vt = vt.at[idx].set(x[:, 1:-1, :, 1:-1])
         # A tile not yet at its local fixed point (round cap hit) stays pending, keyed by its best open step.
         pending = pending.at[idx].set(left)
-        for (da, db), table in nb.items():
-            if da or db:  # the neighbour across that edge sees these cells in its halo
-                key = jnp.min(dropped[:, edge[da], :, edge[db]], axis=(1, 2, 3))
-                pending = pending.at[table[idx]].min(key)
+        for d, key in _neighbour_keys(_ring_gain(x0, x, ring_b), x.shape[1]).items():
+            pending = pending.at[nb[d][idx]].min(key)
         return vt, pending.at[nt].set(INF), it + 1
 
     def go_on(state):
