@@ -12,12 +12,12 @@ distance (what Dijkstra computes). Three schedules, same fixed point:
   (three moves: straight and both diagonals) and then across modes, so one sweep carries a value along any
   path that stays inside its 90-degree cone, however long. Rounds needed ~ number of cone changes along
   the optimal path (a handful on terrain), not one per cell as in a plain wavefront.
-* ``"scan"`` (default on GPU): every sweep is fully parallel. Along each of the 8 directions a whole line
+* ``"scan"`` (default on GPU below 1024^2 cells): every sweep is fully parallel. Along each of the 8 directions a whole line
   is one (min, +) recurrence d_i = min(v_i, w_i + d_{i+1}) whose maps x -> min(a, b + x) compose
   associatively, so ``jax.lax.associative_scan`` solves all lines at once in log depth (diagonals on a
   skewed copy). REFERENCE §4 explains why sequential line scans are the GPU anti-pattern.
-* ``"tiles"`` (default on CPU for maps of 384^2 cells or more): the map cut into 32 x 32 tiles, relaxed a batch
-  at a time in order of the least value that changed on their edges (:mod:`m4jax.planning.tiled`); on
+* ``"tiles"`` (default for maps of 384^2 cells or more on the CPU, 1024^2 on a GPU): the map cut into 32 x 32 tiles, relaxed a batch
+  at a time in order of the least value a move into them would improve (:mod:`m4jax.planning.tiled`); on
   cluttered maps, where whole-map sweeps need a round per turn of the winding optimal paths while nearly
   every cell keeps changing, it settles the map outward from the goal (2-7x faster at 512^2-2048^2).
 All stop when nothing changes any more (bit-exact), so the result does not depend on a tolerance, and all
@@ -252,13 +252,19 @@ is 2-5x faster on the 160 x 240 scenarios and as fast or faster at 256^2, ``"til
 2-3x at 1024^2, 7x at 2048^2; BENCHMARKS.md, planner-cpu)."""
 
 
+GPU_TILES_MIN_CELLS = 1024 * 1024
+"""From this many cells per mode on, the accelerator default is ``"tiles"`` (H100, same graphs: 148 vs 165 ms
+``"scan"`` at 1024^2, 302 vs 1214 ms at 2048^2, with batches of 128 and 256 tiles); ``"scan"`` below (not
+measured against tiles there)."""
+
+
 def default_method(shape_hw: tuple[int, int] | None = None) -> str:
-    """The schedule used when none is given: ``"scan"`` on accelerators; on the CPU ``"lines"`` for small
-    maps and ``"tiles"`` for maps of ``TILES_MIN_CELLS`` cells or more."""
+    """The schedule used when none is given: on the CPU ``"lines"`` below ``TILES_MIN_CELLS`` cells and
+    ``"tiles"`` from there on; on accelerators ``"scan"`` below ``GPU_TILES_MIN_CELLS`` and ``"tiles"`` from there."""
+    cells = 0 if shape_hw is None else shape_hw[0] * shape_hw[1]
     if jax.default_backend() != "cpu":
-        return "scan"
-    big = shape_hw is not None and shape_hw[0] * shape_hw[1] >= TILES_MIN_CELLS
-    return "tiles" if big else "lines"
+        return "tiles" if cells >= GPU_TILES_MIN_CELLS else "scan"
+    return "tiles" if cells >= TILES_MIN_CELLS else "lines"
 
 
 def goal_values(shape_mhw, goal_rc, goal_modes_mask):

@@ -233,11 +233,16 @@ def _window(vt, idx, nb):
     return jnp.concatenate([top[:, None], mid, bot[:, None]], axis=1)
 
 
-def auto_batch(n_tiles: int) -> int:
-    """Tiles relaxed at once: ~sqrt(tiles) / 2, 4..64. Measured on the 2-core VM (32 x 32 tiles; minimum of 3-7
-    runs): 4-6 best at 256^2 (64 tiles), 4-12 equal at 512^2, 8-16 at 1024^2, 32 at 2048^2. Bigger batches relax
-    tiles before their inputs settle (more relaxations per tile); smaller ones pay the per-batch cost more often."""
-    return int(min(64, max(4, round(n_tiles**0.5 / 2))))
+def auto_batch(n_tiles: int, backend: str = "cpu") -> int:
+    """Tiles relaxed at once. CPU: ~sqrt(tiles) / 2, 4..64, measured on the 2-core VM (32 x 32 tiles; minimum of
+    3-7 runs): 4-6 best at 256^2 (64 tiles), 4-12 equal at 512^2, 8-16 at 1024^2, 32 at 2048^2. Bigger batches
+    relax tiles before their inputs settle (more relaxations per tile); smaller ones pay the per-batch cost more
+    often. GPU: ~4 sqrt(tiles), 8..512, since a batch costs about the same whatever its size there, so wide
+    batches win (H100, 1024^2 = 1024 tiles: batch 32 took 188 batches, 260 ms; 128: 101 batches, 149 ms; 192-512:
+    101 batches, 147-157 ms. 2048^2: 64 took 371 batches, 519 ms; 256: 206 batches, 302 ms)."""
+    if backend == "cpu":
+        return int(min(64, max(4, round(n_tiles**0.5 / 2))))
+    return int(min(512, max(8, round(4 * n_tiles**0.5))))
 
 
 def solve_tiles(move, switch, goal_value, *, tile: int = 32, batch: int | None = None, local_rounds: int = 1,
@@ -252,7 +257,8 @@ def solve_tiles(move, switch, goal_value, *, tile: int = 32, batch: int | None =
     if tile < 1 or (batch is not None and batch < 1) or local_rounds < 1:
         raise ValueError(f"tile, batch and local_rounds must be >= 1, got {tile}, {batch}, {local_rounds}")
     return _solve_tiles(move, switch, goal_value, tile=tile,
-                        batch=batch or auto_batch(-(-h // tile) * -(-w // tile)), local_rounds=local_rounds,
+                        batch=batch or auto_batch(-(-h // tile) * -(-w // tile), jax.default_backend()),
+                        local_rounds=local_rounds,
                         max_iters=max_iters)
 
 
