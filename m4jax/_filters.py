@@ -31,11 +31,11 @@ def min_filter(x: jax.Array, k: int) -> jax.Array:
     return _window(x, k, jax.lax.min, jnp.inf)
 
 
-def disc_max(x: jax.Array, radius_cells: float) -> jax.Array:
-    """Max over a disc footprint (cells outside the map do not count)."""
+def disc_max(x: jax.Array, radius_cells: float, outside: float = -np.inf) -> jax.Array:
+    """Max over a disc footprint; cells outside the map read as ``outside`` (default: they do not count)."""
     offs = disc_offsets(radius_cells)
     k = int(np.abs(offs).max()) if len(offs) else 0
-    pad = jnp.pad(x, k, constant_values=-jnp.inf)
+    pad = jnp.pad(x, k, constant_values=outside)
     h, w = x.shape
     out = jnp.full_like(x, -jnp.inf)
     for dr, dc in offs:

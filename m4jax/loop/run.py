@@ -198,6 +198,7 @@ def run(terrain: Terrain | str, cfg: LoopConfig = LoopConfig(), energy: EnergyMo
     meter = EnergyMeter(world, energy)
     m, d = world.model, world.data
     dt = float(m.opt.timestep)
+    z_floor = float(np.min(terrain.height)) - 1.0  # below every ground point: the robot has left the world
     t_max = cfg.max_time_s or (2.5 if cfg.map == "truth" else 4.0) * truth_plan.time_s + 30.0
     st = dict(t=0.0, plans=0, plan_failures=0, invalid_replans=0, e_model=0.0, last_frame=None, pending_pts=None,
               first_plan=None, morphs=0, forbidden=None, plan_wall_s=0.0, kept=0, cur_E=None, cur_task=None, cur_L0=0.0, cur_left=0.0,
@@ -308,6 +309,9 @@ def run(terrain: Terrain | str, cfg: LoopConfig = LoopConfig(), energy: EnergyMo
                 prev_kind = follower.kind
             if not np.isfinite(d.qpos).all():
                 raise FloatingPointError(f"simulation diverged at t = {st['t']:.2f} s")
+            if d.qpos[2] < z_floor:  # off the height field's edge: nothing below but a fall for the rest of the run
+                st["fell"] = f"fell off the terrain at t = {st['t']:.2f} s near ({d.qpos[0]:.2f}, {d.qpos[1]:.2f}) m"
+                break
             if st["t"] >= next_flush:
                 rec.summary = _summary(terrain, cfg, energy, world, rec, meter, truth_plan, st, follower, wall0)
                 rec.flush()
@@ -315,7 +319,7 @@ def run(terrain: Terrain | str, cfg: LoopConfig = LoopConfig(), energy: EnergyMo
                 if progress:
                     progress(rec.summary)
         log_frame(st["t"])
-        rec.status = "done"
+        rec.status = f"failed: {st['fell']}" if st.get("fell") else "done"
     except Exception as err:
         rec.status = f"crashed: {type(err).__name__}: {err}"
         rec.summary = _summary(terrain, cfg, energy, world, rec, meter, truth_plan, st, follower, wall0)

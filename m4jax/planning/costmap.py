@@ -13,7 +13,7 @@ Presets:
 
 * ``"energy"`` (default): physical joules. Ground move = P/v x 3-D length + climb_J_per_m x ascent, on the
   terrain surface, allowed where the mode's traversability >= threshold, eroded by the robot radius
-  (inflation). Flight move = the same at the flight altitude (max terrain over the footprint disc +
+  (inflation; the map's edge erodes too: a ground footprint must lie on the map). Flight move = the same at the flight altitude (max terrain over the footprint disc +
   clearance), allowed everywhere on the map.
 * ``"thesis"``: the thesis's Algorithm 1. cost = 60 + 0.01 h where traversability < 0.5 (tagged fly), else
   1 - traversability; cells above 60 spread their cost over the inflation radius (max filter). Ground moves
@@ -114,7 +114,9 @@ def _mode_layers(height, trav, st: _Structure, num: dict):
                 weight.append(1.0 + cost)
             else:
                 bad = (score < num["threshold"]).astype(jnp.float32)
-                ok = disc_max(bad, st.radius_cells) < 0.5  # inflation: keep the robot radius off bad cells
+                # inflation: keep the robot radius off bad cells, and off the map's edge: nothing is known to
+                # carry the footprint beyond it (the loop's M4 once drove along the edge and fell off the world)
+                ok = disc_max(bad, st.radius_cells, outside=1.0) < 0.5
                 weight.append(jnp.ones_like(height))
             allowed.append(ok)
             z.append(height)
