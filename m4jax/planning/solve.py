@@ -88,29 +88,29 @@ def _sweep_pair(v, w_dn, w_up, k: int):
     ``v``: (n_lines, M*K) in the flat layout of :func:`_to_lines`. Morphs are relaxed once per pair rather
     than per line: a value that crosses a morph simply continues in the next sweep. Lines are written in
     place by a ``fori_loop``, neighbours read as shifted slices (12-15 % faster on the CPU than ``lax.scan``
-    with ``jnp.roll``). Each sweep still visits
-    its lines in order, so each still carries a value along its whole cone; where they cross, each reads what
-    the other wrote (any order of monotone relaxations is valid). Half the loop trips of two sweeps: 12 %
-    faster at 256^2, within +-5 % on the scenarios (measured)."""
+    with ``jnp.roll``), and the line a step reads from is read back from the array rather than carried
+    (XLA copied the carried lines every step: 15 % faster at 256^2, 7 % at 512^2, same values). Each sweep
+    still visits its lines in order, so each still carries a value along its whole cone; where they cross,
+    each reads what the other wrote (any order of monotone relaxations is valid). Half the loop trips of two
+    sweeps: 12 % faster at 256^2, within +-5 % on the scenarios (measured)."""
     (d_lo, d_mid, d_hi), sw = w_dn
     (u_lo, u_mid, u_hi), _ = w_up
     n = v.shape[0]
     inf1 = jnp.full((1,), INF, v.dtype)
 
-    def relax(out, r, nxt, lo, mid, hi):
+    def relax(out, r, r_from, first, lo, mid, hi):
         x, lo, mid, hi = (jax.lax.dynamic_index_in_dim(a, r, keepdims=False) for a in (out, lo, mid, hi))
+        nxt = jnp.where(first, INF, jax.lax.dynamic_index_in_dim(out, r_from, keepdims=False))  # none before line 0
         left, right = jnp.concatenate([inf1, nxt[:-1]]), jnp.concatenate([nxt[1:], inf1])
         y = jnp.minimum(x, jnp.minimum(jnp.minimum(lo + left, mid + nxt), hi + right))
-        return jax.lax.dynamic_update_index_in_dim(out, y, r, 0), y
+        return jax.lax.dynamic_update_index_in_dim(out, y, r, 0)
 
-    def body(i, c):
-        out, below, above = c
-        out, below = relax(out, n - 1 - i, below, d_lo, d_mid, d_hi)
-        out, above = relax(out, i, above, u_lo, u_mid, u_hi)
-        return out, below, above
+    def body(i, out):
+        first = i == 0
+        out = relax(out, n - 1 - i, jnp.minimum(n - i, n - 1), first, d_lo, d_mid, d_hi)
+        return relax(out, i, jnp.maximum(i - 1, 0), first, u_lo, u_mid, u_hi)
 
-    init = jnp.full_like(v[0], INF)
-    out = jax.lax.fori_loop(0, n, body, (v, init, init))[0]
+    out = jax.lax.fori_loop(0, n, body, v)
     for delta, s_d in enumerate(sw, start=1):
         out = jnp.minimum(out, s_d + jnp.roll(out, -delta * k, axis=1))
     return out
