@@ -91,7 +91,7 @@ def _snap(ok: np.ndarray, rc, grid: GridSpec, tol_m: float, label: str):
             return (int(cand[i, 0]), int(cand[i, 1])), float(d[i])
     raise ValueError(
         f"{label} cell {rc} is not allowed for any ground mode (obstacle, too steep, or within the robot radius "
-        f"of one); move it, or pass snap_tolerance_m > 0 to snap to the nearest allowed cell"
+        f"of one or of the map's edge); move it, or pass snap_tolerance_m > 0 to snap to the nearest allowed cell"
     )
 
 
