@@ -180,3 +180,15 @@ def test_tiles_pass_paths_through_tile_corners():
         assert np.isfinite(ref[0, n - 1, n - 1]) and np.isfinite(ref[0, n - 1, 0])  # both corridors reach the goal
         fin = np.isfinite(ref)
         np.testing.assert_allclose(v[fin], ref[fin], rtol=1e-5)
+
+
+def test_tiles_unrolled_sweeps_give_the_same_values():
+    """Accelerators unroll the sweeps' line loops (a speed choice only): the values must not change."""
+    from m4jax.planning.tiled import solve_tiles
+
+    graph, (h, w) = _random_graph(4, shape=(12, 14))
+    gv = goal_values((2, h, w), jnp.array([3, 9]), jnp.array([True, False]))
+    a, _ = solve_tiles(graph.move, graph.switch, gv, tile=4, batch=3, unroll=False)
+    b, _ = solve_tiles(graph.move, graph.switch, gv, tile=4, batch=3, unroll=True)
+    assert np.array_equal(np.asarray(a), np.asarray(b))
+    _check(graph, (3, 9), [0], "tiles", tile=4, batch=3)

@@ -44,7 +44,7 @@ def _from_hi(x):
     return jnp.concatenate([x[..., 1:], jnp.full(x.shape[:-1] + (1,), INF, x.dtype)], axis=-1)
 
 
-def _sweep(x, w3, reverse: bool):
+def _sweep(x, w3, reverse: bool, unroll: bool = False):
     """One Gauss-Seidel sweep over the lines (axis 1) of a batch of windows ``x`` (P, S, M, S); line r reads
     line r+1 (reverse) or r-1, at positions -1, 0, +1 with weights ``w3`` = three (P, S, M, S) arrays.
 
@@ -65,7 +65,7 @@ def _sweep(x, w3, reverse: bool):
         return jax.lax.dynamic_update_index_in_dim(out, y.reshape(p, *x.shape[2:]), r, 1), y
 
     first = (x[:, s - 1] if reverse else x[:, 0]).reshape(-1)
-    return jax.lax.fori_loop(0, s - 2, body, (x, first))[0]
+    return jax.lax.fori_loop(0, s - 2, body, (x, first), unroll=unroll)[0]
 
 
 def _morph(x, sw):
@@ -75,13 +75,13 @@ def _morph(x, sw):
     return x
 
 
-def _local_round(x, wr, wc, swr, swc):
+def _local_round(x, wr, wc, swr, swc, unroll: bool = False):
     """Rows down, rows up, (transpose) columns right, columns left, (transpose back); x: (P, S, M, S)."""
-    x = _morph(_sweep(x, wr[0], True), swr)
-    x = _morph(_sweep(x, wr[1], False), swr)
+    x = _morph(_sweep(x, wr[0], True, unroll), swr)
+    x = _morph(_sweep(x, wr[1], False, unroll), swr)
     x = jnp.swapaxes(x, 1, 3)
-    x = _morph(_sweep(x, wc[0], True), swc)
-    x = _morph(_sweep(x, wc[1], False), swc)
+    x = _morph(_sweep(x, wc[0], True, unroll), swc)
+    x = _morph(_sweep(x, wc[1], False, unroll), swc)
     return jnp.swapaxes(x, 1, 3)
 
 
@@ -246,24 +246,30 @@ def auto_batch(n_tiles: int, backend: str = "cpu") -> int:
 
 
 def solve_tiles(move, switch, goal_value, *, tile: int = 32, batch: int | None = None, local_rounds: int = 1,
-                max_iters: int = 1_000_000):
+                max_iters: int = 1_000_000, unroll: bool | None = None):
     """Cost-to-go ``(M, H, W)`` and the number of tile batches relaxed (see module docstring).
 
     ``batch``: tiles relaxed together, default :func:`auto_batch`.
 
     ``local_rounds``: rounds of the four sweeps per batch before the exact local fixed-point test; one was
-    fastest at 512^2 and 1024^2 (a tile not yet settled simply stays pending)."""
+    fastest at 512^2 and 1024^2 (a tile not yet settled simply stays pending).
+
+    ``unroll``: unroll the sweeps' line loops (default: on accelerators only). On a GPU each trip of a loop is a
+    few kernel launches plus a loop test; unrolled, XLA runs the 128 line steps of a batch as straight-line code
+    (H100, 1024^2, batch 128: 55 ms instead of 146 ms, same values; compiling takes ~6 s instead of ~1.5 s). On
+    the CPU it is 18x slower (20 vs 370 ms at 128^2) and compiles for ~25 s."""
     m, _, h, w = move.shape
     if tile < 1 or (batch is not None and batch < 1) or local_rounds < 1:
         raise ValueError(f"tile, batch and local_rounds must be >= 1, got {tile}, {batch}, {local_rounds}")
     return _solve_tiles(move, switch, goal_value, tile=tile,
                         batch=batch or auto_batch(-(-h // tile) * -(-w // tile), jax.default_backend()),
                         local_rounds=local_rounds,
+                        unroll=jax.default_backend() != "cpu" if unroll is None else bool(unroll),
                         max_iters=max_iters)
 
 
-@partial(jax.jit, static_argnames=("tile", "batch", "local_rounds", "max_iters"))
-def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_iters):
+@partial(jax.jit, static_argnames=("tile", "batch", "local_rounds", "max_iters", "unroll"))
+def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_iters, unroll):
     m, _, h, w = move.shape
     t = tile
     w8, wc, swr, swc, ring, ny, nx = _prepare(move, switch, t)
@@ -288,7 +294,7 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
         wr_b = tuple(tuple(w8_b[_IDX[d]] for d in _ROW_DIRS[k]) for k in (1, -1))  # the row sweeps' six of w8
         x = x0
         for _ in range(local_rounds):
-            x = _local_round(x, wr_b, wc_b, swr_b, swc_b)
+            x = _local_round(x, wr_b, wc_b, swr_b, swc_b, unroll)
         best, xi = _best_step(x, w8_b, swr_b)
         left = jnp.min(jnp.where(best < xi, best, INF), axis=(1, 2, 3))  # (P,) inf = at its fixed point
         vt = vt.at[idx].set(x[:, 1:-1, :, 1:-1])
