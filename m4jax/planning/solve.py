@@ -253,9 +253,9 @@ is 2-5x faster on the 160 x 240 scenarios and as fast or faster at 256^2, ``"til
 
 
 GPU_TILES_MIN_CELLS = 1024 * 1024
-"""From this many cells per mode on, the accelerator default is ``"tiles"`` (H100, same graphs: 148 vs 165 ms
-``"scan"`` at 1024^2, 302 vs 1214 ms at 2048^2, with batches of 128 and 256 tiles); ``"scan"`` below (not
-measured against tiles there)."""
+"""From this many cells per mode on, the accelerator default is ``"tiles"`` (H100, same graphs, batches of 128
+tiles, line loops unrolled: 55 vs 164 ms ``"scan"`` at 1024^2, 133 vs 1214 ms at 2048^2); ``"scan"`` below (not
+measured against unrolled tiles there)."""
 
 
 def default_method(shape_hw: tuple[int, int] | None = None) -> str:
