@@ -109,14 +109,6 @@ def suffix_min(t: jax.Array) -> jax.Array:
     return jnp.minimum(within, after[:, :, None]).reshape(a, nb * b)[:, :k]
 
 
-def ray_table(rel: jax.Array, ray_ok: jax.Array, resolution: float, n_azimuth: int, n_range: int) -> jax.Array:
-    """:func:`ray_bins` scattered on their own, then :func:`sparse_table` (the update fuses the scatter with
-    its own per-cell maxima instead; this standalone form is for tools and tests)."""
-    bins, key = ray_bins((rel[:, 0], rel[:, 1], rel[:, 2]), ray_ok, resolution, n_azimuth, n_range)
-    table = jnp.full((n_azimuth * n_range + 1,), INT_MAX, jnp.int32).at[bins].min(key, mode="promise_in_bounds")
-    return sparse_table(table[:-1].reshape(n_azimuth, n_range))
-
-
 def _azimuth_bin(dx: jax.Array, dy: jax.Array, n_azimuth: int) -> jax.Array:
     a = (jnp.arctan2(dy, dx) + math.pi) * (n_azimuth / (2 * math.pi))
     return jnp.clip(jnp.floor(a), 0, n_azimuth - 1).astype(jnp.int32)

@@ -35,13 +35,12 @@ _ROW_DIRS = {1: ((1, -1), (1, 0), (1, 1)), -1: ((-1, -1), (-1, 0), (-1, 1))}
 _COL_DIRS = {1: ((-1, 1), (0, 1), (1, 1)), -1: ((-1, -1), (0, -1), (1, -1))}
 
 
-def _from_lo(x):
-    """y[:, j] = x[:, j - 1] along flat lines (inf at j = 0)."""
-    return jnp.concatenate([jnp.full(x.shape[:-1] + (1,), INF, x.dtype), x[..., :-1]], axis=-1)
-
-
-def _from_hi(x):
-    return jnp.concatenate([x[..., 1:], jnp.full(x.shape[:-1] + (1,), INF, x.dtype)], axis=-1)
+def _along(a, k: int):
+    """``a[..., j + k]`` along the last axis, inf beyond the ends."""
+    if k == 0:
+        return a
+    fill = jnp.full(a.shape[:-1] + (abs(k),), INF, a.dtype)
+    return jnp.concatenate([a[..., k:], fill], -1) if k > 0 else jnp.concatenate([fill, a[..., :k]], -1)
 
 
 def _sweep(x, w3, reverse: bool, unroll: bool = False):
@@ -60,8 +59,8 @@ def _sweep(x, w3, reverse: bool, unroll: bool = False):
     def body(i, c):
         out, prev = c
         r = s - 2 - i if reverse else 1 + i
-        y = jnp.minimum(line(x, r), jnp.minimum(jnp.minimum(line(w_lo, r) + _from_lo(prev), line(w_mid, r) + prev),
-                                                line(w_hi, r) + _from_hi(prev)))
+        y = jnp.minimum(line(x, r), jnp.minimum(jnp.minimum(line(w_lo, r) + _along(prev, -1), line(w_mid, r) + prev),
+                                                line(w_hi, r) + _along(prev, 1)))
         return jax.lax.dynamic_update_index_in_dim(out, y.reshape(p, *x.shape[2:]), r, 1), y
 
     first = (x[:, s - 1] if reverse else x[:, 0]).reshape(-1)
@@ -124,19 +123,22 @@ def _prepare(move, switch, tile: int):
         after = jnp.concatenate([jax.lax.slice_in_dim(edge(0), 1, n, axis=axis), off], axis=axis)
         return jnp.concatenate([before, core, after], axis=axis + 1)
 
-    def windows(a):  # (M, Hp, Wp) -> (nT, S lines, M, S): slices and reshapes, no gather
-        win = halo_axis(halo_axis(a, 1), 3)  # (M, ny, S, nx, S)
-        win = jnp.where(interior[:, None, :], win, INF)
+    def halos(a):  # (M, Hp, Wp) -> (M, ny, S, nx, S): each tile with its one-cell halo, slices only
+        return halo_axis(halo_axis(a, 1), 3)
+
+    def windows(a, win=None):  # -> (nT, S lines, M, S), halo positions inf: slices and reshapes, no gather
+        win = jnp.where(interior[:, None, :], halos(a) if win is None else win, INF)
         return jnp.transpose(win, (1, 3, 2, 0, 4)).reshape(ny * nx, s, m, s)
 
     def transposed(win):  # column sweeps: the same window with rows and columns swapped
         return jnp.swapaxes(win, 1, 3)
 
-    w8 = tuple(windows(mv[:, i]) for i in range(len(DIRS)))  # row layout, DIRS order (row sweeps use 6 of them)
+    raw = [halos(mv[:, i]) for i in range(len(DIRS))]
+    w8 = tuple(windows(None, win) for win in raw)  # row layout, DIRS order (row sweeps use 6 of them)
     ring = []  # the halo cells' own weights of the moves into the tile, per side (see _ring_gain), (nT, M, S) each
     for side, dirs in _RING_DIRS.items():
         for d in dirs:
-            win = halo_axis(halo_axis(mv[:, _IDX[d]], 1), 3)  # (M, ny, S, nx, S), halo not masked
+            win = raw[_IDX[d]]  # halo not masked
             if side in ("top", "bottom"):
                 line = win[:, :, 0 if side == "top" else s - 1]  # (M, ny, nx, S)
                 ring.append(jnp.transpose(line, (1, 2, 0, 3)).reshape(ny * nx, m, s))
@@ -157,14 +159,6 @@ _RING_DIRS = {
     "left": ((-1, 1), (0, 1), (1, 1)),
     "right": ((-1, -1), (0, -1), (1, -1)),
 }
-
-
-def _along(a, k: int):
-    """``a[..., j + k]`` along the last axis, inf beyond the ends."""
-    if k == 0:
-        return a
-    fill = jnp.full(a.shape[:-1] + (abs(k),), INF, a.dtype)
-    return jnp.concatenate([a[..., k:], fill], -1) if k > 0 else jnp.concatenate([fill, a[..., :k]], -1)
 
 
 def _ring_gain(x0, x, ring):
