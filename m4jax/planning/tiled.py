@@ -227,6 +227,9 @@ def _window(vt, idx, nb):
     return jnp.concatenate([top[:, None], mid, bot[:, None]], axis=1)
 
 
+_KERNEL_OPTS = {}  # A/B hook for the GPU benchmarks (exchange=, warps=)
+
+
 def auto_batch(n_tiles: int, backend: str = "cpu") -> int:
     """Tiles relaxed at once. CPU: ~sqrt(tiles) / 2, 4..64, measured on the 2-core VM (32 x 32 tiles; minimum of
     3-7 runs): 4-6 best at 256^2 (64 tiles), 4-12 equal at 512^2, 8-16 at 1024^2, 32 at 2048^2. Bigger batches
@@ -240,7 +243,7 @@ def auto_batch(n_tiles: int, backend: str = "cpu") -> int:
 
 
 def solve_tiles(move, switch, goal_value, *, tile: int = 32, batch: int | None = None, local_rounds: int = 1,
-                max_iters: int = 1_000_000, unroll: bool | None = None):
+                max_iters: int = 1_000_000, unroll: bool | None = None, kernel: bool | None = None):
     """Cost-to-go ``(M, H, W)`` and the number of tile batches relaxed (see module docstring).
 
     ``batch``: tiles relaxed together, default :func:`auto_batch`.
@@ -251,7 +254,10 @@ def solve_tiles(move, switch, goal_value, *, tile: int = 32, batch: int | None =
     ``unroll``: unroll the sweeps' line loops (default: on accelerators only). On a GPU each trip of a loop is a
     few kernel launches plus a loop test; unrolled, XLA runs the 128 line steps of a batch as straight-line code
     (H100, 1024^2, batch 128: 55 ms instead of 146 ms, same values; compiling takes ~6 s instead of ~1.5 s). On
-    the CPU it is 18x slower (20 vs 370 ms at 128^2) and compiles for ~25 s."""
+    the CPU it is 18x slower (20 vs 370 ms at 128^2) and compiles for ~25 s.
+
+    ``kernel``: relax each batch in one Pallas kernel (:mod:`._tile_kernel`; default: on GPUs only). Elsewhere
+    it runs in Pallas' interpreter, for tests only (slow)."""
     m, _, h, w = move.shape
     if tile < 1 or (batch is not None and batch < 1) or local_rounds < 1:
         raise ValueError(f"tile, batch and local_rounds must be >= 1, got {tile}, {batch}, {local_rounds}")
@@ -259,11 +265,12 @@ def solve_tiles(move, switch, goal_value, *, tile: int = 32, batch: int | None =
                         batch=batch or auto_batch(-(-h // tile) * -(-w // tile), jax.default_backend()),
                         local_rounds=local_rounds,
                         unroll=jax.default_backend() != "cpu" if unroll is None else bool(unroll),
+                        kernel=jax.default_backend() == "gpu" if kernel is None else bool(kernel),
                         max_iters=max_iters)
 
 
-@partial(jax.jit, static_argnames=("tile", "batch", "local_rounds", "max_iters", "unroll"))
-def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_iters, unroll):
+@partial(jax.jit, static_argnames=("tile", "batch", "local_rounds", "max_iters", "unroll", "kernel"))
+def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_iters, unroll, kernel):
     m, _, h, w = move.shape
     t = tile
     w8, wc, swr, swc, ring, ny, nx = _prepare(move, switch, t)
@@ -279,28 +286,49 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
     inner = jnp.min(vt, axis=(1, 2, 3))
     pending = jnp.append(jnp.min(jnp.stack([inner[v] for v in nb.values()]), axis=0), INF)
     take = lambda tree, idx: jax.tree.map(lambda a: a[idx], tree)  # noqa: E731
+    if kernel:
+        from m4jax.planning._tile_kernel import relax_windows
+
+        w8_all = jnp.stack(w8)
+        sw_all = jnp.stack(swr) if swr else jnp.zeros((0,) + w8_all.shape[1:], jnp.float32)
 
     def relax(state):
         vt, pending, it = state
         _, idx = jax.lax.top_k(-pending[:nt], p)
         x0 = _window(vt, idx, nb)
-        w8_b, wc_b, swr_b, swc_b, ring_b = take((w8, wc, swr, swc, ring), idx)
-        wr_b = tuple(tuple(w8_b[_IDX[d]] for d in _ROW_DIRS[k]) for k in (1, -1))  # the row sweeps' six of w8
-        x = x0
-        for _ in range(local_rounds):
-            x = _local_round(x, wr_b, wc_b, swr_b, swc_b, unroll)
-        best, xi = _best_step(x, w8_b, swr_b)
-        left = jnp.min(jnp.where(best < xi, best, INF), axis=(1, 2, 3))  # (P,) inf = at its fixed point
+        if kernel:
+            ring_b = ring[idx]
+            x, left = relax_windows(x0, idx, w8_all, sw_all, rounds=local_rounds,
+                                    interpret=jax.default_backend() != "gpu",
+                                    **{k: v for k, v in _KERNEL_OPTS.items() if k != "steps"})
+        else:
+            w8_b, wc_b, swr_b, swc_b, ring_b = take((w8, wc, swr, swc, ring), idx)
+            wr_b = tuple(tuple(w8_b[_IDX[d]] for d in _ROW_DIRS[k]) for k in (1, -1))  # the row sweeps' six of w8
+            x = x0
+            for _ in range(local_rounds):
+                x = _local_round(x, wr_b, wc_b, swr_b, swc_b, unroll)
+            best, xi = _best_step(x, w8_b, swr_b)
+            left = jnp.min(jnp.where(best < xi, best, INF), axis=(1, 2, 3))  # (P,) inf = at its fixed point
         vt = vt.at[idx].set(x[:, 1:-1, :, 1:-1])
         # A tile not yet at its local fixed point (round cap hit) stays pending, keyed by its best open step.
-        pending = pending.at[idx].set(left)
-        for d, key in _neighbour_keys(_ring_gain(x0, x, ring_b), x.shape[1]).items():
-            pending = pending.at[nb[d][idx]].min(key)
+        # One scatter-min for the batch's own keys and its neighbours' (a kernel each on a GPU).
+        keys = _neighbour_keys(_ring_gain(x0, x, ring_b), x.shape[1])
+        at = jnp.concatenate([idx] + [nb[d][idx] for d in keys])
+        pending = pending.at[idx].set(INF).at[at].min(jnp.concatenate([left, *keys.values()]))
         return vt, pending.at[nt].set(INF), it + 1
 
     def go_on(state):
         return jnp.any(state[1] < INF) & (state[2] < max_iters)
 
-    vt, _, iters = jax.lax.while_loop(go_on, relax, (vt, pending, jnp.array(0)))
+    def trip(state):
+        # Several batches per loop trip: on a GPU each trip pays a device-to-host copy of the loop test. A batch
+        # taken when nothing is pending relaxes tiles at their fixed point (no change) and is not counted.
+        for k in range(_KERNEL_OPTS.get("steps", 1)):
+            more = jnp.any(state[1] < INF)
+            vt, pending, it = relax(state)
+            state = vt, pending, it - 1 + more
+        return state
+
+    vt, _, iters = jax.lax.while_loop(go_on, trip, (vt, pending, jnp.array(0)))
     vp = jnp.transpose(vt[:nt].reshape(ny, nx, t, m, t), (3, 0, 2, 1, 4)).reshape(m, ny * t, nx * t)
     return vp[:, :h, :w], iters

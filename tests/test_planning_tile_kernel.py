@@ -1,0 +1,85 @@
+"""The GPU kernel of the ``"tiles"`` schedule (m4jax.planning._tile_kernel), run in Pallas' interpreter on the CPU:
+the same values as the XLA path, bit for bit, and Dijkstra's."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from m4jax.grid import GridSpec
+from m4jax.planning import (
+    EnergyModel,
+    Mode,
+    Switch,
+    build_graph,
+    goal_values,
+    thesis_modes,
+)
+from m4jax.planning.reference import dijkstra_value
+from m4jax.planning.tiled import solve_tiles
+from m4jax.traversability import classical_traversability
+
+
+def _graph(seed, shape, energy=None, extra=False):
+    rng = np.random.default_rng(seed)
+    h = np.cumsum(rng.normal(0, 0.03, shape), axis=1).astype(np.float32)
+    h[rng.random(shape) < 0.12] += 1.0  # clutter the ground mode can't cross
+    trav = {"drive": np.minimum(np.clip(rng.random(shape) * 1.2, 0, 1), classical_traversability(h, 0.1))}
+    if extra:
+        trav["segway"] = np.where(rng.random(shape) < 0.3, 0.0, trav["drive"]).astype(np.float32)
+    return build_graph(h, GridSpec(0.1, shape), energy or thesis_modes(robot_radius_m=0.1), trav)
+
+
+def _compare(move, switch, goal, goal_modes, **kw):
+    m, _, h, w = move.shape
+    mask = np.zeros(m, bool)
+    mask[list(goal_modes)] = True
+    gv = goal_values((m, h, w), jnp.array(goal), jnp.array(mask))
+    a, _ = solve_tiles(move, switch, gv, kernel=False, **kw)
+    b, _ = solve_tiles(move, switch, gv, kernel=True, **kw)
+    a, b = np.asarray(a), np.asarray(b)
+    assert np.array_equal(a, b), "kernel and XLA path differ"
+    ref = dijkstra_value(move, switch, goal, list(goal_modes))
+    fin = np.isfinite(ref)
+    assert (np.isfinite(b) == fin).all()
+    np.testing.assert_allclose(b[fin], ref[fin], rtol=1e-5)
+    return b
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_kernel_two_modes_ragged_tiles(seed):
+    """8 x 8 tiles over 24 x 30 (ragged last column of tiles), batches of 3: halos, padding, pending logic."""
+    g = _graph(seed, (24, 30))
+    _compare(g.move, g.switch, (int(3 + 7 * seed), 20), [0, 1], tile=8, batch=3)
+
+
+def test_kernel_three_modes():
+    """A third mode: the kernel's morph loop runs over two mode offsets."""
+    base = thesis_modes(robot_radius_m=0.1)
+    segway = Mode("segway", power_W=4.0, speed_mps=2.0, traversability="segway", ground=True)
+    energy = EnergyModel(
+        modes=base.modes + (segway,),
+        switches=base.switches + (Switch("drive", "segway", 1.0, 10.0), Switch("segway", "drive", 1.0, 10.0)),
+        robot_radius_m=0.1,
+    )
+    g = _graph(3, (20, 18), energy=energy, extra=True)
+    assert g.move.shape[0] == 3
+    _compare(g.move, g.switch, (4, 5), [0, 2], tile=8, batch=2)
+
+
+def test_kernel_one_mode_diagonal_corridors():
+    """One mode (no switch weights) and paths that cross every tile boundary through a corner."""
+    from m4jax.planning.costmap import DIRS
+
+    n = 16
+    r, c = np.mgrid[0:n, 0:n]
+    free = (r == c) | (r + c == n - 1)
+    rng = np.random.default_rng(7)
+    move = np.full((1, 8, n, n), np.inf, np.float32)
+    for k, (dr, dc) in enumerate(DIRS):
+        rr, cc = r + dr, c + dc
+        inside = (rr >= 0) & (rr < n) & (cc >= 0) & (cc < n)
+        ok = free & inside & free[np.clip(rr, 0, n - 1), np.clip(cc, 0, n - 1)]
+        move[0, k][ok] = rng.uniform(0.5, 1.5, ok.sum())
+    switch = np.full((1, 1, n, n), np.inf, np.float32)
+    v = _compare(jnp.asarray(move), jnp.asarray(switch), (0, n - 1), [0], tile=4, batch=2)
+    assert np.isfinite(v[0, n - 1, 0])
