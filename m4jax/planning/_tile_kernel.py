@@ -33,8 +33,11 @@ _SWEEPS = (
 )
 
 
-def _kernel(idx_ref, x0_ref, w8_ref, sw_ref, x_ref, left_ref, *, s, m, n_tiles, lanes, rounds, interpret,
-            exchange):
+def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused):
+    if fused:
+        idx_ref, vt_ref, nb_ref, w8_ref, sw_ref, ring_ref, x_ref, keys_ref = refs
+    else:
+        idx_ref, x0_ref, w8_ref, sw_ref, x_ref, left_ref = refs
     inf = jnp.float32(jnp.inf)
     p = pl.program_id(0)
     t = idx_ref[p]
@@ -60,9 +63,25 @@ def _kernel(idx_ref, x0_ref, w8_ref, sw_ref, x_ref, left_ref, *, s, m, n_tiles, 
     def load_w(ref, k, rows, line, mode):
         return plgpu.load(ref.at[k * plane + wb + cell(rows, line, mode, lane_c)], mask=on, other=inf)
 
+    tt = s - 2
+    if fused:  # the window straight from the tiles: interior from tile t, halo from its neighbours' edges
+        nbs = [nb_ref[k * n_tiles + t] for k in range(9)]  # (dy, dx) row-major over -1, 0, 1
+        dx = jnp.where(lane == 0, 0, jnp.where(lane == s - 1, 2, 1))
+        cc = jnp.clip(jnp.where(lane == 0, tt - 1, jnp.where(lane == s - 1, 0, lane - 1)), 0, tt - 1)
+
     def copy(r, _):
+        if fused:
+            dy = jnp.where(r == 0, 0, jnp.where(r == s - 1, 2, 1))
+            rr = jnp.where(r == 0, tt - 1, jnp.where(r == s - 1, 0, r - 1))
+            k = 3 * dy + dx
+            src = nbs[0]
+            for j in range(1, 9):
+                src = jnp.where(k == j, nbs[j], src)
         for a in range(m):
-            v = plgpu.load(x0_ref.at[xb + cell(True, r, a, lane_c)], mask=on, other=inf)
+            if fused:
+                v = plgpu.load(vt_ref.at[((src * tt + rr) * m + a) * tt + cc], mask=on, other=inf)
+            else:
+                v = plgpu.load(x0_ref.at[xb + cell(True, r, a, lane_c)], mask=on, other=inf)
             plgpu.store(x_ref.at[xb + cell(True, r, a, lane)], v, mask=on)
         return 0
 
@@ -127,7 +146,70 @@ def _kernel(idx_ref, x0_ref, w8_ref, sw_ref, x_ref, left_ref, *, s, m, n_tiles, 
         return acc
 
     acc = jax.lax.fori_loop(1, s - 1, test, jnp.full((lanes,), inf))
-    left_ref[p] = jnp.min(acc)
+    if not fused:
+        left_ref[p] = jnp.min(acc)
+        return
+
+    def gain(rows, halo_line, inner_line, k):  # tiled._ring_gain for one side: (lanes,) along the side
+        g = jnp.full((lanes,), inf)
+        for a in range(m):
+            cand = inf
+            for o in (-1, 0, 1):
+                wgt = plgpu.load(ring_ref.at[((t * 12 + 3 * k + o + 1) * m + a) * s + lane_c], mask=on, other=inf)
+                cand = jnp.minimum(cand, wgt + load_x(rows, inner_line, a, o))
+            g = jnp.minimum(g, jnp.where(cand < load_x(rows, halo_line, a), cand, inf))
+        return g
+
+    top, bottom = gain(True, 0, 1, 0), gain(True, s - 1, s - 2, 1)
+    left, right = gain(False, 0, 1, 2), gain(False, s - 1, s - 2, 3)
+    mid = (lane >= 1) & (lane <= s - 2)
+    pick = lambda g, where: jnp.min(jnp.where(where, g, inf))  # noqa: E731
+    first, last = lane == 0, lane == s - 1
+    keys = (jnp.min(acc), pick(top, mid), pick(bottom, mid), pick(left, mid), pick(right, mid),
+            jnp.minimum(pick(top, first), pick(left, first)), jnp.minimum(pick(top, last), pick(right, first)),
+            jnp.minimum(pick(bottom, first), pick(left, last)), jnp.minimum(pick(bottom, last), pick(right, last)))
+    for j, key in enumerate(keys):  # own key, then the neighbours in KEY_ORDER
+        keys_ref[p * 9 + j] = key
+
+
+KEY_ORDER = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))
+"""The neighbours whose keys :func:`relax_tiles` returns after the tile's own (as tiled._neighbour_keys)."""
+_NB_ORDER = tuple((dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1))
+
+
+@partial(jax.jit, static_argnames=("rounds", "interpret", "exchange", "warps"))
+def relax_tiles(vt, idx, nb, w8, sw, ring, *, rounds: int = 1, interpret: bool = False, exchange: str = "reduce",
+                warps: int | None = None):
+    """Relax tiles ``idx`` in one kernel, windows gathered and neighbour keys computed on chip.
+
+    Args:
+        vt: ``(nT + 1, T, M, T)`` tile interiors (the last an all-inf dummy); ``nb``: ``(9, nT)`` each tile's
+            neighbour (dy, dx) row-major, ``nT`` off the grid; ``ring``: ``(nT, 12, M, S)`` as tiled._prepare.
+        Others as :func:`relax_windows`.
+    Returns:
+        ``(x, keys)``: the relaxed ``(P, S, M, S)`` windows and ``(P, 9)`` keys: the tile's own (inf = at its
+        local fixed point), then the value it offers each neighbour in ``KEY_ORDER`` (inf = none improved).
+    """
+    p = idx.shape[0]
+    _, t, m, _ = vt.shape
+    s = t + 2
+    n_tiles = w8.shape[1]
+    if sw.shape[0] == 0:
+        sw = jnp.full((1,) + w8.shape[1:], jnp.inf, jnp.float32)
+    lanes = max(16, 1 << (s - 1).bit_length())
+    spill = (lanes - s) * m * s + lanes
+    kernel = partial(_kernel, s=s, m=m, n_tiles=n_tiles, lanes=lanes, rounds=rounds, interpret=interpret,
+                     exchange=exchange, fused=True)
+    x, keys = pl.pallas_call(
+        kernel,
+        out_shape=(jax.ShapeDtypeStruct((p * s * m * s + spill,), jnp.float32),
+                   jax.ShapeDtypeStruct((p * 9,), jnp.float32)),
+        grid=(p,),
+        interpret=interpret,
+        compiler_params=plgpu.CompilerParams(num_warps=warps or max(1, lanes // 32), num_stages=1),
+    )(idx.astype(jnp.int32), vt.reshape(-1), nb.astype(jnp.int32).reshape(-1), w8.reshape(-1), sw.reshape(-1),
+      ring.reshape(-1))
+    return x[: p * s * m * s].reshape(p, s, m, s), keys.reshape(p, 9)
 
 
 @partial(jax.jit, static_argnames=("rounds", "interpret", "exchange", "warps"))
@@ -154,7 +236,7 @@ def relax_windows(x0, idx, w8, sw, *, rounds: int = 1, interpret: bool = False, 
     # value it read), so clipped addresses would collide; they may run past the last window by this much.
     spill = (lanes - s) * m * s + lanes
     kernel = partial(_kernel, s=s, m=m, n_tiles=n_tiles, lanes=lanes, rounds=rounds, interpret=interpret,
-                     exchange=exchange)
+                     exchange=exchange, fused=False)
     x, left = pl.pallas_call(
         kernel,
         out_shape=(jax.ShapeDtypeStruct((p * s * m * s + spill,), jnp.float32),

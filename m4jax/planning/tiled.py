@@ -287,20 +287,28 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
     pending = jnp.append(jnp.min(jnp.stack([inner[v] for v in nb.values()]), axis=0), INF)
     take = lambda tree, idx: jax.tree.map(lambda a: a[idx], tree)  # noqa: E731
     if kernel:
-        from m4jax.planning._tile_kernel import relax_windows
+        from m4jax.planning._tile_kernel import _NB_ORDER, KEY_ORDER, relax_tiles, relax_windows
 
         w8_all = jnp.stack(w8)
         sw_all = jnp.stack(swr) if swr else jnp.zeros((0,) + w8_all.shape[1:], jnp.float32)
+        nb_all = jnp.stack([nb[d][:nt] for d in _NB_ORDER])
+    opts = {k: v for k, v in _KERNEL_OPTS.items() if k not in ("steps", "fused")}
 
     def relax(state):
         vt, pending, it = state
         _, idx = jax.lax.top_k(-pending[:nt], p)
+        if kernel and _KERNEL_OPTS.get("fused", True):
+            x, keys = relax_tiles(vt, idx, nb_all, w8_all, sw_all, ring, rounds=local_rounds,
+                                  interpret=jax.default_backend() != "gpu", **opts)
+            vt = vt.at[idx].set(x[:, 1:-1, :, 1:-1])
+            at = jnp.concatenate([idx] + [nb[d][idx] for d in KEY_ORDER])
+            pending = pending.at[idx].set(INF).at[at].min(keys.T.reshape(-1))
+            return vt, pending.at[nt].set(INF), it + 1
         x0 = _window(vt, idx, nb)
         if kernel:
             ring_b = ring[idx]
             x, left = relax_windows(x0, idx, w8_all, sw_all, rounds=local_rounds,
-                                    interpret=jax.default_backend() != "gpu",
-                                    **{k: v for k, v in _KERNEL_OPTS.items() if k != "steps"})
+                                    interpret=jax.default_backend() != "gpu", **opts)
         else:
             w8_b, wc_b, swr_b, swc_b, ring_b = take((w8, wc, swr, swc, ring), idx)
             wr_b = tuple(tuple(w8_b[_IDX[d]] for d in _ROW_DIRS[k]) for k in (1, -1))  # the row sweeps' six of w8
