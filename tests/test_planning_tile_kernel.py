@@ -15,7 +15,23 @@ from m4jax.planning import (
     thesis_modes,
 )
 from m4jax.planning.reference import dijkstra_value
+from m4jax.planning import tiled
 from m4jax.planning.tiled import solve_tiles
+
+# The variant measured on an H100 (default), and the ones not yet run on a GPU (tiled._KERNEL_OPTS).
+VARIANTS = [{}, {"fused": True}, {"exchange": "reduce"}, {"fused": True, "exchange": "reduce", "steps": 2}]
+
+
+@pytest.fixture(params=VARIANTS, ids=lambda v: ",".join(f"{k}={x}" for k, x in v.items()) or "default")
+def variant(request, monkeypatch):
+    monkeypatch.setattr(tiled, "_KERNEL_OPTS", dict(request.param))
+    return request.param
+
+
+@pytest.fixture(params=[VARIANTS[0], VARIANTS[-1]], ids=["default", "all-new"])
+def variant2(request, monkeypatch):
+    monkeypatch.setattr(tiled, "_KERNEL_OPTS", dict(request.param))
+    return request.param
 from m4jax.traversability import classical_traversability
 
 
@@ -35,7 +51,8 @@ def _compare(move, switch, goal, goal_modes, **kw):
     mask[list(goal_modes)] = True
     gv = goal_values((m, h, w), jnp.array(goal), jnp.array(mask))
     a, _ = solve_tiles(move, switch, gv, kernel=False, **kw)
-    b, _ = solve_tiles(move, switch, gv, kernel=True, **kw)
+    b, n = solve_tiles(move, switch, gv, kernel=True, max_iters=300, **kw)  # a broken kernel fails fast
+    assert int(n) < 300
     a, b = np.asarray(a), np.asarray(b)
     assert np.array_equal(a, b), "kernel and XLA path differ"
     ref = dijkstra_value(move, switch, goal, list(goal_modes))
@@ -45,14 +62,13 @@ def _compare(move, switch, goal, goal_modes, **kw):
     return b
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_kernel_two_modes_ragged_tiles(seed):
+def test_kernel_two_modes_ragged_tiles(variant):
     """8 x 8 tiles over 24 x 30 (ragged last column of tiles), batches of 3: halos, padding, pending logic."""
-    g = _graph(seed, (24, 30))
-    _compare(g.move, g.switch, (int(3 + 7 * seed), 20), [0, 1], tile=8, batch=3)
+    g = _graph(0, (24, 30))
+    _compare(g.move, g.switch, (3, 20), [0, 1], tile=8, batch=3)
 
 
-def test_kernel_three_modes():
+def test_kernel_three_modes(variant2):
     """A third mode: the kernel's morph loop runs over two mode offsets."""
     base = thesis_modes(robot_radius_m=0.1)
     segway = Mode("segway", power_W=4.0, speed_mps=2.0, traversability="segway", ground=True)
@@ -66,7 +82,7 @@ def test_kernel_three_modes():
     _compare(g.move, g.switch, (4, 5), [0, 2], tile=8, batch=2)
 
 
-def test_kernel_one_mode_diagonal_corridors():
+def test_kernel_one_mode_diagonal_corridors(variant2):
     """One mode (no switch weights) and paths that cross every tile boundary through a corner."""
     from m4jax.planning.costmap import DIRS
 

@@ -2,13 +2,23 @@
 
 Why a kernel: in XLA every line step of a Gauss-Seidel sweep is at least one kernel launch, so a batch's
 4 x 32 dependent line steps cost ~0.5 ms on an H100 however few cells they touch. Here one program relaxes one
-window: it keeps the line it just wrote in registers, reads the neighbours' values at +-1 along the line back
-from its own output (L1) after a block barrier, and never leaves the chip between line steps.
+window (tile plus halo): it keeps the line it just wrote in registers, reads the neighbours' values at +-1 along
+the line back from its own output after a block barrier (the "memory" exchange), and runs all line steps in
+one launch. Measured on an H100 (1024^2, two modes, 32 x 32 tiles, batch 128): 18.5 ms per solve instead of
+54.9 ms for the unrolled XLA path, same 101 batches, bit-identical values; ~121 us of a batch's ~182 us is
+this kernel (~0.6 us per dependent line step: a store, barrier and reload through the cache each step).
 
 Same relaxations as the XLA path (rows down, rows up, columns right, columns left, morphs after each line
 instead of after each sweep), then the same exact local fixed-point test (:func:`.tiled._best_step`). Any order
-of monotone relaxations reaches the same fixed point, and the caller only uses a window's result once its
-test passes, so values are bit-identical to the XLA path's.
+of monotone relaxations reaches the same fixed point, and a window is only left once its test passes, so the
+values are bit-identical to the XLA path's (checked on the H100 and, in Pallas' interpreter, by the tests).
+
+Two further variants aimed at the remaining per-step latency and per-batch launches are built and pass the
+same interpreter tests, but have not run on a GPU (no device time was left): ``exchange="reduce"`` computes the
+3-point stencil as a banded (min, +) product over the previous line held in registers (Triton does the
+cross-lane exchange; no barrier per step) and prefetches the next line's weights; :func:`relax_tiles` gathers
+the window from the tiles and computes the neighbours' keys on chip, so a batch is top_k, this kernel and two
+scatters.
 """
 
 from __future__ import annotations
@@ -46,7 +56,6 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused):
     lane = jnp.arange(lanes, dtype=jnp.int32)
     on = lane < s
     lane_c = jnp.minimum(lane, s - 1)  # loads: masked lanes still get in-window addresses
-    row, col = lane[:, None], lane[None, :]
 
     def barrier():
         if not interpret:  # the interpreter runs programs one after another
@@ -64,15 +73,16 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused):
         return plgpu.load(ref.at[k * plane + wb + cell(rows, line, mode, lane_c)], mask=on, other=inf)
 
     tt = s - 2
+    i32 = lambda b: b.astype(jnp.int32)  # noqa: E731  (Triton lowering: no int x bool products)
     if fused:  # the window straight from the tiles: interior from tile t, halo from its neighbours' edges
         nbs = [nb_ref[k * n_tiles + t] for k in range(9)]  # (dy, dx) row-major over -1, 0, 1
-        dx = jnp.where(lane == 0, 0, jnp.where(lane == s - 1, 2, 1))
-        cc = jnp.clip(jnp.where(lane == 0, tt - 1, jnp.where(lane == s - 1, 0, lane - 1)), 0, tt - 1)
+        dx = 1 - i32(lane == 0) + i32(lane >= s - 1)
+        cc = jnp.clip(lane - 1 + tt * i32(lane == 0) - tt * i32(lane == s - 1), 0, tt - 1)
 
     def copy(r, _):
         if fused:
-            dy = jnp.where(r == 0, 0, jnp.where(r == s - 1, 2, 1))
-            rr = jnp.where(r == 0, tt - 1, jnp.where(r == s - 1, 0, r - 1))
+            dy = 1 - i32(r == 0) + i32(r == s - 1)
+            rr = r - 1 + tt * i32(r == 0) - tt * i32(r == s - 1)
             k = 3 * dy + dx
             src = nbs[0]
             for j in range(1, 9):
@@ -88,11 +98,35 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused):
     jax.lax.fori_loop(0, s, copy, 0)
     barrier()
 
-    def sweep(rows, reverse, dirs):
+    def sweep_memory(rows, reverse, dirs):  # the variant measured on an H100
         ks = [_IDX[d] for d in dirs]
 
+        def body(i, prev):
+            line = s - 2 - i if reverse else 1 + i
+            src = line + 1 if reverse else line - 1
+            ys = []
+            for a in range(m):
+                w_lo, w_mid, w_hi = (load_w(w8_ref, k, rows, line, a) for k in ks)
+                y = jnp.minimum(jnp.minimum(load_x(rows, line, a), w_mid + prev[a]),
+                                jnp.minimum(w_lo + load_x(rows, src, a, -1), w_hi + load_x(rows, src, a, 1)))
+                ys.append(y)
+            for d in range(1, m):  # morphs, as tiled._morph
+                sw = [load_w(sw_ref, d - 1, rows, line, a) for a in range(m)]
+                ys = [jnp.minimum(ys[a], sw[a] + ys[(a + d) % m]) for a in range(m)]
+            for a in range(m):
+                plgpu.store(x_ref.at[xb + cell(rows, line, a, lane)], ys[a], mask=on)
+            barrier()  # the next line reads this one's neighbours at +-1 (other threads' cells)
+            return tuple(ys)
+
+        first = tuple(load_x(rows, s - 1 if reverse else 0, a) for a in range(m))
+        jax.lax.fori_loop(0, s - 2, body, first)
+
+    def sweep_reduce(rows, reverse, dirs):  # interpreter-tested only: not yet run on a GPU
+        ks = [_IDX[d] for d in dirs]
+        row, col = lane[:, None], lane[None, :]
+
         def ahead(line):  # what step ``line`` reads that no step of this sweep writes: issued a step early,
-            # so the L2 latency of the weights overlaps the previous step's barrier
+            # so the L2 latency of the weights overlaps the previous step
             out = []
             for a in range(m):
                 out += [load_x(rows, line, a)] + [load_w(w8_ref, k, rows, line, a) for k in ks]
@@ -104,31 +138,26 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused):
         def body(i, carry):
             prev, got = carry
             line = s - 2 - i if reverse else 1 + i
-            src = line + 1 if reverse else line - 1
             nxt = ahead(jnp.clip(line - 1 if reverse else line + 1, 1, s - 2))
             ys = []
             for a in range(m):
                 x, w_lo, w_mid, w_hi = got[per * a : per * a + 4]
-                if exchange == "reduce":  # the 3-point stencil as a banded (min, +) product: no memory trip
-                    band = jnp.where(col == row - 1, w_lo[:, None], jnp.where(
-                        col == row, w_mid[:, None], jnp.where(col == row + 1, w_hi[:, None], inf)))
-                    y = jnp.minimum(x, jnp.min(band + prev[a][None, :], axis=1))
-                else:
-                    y = jnp.minimum(jnp.minimum(x, w_mid + prev[a]),
-                                    jnp.minimum(w_lo + load_x(rows, src, a, -1), w_hi + load_x(rows, src, a, 1)))
-                ys.append(y)
-            for d in range(1, m):  # morphs, as tiled._morph
+                # The 3-point stencil as a banded (min, +) product over the previous line: no memory trip.
+                band = jnp.where(col == row - 1, w_lo[:, None], jnp.where(
+                    col == row, w_mid[:, None], jnp.where(col == row + 1, w_hi[:, None], inf)))
+                ys.append(jnp.minimum(x, jnp.min(band + prev[a][None, :], axis=1)))
+            for d in range(1, m):
                 sw = [got[per * a + 4 + d - 1] for a in range(m)]
                 ys = [jnp.minimum(ys[a], sw[a] + ys[(a + d) % m]) for a in range(m)]
             for a in range(m):
                 plgpu.store(x_ref.at[xb + cell(rows, line, a, lane)], ys[a], mask=on)
-            if exchange != "reduce":
-                barrier()  # the next line reads this one's neighbours at +-1 (other threads' cells)
             return tuple(ys), nxt
 
         first = tuple(load_x(rows, s - 1 if reverse else 0, a) for a in range(m))
         jax.lax.fori_loop(0, s - 2, body, (first, ahead(s - 2 if reverse else 1)))
         barrier()  # the next sweep reads this one's lines across
+
+    sweep = sweep_reduce if exchange == "reduce" else sweep_memory
 
     for _ in range(rounds):
         for rows, reverse, dirs in _SWEEPS:
@@ -178,7 +207,7 @@ _NB_ORDER = tuple((dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1))
 
 
 @partial(jax.jit, static_argnames=("rounds", "interpret", "exchange", "warps"))
-def relax_tiles(vt, idx, nb, w8, sw, ring, *, rounds: int = 1, interpret: bool = False, exchange: str = "reduce",
+def relax_tiles(vt, idx, nb, w8, sw, ring, *, rounds: int = 1, interpret: bool = False, exchange: str = "memory",
                 warps: int | None = None):
     """Relax tiles ``idx`` in one kernel, windows gathered and neighbour keys computed on chip.
 
@@ -213,7 +242,7 @@ def relax_tiles(vt, idx, nb, w8, sw, ring, *, rounds: int = 1, interpret: bool =
 
 
 @partial(jax.jit, static_argnames=("rounds", "interpret", "exchange", "warps"))
-def relax_windows(x0, idx, w8, sw, *, rounds: int = 1, interpret: bool = False, exchange: str = "reduce",
+def relax_windows(x0, idx, w8, sw, *, rounds: int = 1, interpret: bool = False, exchange: str = "memory",
                   warps: int | None = None):
     """Relax a batch of windows in one kernel.
 

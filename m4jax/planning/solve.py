@@ -254,8 +254,9 @@ is 2-5x faster on the 160 x 240 scenarios and as fast or faster at 256^2, ``"til
 
 GPU_TILES_MIN_CELLS = 1024 * 1024
 """From this many cells per mode on, the accelerator default is ``"tiles"`` (H100, same graphs, batches of 128
-tiles, line loops unrolled: 55 vs 164 ms ``"scan"`` at 1024^2, 133 vs 1214 ms at 2048^2); ``"scan"`` below (not
-measured against unrolled tiles there)."""
+tiles, XLA line loops unrolled: 55 vs 164 ms ``"scan"`` at 1024^2, 133 vs 1214 ms at 2048^2; with the Pallas
+kernel of :mod:`._tile_kernel`, 18.5 ms at 1024^2 and 5.1 ms at 256^2); ``"scan"`` below (9.9 ms at 256^2 in
+another lease: not compared in one run, so the threshold stays)."""
 
 
 def default_method(shape_hw: tuple[int, int] | None = None) -> str:

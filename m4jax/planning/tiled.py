@@ -227,7 +227,11 @@ def _window(vt, idx, nb):
     return jnp.concatenate([top[:, None], mid, bot[:, None]], axis=1)
 
 
-_KERNEL_OPTS = {}  # A/B hook for the GPU benchmarks (exchange=, warps=)
+# Kernel variants for GPU A/B runs, set before calling solve_tiles (it passes a copy as a static argument):
+# ``fused`` (relax_tiles: windows and neighbour keys on chip), ``exchange`` ("memory" or "reduce"), ``warps``, ``steps`` (batches per loop trip). The default, empty,
+# is the variant measured on an H100 (relax_windows, "memory"); the others pass the interpreter tests but have
+# not run on a GPU yet (the first try of ``fused`` hit a Triton lowering error, fixed since, not re-run).
+_KERNEL_OPTS: dict = {}
 
 
 def auto_batch(n_tiles: int, backend: str = "cpu") -> int:
@@ -266,11 +270,11 @@ def solve_tiles(move, switch, goal_value, *, tile: int = 32, batch: int | None =
                         local_rounds=local_rounds,
                         unroll=jax.default_backend() != "cpu" if unroll is None else bool(unroll),
                         kernel=jax.default_backend() == "gpu" if kernel is None else bool(kernel),
-                        max_iters=max_iters)
+                        variant=tuple(sorted(_KERNEL_OPTS.items())), max_iters=max_iters)
 
 
-@partial(jax.jit, static_argnames=("tile", "batch", "local_rounds", "max_iters", "unroll", "kernel"))
-def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_iters, unroll, kernel):
+@partial(jax.jit, static_argnames=("tile", "batch", "local_rounds", "max_iters", "unroll", "kernel", "variant"))
+def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_iters, unroll, kernel, variant=()):
     m, _, h, w = move.shape
     t = tile
     w8, wc, swr, swc, ring, ny, nx = _prepare(move, switch, t)
@@ -292,12 +296,13 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
         w8_all = jnp.stack(w8)
         sw_all = jnp.stack(swr) if swr else jnp.zeros((0,) + w8_all.shape[1:], jnp.float32)
         nb_all = jnp.stack([nb[d][:nt] for d in _NB_ORDER])
-    opts = {k: v for k, v in _KERNEL_OPTS.items() if k not in ("steps", "fused")}
+    variant = dict(variant)  # a static copy of _KERNEL_OPTS: part of the jit cache key
+    opts = {k: v for k, v in variant.items() if k not in ("steps", "fused")}
 
     def relax(state):
         vt, pending, it = state
         _, idx = jax.lax.top_k(-pending[:nt], p)
-        if kernel and _KERNEL_OPTS.get("fused", True):
+        if kernel and variant.get("fused", False):
             x, keys = relax_tiles(vt, idx, nb_all, w8_all, sw_all, ring, rounds=local_rounds,
                                   interpret=jax.default_backend() != "gpu", **opts)
             vt = vt.at[idx].set(x[:, 1:-1, :, 1:-1])
@@ -331,7 +336,7 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
     def trip(state):
         # Several batches per loop trip: on a GPU each trip pays a device-to-host copy of the loop test. A batch
         # taken when nothing is pending relaxes tiles at their fixed point (no change) and is not counted.
-        for k in range(_KERNEL_OPTS.get("steps", 1)):
+        for k in range(variant.get("steps", 1)):
             more = jnp.any(state[1] < INF)
             vt, pending, it = relax(state)
             state = vt, pending, it - 1 + more
