@@ -206,6 +206,29 @@ KEY_ORDER = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1
 _NB_ORDER = tuple((dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1))
 
 
+def _launch(p, s, m, w8, sw, n_keys, ins, *, fused, rounds, interpret, exchange, warps):
+    """Run :func:`_kernel` over ``p`` windows; returns the (P, S, M, S) windows and (P, n_keys) keys."""
+    if sw.shape[0] == 0:  # one mode: the kernel still takes a ref
+        sw = jnp.full((1,) + w8.shape[1:], jnp.inf, jnp.float32)
+    lanes = max(16, 1 << (s - 1).bit_length())
+    # Stores address masked lanes too, unclipped: the interpreter writes every lane back (masked ones with the
+    # value it read), so clipped addresses would collide; they may run past the last window by this much.
+    spill = (lanes - s) * m * s + lanes
+    kernel = partial(_kernel, s=s, m=m, n_tiles=w8.shape[1], lanes=lanes, rounds=rounds, interpret=interpret,
+                     exchange=exchange, fused=fused)
+    ins = [a.reshape(-1) for a in ins]
+    ins = ins[:-1] + [w8.reshape(-1), sw.reshape(-1)] + ins[-1:] if fused else ins + [w8.reshape(-1), sw.reshape(-1)]
+    x, keys = pl.pallas_call(
+        kernel,
+        out_shape=(jax.ShapeDtypeStruct((p * s * m * s + spill,), jnp.float32),
+                   jax.ShapeDtypeStruct((p * n_keys,), jnp.float32)),
+        grid=(p,),
+        interpret=interpret,
+        compiler_params=plgpu.CompilerParams(num_warps=warps or max(1, lanes // 32), num_stages=1),
+    )(*ins)
+    return x[: p * s * m * s].reshape(p, s, m, s), keys.reshape(p, n_keys)
+
+
 @partial(jax.jit, static_argnames=("rounds", "interpret", "exchange", "warps"))
 def relax_tiles(vt, idx, nb, w8, sw, ring, *, rounds: int = 1, interpret: bool = False, exchange: str = "memory",
                 warps: int | None = None):
@@ -219,26 +242,10 @@ def relax_tiles(vt, idx, nb, w8, sw, ring, *, rounds: int = 1, interpret: bool =
         ``(x, keys)``: the relaxed ``(P, S, M, S)`` windows and ``(P, 9)`` keys: the tile's own (inf = at its
         local fixed point), then the value it offers each neighbour in ``KEY_ORDER`` (inf = none improved).
     """
-    p = idx.shape[0]
     _, t, m, _ = vt.shape
-    s = t + 2
-    n_tiles = w8.shape[1]
-    if sw.shape[0] == 0:
-        sw = jnp.full((1,) + w8.shape[1:], jnp.inf, jnp.float32)
-    lanes = max(16, 1 << (s - 1).bit_length())
-    spill = (lanes - s) * m * s + lanes
-    kernel = partial(_kernel, s=s, m=m, n_tiles=n_tiles, lanes=lanes, rounds=rounds, interpret=interpret,
-                     exchange=exchange, fused=True)
-    x, keys = pl.pallas_call(
-        kernel,
-        out_shape=(jax.ShapeDtypeStruct((p * s * m * s + spill,), jnp.float32),
-                   jax.ShapeDtypeStruct((p * 9,), jnp.float32)),
-        grid=(p,),
-        interpret=interpret,
-        compiler_params=plgpu.CompilerParams(num_warps=warps or max(1, lanes // 32), num_stages=1),
-    )(idx.astype(jnp.int32), vt.reshape(-1), nb.astype(jnp.int32).reshape(-1), w8.reshape(-1), sw.reshape(-1),
-      ring.reshape(-1))
-    return x[: p * s * m * s].reshape(p, s, m, s), keys.reshape(p, 9)
+    ins = [idx.astype(jnp.int32), vt, nb.astype(jnp.int32), ring]
+    return _launch(idx.shape[0], t + 2, m, w8, sw, 9, ins, fused=True, rounds=rounds, interpret=interpret,
+                   exchange=exchange, warps=warps)
 
 
 @partial(jax.jit, static_argnames=("rounds", "interpret", "exchange", "warps"))
@@ -257,21 +264,6 @@ def relax_windows(x0, idx, w8, sw, *, rounds: int = 1, interpret: bool = False, 
         (inf = at its local fixed point).
     """
     p, s, m, _ = x0.shape
-    n_tiles = w8.shape[1]
-    if sw.shape[0] == 0:  # one mode: the kernel still takes a ref
-        sw = jnp.full((1,) + w8.shape[1:], jnp.inf, jnp.float32)
-    lanes = max(16, 1 << (s - 1).bit_length())
-    # Stores address masked lanes too, unclipped: the interpreter writes every lane back (masked ones with the
-    # value it read), so clipped addresses would collide; they may run past the last window by this much.
-    spill = (lanes - s) * m * s + lanes
-    kernel = partial(_kernel, s=s, m=m, n_tiles=n_tiles, lanes=lanes, rounds=rounds, interpret=interpret,
-                     exchange=exchange, fused=False)
-    x, left = pl.pallas_call(
-        kernel,
-        out_shape=(jax.ShapeDtypeStruct((p * s * m * s + spill,), jnp.float32),
-                   jax.ShapeDtypeStruct((p,), jnp.float32)),
-        grid=(p,),
-        interpret=interpret,
-        compiler_params=plgpu.CompilerParams(num_warps=warps or max(1, lanes // 32), num_stages=1),
-    )(idx.astype(jnp.int32), x0.reshape(-1), w8.reshape(-1), sw.reshape(-1))
-    return x[: p * s * m * s].reshape(p, s, m, s), left
+    x, left = _launch(p, s, m, w8, sw, 1, [idx.astype(jnp.int32), x0], fused=False, rounds=rounds,
+                      interpret=interpret, exchange=exchange, warps=warps)
+    return x, left[:, 0]
