@@ -201,8 +201,8 @@ def _round_scan(v, move, switch):
 
 
 @partial(jax.jit, static_argnames=("method", "max_rounds", "tile", "batch"))
-def solve_value(move, switch, goal_value, *, method: str = "lines", max_rounds: int = 100_000, tile: int = 32,
-                batch: int | None = None):
+def solve_value(move, switch, goal_value, *, method: str = "lines", max_rounds: int = 100_000,
+                tile: int | None = None, batch: int | None = None):
     """Cost-to-go from an initial value array (0 at goal states, inf elsewhere).
 
     Args:
@@ -213,7 +213,8 @@ def solve_value(move, switch, goal_value, *, method: str = "lines", max_rounds: 
         method: ``"lines"``, ``"scan"`` or ``"tiles"`` (see module docstring).
     Returns:
         ``(value, rounds)``; rounds == max_rounds means it stopped before converging. For ``"tiles"``,
-        rounds counts tile batches; ``tile`` (side, cells) and ``batch`` (tiles relaxed at once) tune it.
+        rounds counts tile batches; ``tile`` (side, cells; default 32, 24 with the GPU kernel) and ``batch``
+        (tiles relaxed at once) tune it.
     """
     if method == "tiles":
         from m4jax.planning.tiled import solve_tiles
@@ -255,8 +256,8 @@ is 2-5x faster on the 160 x 240 scenarios and as fast or faster at 256^2, ``"til
 GPU_TILES_MIN_CELLS = 1024 * 1024
 """From this many cells per mode on, the accelerator default is ``"tiles"`` (H100, same graphs, batches of 128
 tiles, XLA line loops unrolled: 55 vs 164 ms ``"scan"`` at 1024^2, 133 vs 1214 ms at 2048^2; with the Pallas
-kernel of :mod:`._tile_kernel`, 18.5 ms at 1024^2 and 5.1 ms at 256^2); ``"scan"`` below (9.9 ms at 256^2 in
-another lease: not compared in one run, so the threshold stays)."""
+kernel of :mod:`._tile_kernel`, 18.5 ms at 1024^2 and 5.1 ms at 256^2 with 32 x 32 tiles, 15.0 ms at 1024^2 with
+24 x 24); ``"scan"`` below (9.9 ms at 256^2 in another lease: not compared in one run, so the threshold stays)."""
 
 
 def default_method(shape_hw: tuple[int, int] | None = None) -> str:

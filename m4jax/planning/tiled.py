@@ -234,6 +234,12 @@ def _window(vt, idx, nb):
 _KERNEL_OPTS: dict = {}
 
 
+GPU_TILE = 24
+"""Tile side with the GPU kernel. H100, 1024^2, default batches, same lease: 24 -> 15.0 ms (119 batches), 16 ->
+17.6 ms (153), 32 -> 18.4 ms (101), 48 -> 21.0 ms (77), 62 -> 26.0 ms (70): smaller tiles mean more batches but
+fewer dependent line steps per batch. The CPU keeps 32."""
+
+
 def auto_batch(n_tiles: int, backend: str = "cpu") -> int:
     """Tiles relaxed at once. CPU: ~sqrt(tiles) / 2, 4..64, measured on the 2-core VM (32 x 32 tiles; minimum of
     3-7 runs): 4-6 best at 256^2 (64 tiles), 4-12 equal at 512^2, 8-16 at 1024^2, 32 at 2048^2. Bigger batches
@@ -246,9 +252,12 @@ def auto_batch(n_tiles: int, backend: str = "cpu") -> int:
     return int(min(512, max(8, round(4 * n_tiles**0.5))))
 
 
-def solve_tiles(move, switch, goal_value, *, tile: int = 32, batch: int | None = None, local_rounds: int = 1,
-                max_iters: int = 1_000_000, unroll: bool | None = None, kernel: bool | None = None):
+def solve_tiles(move, switch, goal_value, *, tile: int | None = None, batch: int | None = None,
+                local_rounds: int = 1, max_iters: int = 1_000_000, unroll: bool | None = None,
+                kernel: bool | None = None):
     """Cost-to-go ``(M, H, W)`` and the number of tile batches relaxed (see module docstring).
+
+    ``tile``: side of the tiles, cells; default 32, or ``GPU_TILE`` with the GPU kernel.
 
     ``batch``: tiles relaxed together, default :func:`auto_batch`.
 
@@ -263,14 +272,16 @@ def solve_tiles(move, switch, goal_value, *, tile: int = 32, batch: int | None =
     ``kernel``: relax each batch in one Pallas kernel (:mod:`._tile_kernel`; default: on GPUs only). Elsewhere
     it runs in Pallas' interpreter, for tests only (slow)."""
     m, _, h, w = move.shape
+    kernel = jax.default_backend() == "gpu" if kernel is None else bool(kernel)
+    if tile is None:
+        tile = GPU_TILE if kernel and jax.default_backend() == "gpu" else 32
     if tile < 1 or (batch is not None and batch < 1) or local_rounds < 1:
         raise ValueError(f"tile, batch and local_rounds must be >= 1, got {tile}, {batch}, {local_rounds}")
     return _solve_tiles(move, switch, goal_value, tile=tile,
                         batch=batch or auto_batch(-(-h // tile) * -(-w // tile), jax.default_backend()),
                         local_rounds=local_rounds,
                         unroll=jax.default_backend() != "cpu" if unroll is None else bool(unroll),
-                        kernel=jax.default_backend() == "gpu" if kernel is None else bool(kernel),
-                        variant=tuple(sorted(_KERNEL_OPTS.items())), max_iters=max_iters)
+                        kernel=kernel, variant=tuple(sorted(_KERNEL_OPTS.items())), max_iters=max_iters)
 
 
 @partial(jax.jit, static_argnames=("tile", "batch", "local_rounds", "max_iters", "unroll", "kernel", "variant"))
