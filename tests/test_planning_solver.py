@@ -158,19 +158,10 @@ def test_tiles_pass_paths_through_tile_corners():
     """Corridors one cell wide along both diagonals of a 16 x 16 map cut into 4 x 4 tiles: every step from one
     tile to the next is a diagonal move through a tile corner, so a neighbour is reached only through the
     corner cells of the halo (the keys of the diagonal neighbours)."""
-    from m4jax.planning.costmap import DIRS
+    from _graphs import diagonal_corridors
 
     n = 16
-    r, c = np.mgrid[0:n, 0:n]
-    free = (r == c) | (r + c == n - 1)
-    rng = np.random.default_rng(7)
-    move = np.full((1, 8, n, n), np.inf, np.float32)
-    for k, (dr, dc) in enumerate(DIRS):
-        rr, cc = r + dr, c + dc
-        inside = (rr >= 0) & (rr < n) & (cc >= 0) & (cc < n)
-        ok = free & inside & free[np.clip(rr, 0, n - 1), np.clip(cc, 0, n - 1)]
-        move[0, k][ok] = rng.uniform(0.5, 1.5, ok.sum())
-    switch = np.full((1, 1, n, n), np.inf, np.float32)
+    move, switch = diagonal_corridors(n)
     for goal in [(0, 0), (0, n - 1)]:
         gv = goal_values((1, n, n), jnp.array(goal), jnp.array([True]))
         v, _ = solve_value(jnp.asarray(move), jnp.asarray(switch), gv, method="tiles", tile=4, batch=2)

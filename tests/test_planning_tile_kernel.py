@@ -84,18 +84,9 @@ def test_kernel_three_modes(variant2):
 
 def test_kernel_one_mode_diagonal_corridors(variant2):
     """One mode (no switch weights) and paths that cross every tile boundary through a corner."""
-    from m4jax.planning.costmap import DIRS
+    from _graphs import diagonal_corridors
 
     n = 16
-    r, c = np.mgrid[0:n, 0:n]
-    free = (r == c) | (r + c == n - 1)
-    rng = np.random.default_rng(7)
-    move = np.full((1, 8, n, n), np.inf, np.float32)
-    for k, (dr, dc) in enumerate(DIRS):
-        rr, cc = r + dr, c + dc
-        inside = (rr >= 0) & (rr < n) & (cc >= 0) & (cc < n)
-        ok = free & inside & free[np.clip(rr, 0, n - 1), np.clip(cc, 0, n - 1)]
-        move[0, k][ok] = rng.uniform(0.5, 1.5, ok.sum())
-    switch = np.full((1, 1, n, n), np.inf, np.float32)
+    move, switch = diagonal_corridors(n)
     v = _compare(jnp.asarray(move), jnp.asarray(switch), (0, n - 1), [0], tile=4, batch=2)
     assert np.isfinite(v[0, n - 1, 0])
