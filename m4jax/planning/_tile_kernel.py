@@ -197,12 +197,10 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused):
     keys = (jnp.min(acc), pick(top, mid), pick(bottom, mid), pick(left, mid), pick(right, mid),
             jnp.minimum(pick(top, first), pick(left, first)), jnp.minimum(pick(top, last), pick(right, first)),
             jnp.minimum(pick(bottom, first), pick(left, last)), jnp.minimum(pick(bottom, last), pick(right, last)))
-    for j, key in enumerate(keys):  # own key, then the neighbours in KEY_ORDER
+    for j, key in enumerate(keys):  # own key, then the neighbours in tiled.KEY_ORDER
         keys_ref[p * 9 + j] = key
 
 
-KEY_ORDER = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))
-"""The neighbours whose keys :func:`relax_tiles` returns after the tile's own (as tiled._neighbour_keys)."""
 _NB_ORDER = tuple((dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1))
 
 
@@ -240,7 +238,7 @@ def relax_tiles(vt, idx, nb, w8, sw, ring, *, rounds: int = 1, interpret: bool =
         Others as :func:`relax_windows`.
     Returns:
         ``(x, keys)``: the relaxed ``(P, S, M, S)`` windows and ``(P, 9)`` keys: the tile's own (inf = at its
-        local fixed point), then the value it offers each neighbour in ``KEY_ORDER`` (inf = none improved).
+        local fixed point), then the value it offers each neighbour in ``tiled.KEY_ORDER`` (inf = none improved).
     """
     _, t, m, _ = vt.shape
     ins = [idx.astype(jnp.int32), vt, nb.astype(jnp.int32), ring]

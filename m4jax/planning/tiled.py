@@ -27,6 +27,9 @@ import numpy as np
 from m4jax.planning.costmap import DIRS
 from m4jax.planning.solve import relax_switches
 
+KEY_ORDER = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))
+"""The neighbours in the order a batch's (P, 9) keys list them, after each tile's own key."""
+
 INF = jnp.inf
 _IDX = {d: i for i, d in enumerate(DIRS)}
 # Row sweeps read the line just updated at column offsets -1, 0, +1 (directions (dr, -1), (dr, 0), (dr, 1));
@@ -228,9 +231,10 @@ def _window(vt, idx, nb):
 
 
 # Kernel variants for GPU A/B runs, set before calling solve_tiles (it passes a copy as a static argument):
-# ``fused`` (relax_tiles: windows and neighbour keys on chip), ``exchange`` ("memory" or "reduce"), ``warps``, ``steps`` (batches per loop trip). The default, empty,
-# is the variant measured on an H100 (relax_windows, "memory"); the others pass the interpreter tests but have
-# not run on a GPU yet (the first try of ``fused`` hit a Triton lowering error, fixed since, not re-run).
+# ``fused`` (relax_tiles: windows and neighbour keys on chip), ``exchange`` ("memory" or "reduce"), ``warps``,
+# ``steps`` (batches per loop trip). The default, empty, is the variant measured on an H100 (relax_windows,
+# "memory"); the others pass the interpreter tests but have not run on a GPU yet (the first try of ``fused``
+# hit a Triton lowering error, fixed since, not re-run).
 _KERNEL_OPTS: dict = {}
 
 
@@ -302,7 +306,7 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
     pending = jnp.append(jnp.min(jnp.stack([inner[v] for v in nb.values()]), axis=0), INF)
     take = lambda tree, idx: jax.tree.map(lambda a: a[idx], tree)  # noqa: E731
     if kernel:
-        from m4jax.planning._tile_kernel import _NB_ORDER, KEY_ORDER, relax_tiles, relax_windows
+        from m4jax.planning._tile_kernel import _NB_ORDER, relax_tiles, relax_windows
 
         w8_all = jnp.stack(w8)
         sw_all = jnp.stack(swr) if swr else jnp.zeros((0,) + w8_all.shape[1:], jnp.float32)
@@ -316,29 +320,27 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
         if kernel and variant.get("fused", False):
             x, keys = relax_tiles(vt, idx, nb_all, w8_all, sw_all, ring, rounds=local_rounds,
                                   interpret=jax.default_backend() != "gpu", **opts)
-            vt = vt.at[idx].set(x[:, 1:-1, :, 1:-1])
-            at = jnp.concatenate([idx] + [nb[d][idx] for d in KEY_ORDER])
-            pending = pending.at[idx].set(INF).at[at].min(keys.T.reshape(-1))
-            return vt, pending.at[nt].set(INF), it + 1
-        x0 = _window(vt, idx, nb)
-        if kernel:
-            ring_b = ring[idx]
-            x, left = relax_windows(x0, idx, w8_all, sw_all, rounds=local_rounds,
-                                    interpret=jax.default_backend() != "gpu", **opts)
         else:
-            w8_b, wc_b, swr_b, swc_b, ring_b = take((w8, wc, swr, swc, ring), idx)
-            wr_b = tuple(tuple(w8_b[_IDX[d]] for d in _ROW_DIRS[k]) for k in (1, -1))  # the row sweeps' six of w8
-            x = x0
-            for _ in range(local_rounds):
-                x = _local_round(x, wr_b, wc_b, swr_b, swc_b, unroll)
-            best, xi = _best_step(x, w8_b, swr_b)
-            left = jnp.min(jnp.where(best < xi, best, INF), axis=(1, 2, 3))  # (P,) inf = at its fixed point
+            x0 = _window(vt, idx, nb)
+            if kernel:
+                ring_b = ring[idx]
+                x, left = relax_windows(x0, idx, w8_all, sw_all, rounds=local_rounds,
+                                        interpret=jax.default_backend() != "gpu", **opts)
+            else:
+                w8_b, wc_b, swr_b, swc_b, ring_b = take((w8, wc, swr, swc, ring), idx)
+                wr_b = tuple(tuple(w8_b[_IDX[d]] for d in _ROW_DIRS[k]) for k in (1, -1))  # the row sweeps' six
+                x = x0
+                for _ in range(local_rounds):
+                    x = _local_round(x, wr_b, wc_b, swr_b, swc_b, unroll)
+                best, xi = _best_step(x, w8_b, swr_b)
+                left = jnp.min(jnp.where(best < xi, best, INF), axis=(1, 2, 3))  # (P,) inf = at its fixed point
+            nbk = _neighbour_keys(_ring_gain(x0, x, ring_b), x.shape[1])
+            keys = jnp.stack([left] + [nbk[d] for d in KEY_ORDER], axis=1)  # (P, 9) as relax_tiles
         vt = vt.at[idx].set(x[:, 1:-1, :, 1:-1])
         # A tile not yet at its local fixed point (round cap hit) stays pending, keyed by its best open step.
         # One scatter-min for the batch's own keys and its neighbours' (a kernel each on a GPU).
-        keys = _neighbour_keys(_ring_gain(x0, x, ring_b), x.shape[1])
-        at = jnp.concatenate([idx] + [nb[d][idx] for d in keys])
-        pending = pending.at[idx].set(INF).at[at].min(jnp.concatenate([left, *keys.values()]))
+        at = jnp.concatenate([idx] + [nb[d][idx] for d in KEY_ORDER])
+        pending = pending.at[idx].set(INF).at[at].min(keys.T.reshape(-1))
         return vt, pending.at[nt].set(INF), it + 1
 
     def go_on(state):
@@ -347,7 +349,7 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
     def trip(state):
         # Several batches per loop trip: on a GPU each trip pays a device-to-host copy of the loop test. A batch
         # taken when nothing is pending relaxes tiles at their fixed point (no change) and is not counted.
-        for k in range(variant.get("steps", 1)):
+        for _ in range(variant.get("steps", 1)):
             more = jnp.any(state[1] < INF)
             vt, pending, it = relax(state)
             state = vt, pending, it - 1 + more
