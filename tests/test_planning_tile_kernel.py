@@ -19,7 +19,13 @@ from m4jax.planning import tiled
 from m4jax.planning.tiled import solve_tiles
 
 # The variant measured on an H100 (default), and the ones not yet run on a GPU (tiled._KERNEL_OPTS).
-VARIANTS = [{}, {"fused": True}, {"exchange": "reduce"}, {"fused": True, "exchange": "reduce", "steps": 2}]
+VARIANTS = [
+    {},
+    {"prefetch": True},
+    {"fused": True, "prefetch": True},
+    {"exchange": "reduce"},
+    {"fused": True, "exchange": "reduce", "steps": 2, "prefetch": True},
+]
 
 
 @pytest.fixture(params=VARIANTS, ids=lambda v: ",".join(f"{k}={x}" for k, x in v.items()) or "default")

@@ -277,6 +277,8 @@ def _err(e, diff=None):
 
 
 def report(results: list[dict], methods, cfg: Config, backend: str, meta: dict | None = None) -> str:
+    from m4jax.planning import tiled
+
     meta = meta or {}
     load = meta.get("loadavg")
     lines = [f"Machine: {machine()}" + (f"; 1-min load average {load[0]:.1f} at start, {load[1]:.1f} at end "
@@ -286,11 +288,12 @@ def report(results: list[dict], methods, cfg: Config, backend: str, meta: dict |
              "ratio = solver solve / scipy solve (< 1 = faster than scipy). Errors: max relative error of the value "
              "field vs scipy's float64 Dijkstra over states both reach; '(k reach ≠)' = states whose reachability differs. "
              "'rounds' are whole-map rounds for `lines`/`scan` and tile batches for `tiles` "
-             + ("(32 x 32 tiles); " if backend == "cpu" else "(24 x 24 tiles); ")
+             + ("(32 x 32 tiles); " if backend == "cpu" else f"({tiled.GPU_TILE} x {tiled.GPU_TILE} tiles); ")
              + ("the CPU default is `lines` below 384² cells and `tiles` from there on; the tile batch is about half "
                 "the square root of the number of tiles, 4..64." if backend == "cpu" else
                 "on a GPU `tiles` relaxes each batch of about 4 x the square root of the number of tiles (8..512) "
-                "in one Pallas kernel (`m4jax/planning/_tile_kernel.py`)."),
+                "in one Pallas kernel (`m4jax/planning/_tile_kernel.py`"
+                + (f", variant {dict(tiled._KERNEL_OPTS)}" if tiled._KERNEL_OPTS else "") + ")."),
              ""]
     head = ["map", "states"]
     for m in methods:

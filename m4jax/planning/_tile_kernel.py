@@ -43,7 +43,7 @@ _SWEEPS = (
 )
 
 
-def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused):
+def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused, prefetch):
     if fused:
         idx_ref, vt_ref, nb_ref, w8_ref, sw_ref, ring_ref, x_ref, keys_ref = refs
     else:
@@ -98,66 +98,53 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused):
     jax.lax.fori_loop(0, s, copy, 0)
     barrier()
 
-    def sweep_memory(rows, reverse, dirs):  # the variant measured on an H100
+    row, col = lane[:, None], lane[None, :]
+    per = 4 + (m - 1)  # per mode: own value, three move weights, m - 1 switch weights
+
+    def sweep(rows, reverse, dirs):
         ks = [_IDX[d] for d in dirs]
 
-        def body(i, prev):
-            line = s - 2 - i if reverse else 1 + i
-            src = line + 1 if reverse else line - 1
-            ys = []
-            for a in range(m):
-                w_lo, w_mid, w_hi = (load_w(w8_ref, k, rows, line, a) for k in ks)
-                y = jnp.minimum(jnp.minimum(load_x(rows, line, a), w_mid + prev[a]),
-                                jnp.minimum(w_lo + load_x(rows, src, a, -1), w_hi + load_x(rows, src, a, 1)))
-                ys.append(y)
-            for d in range(1, m):  # morphs, as tiled._morph
-                sw = [load_w(sw_ref, d - 1, rows, line, a) for a in range(m)]
-                ys = [jnp.minimum(ys[a], sw[a] + ys[(a + d) % m]) for a in range(m)]
-            for a in range(m):
-                plgpu.store(x_ref.at[xb + cell(rows, line, a, lane)], ys[a], mask=on)
-            barrier()  # the next line reads this one's neighbours at +-1 (other threads' cells)
-            return tuple(ys)
-
-        first = tuple(load_x(rows, s - 1 if reverse else 0, a) for a in range(m))
-        jax.lax.fori_loop(0, s - 2, body, first)
-
-    def sweep_reduce(rows, reverse, dirs):  # interpreter-tested only: not yet run on a GPU
-        ks = [_IDX[d] for d in dirs]
-        row, col = lane[:, None], lane[None, :]
-
-        def ahead(line):  # what step ``line`` reads that no step of this sweep writes: issued a step early,
-            # so the L2 latency of the weights overlaps the previous step
+        def ahead(line):  # what step ``line`` reads that no step of this sweep writes; with ``prefetch`` it is
+            # issued a step early, so its L2 latency overlaps the previous step
             out = []
             for a in range(m):
                 out += [load_x(rows, line, a)] + [load_w(w8_ref, k, rows, line, a) for k in ks]
                 out += [load_w(sw_ref, d - 1, rows, line, a) for d in range(1, m)]
             return tuple(out)
 
-        per = 4 + (m - 1)
-
         def body(i, carry):
             prev, got = carry
             line = s - 2 - i if reverse else 1 + i
-            nxt = ahead(jnp.clip(line - 1 if reverse else line + 1, 1, s - 2))
+            src = line + 1 if reverse else line - 1
+            if prefetch:
+                nxt = ahead(jnp.clip(line - 1 if reverse else line + 1, 1, s - 2))
+            else:
+                got, nxt = ahead(line), ()
             ys = []
             for a in range(m):
                 x, w_lo, w_mid, w_hi = got[per * a : per * a + 4]
-                # The 3-point stencil as a banded (min, +) product over the previous line: no memory trip.
-                band = jnp.where(col == row - 1, w_lo[:, None], jnp.where(
-                    col == row, w_mid[:, None], jnp.where(col == row + 1, w_hi[:, None], inf)))
-                ys.append(jnp.minimum(x, jnp.min(band + prev[a][None, :], axis=1)))
-            for d in range(1, m):
+                if exchange == "reduce":
+                    # The 3-point stencil as a banded (min, +) product over the previous line: no memory trip.
+                    band = jnp.where(col == row - 1, w_lo[:, None], jnp.where(
+                        col == row, w_mid[:, None], jnp.where(col == row + 1, w_hi[:, None], inf)))
+                    ys.append(jnp.minimum(x, jnp.min(band + prev[a][None, :], axis=1)))
+                else:  # the previous line's neighbours at +-1 read back from this window's output
+                    ys.append(jnp.minimum(jnp.minimum(x, w_mid + prev[a]), jnp.minimum(
+                        w_lo + load_x(rows, src, a, -1), w_hi + load_x(rows, src, a, 1))))
+            for d in range(1, m):  # morphs, as tiled._morph
                 sw = [got[per * a + 4 + d - 1] for a in range(m)]
                 ys = [jnp.minimum(ys[a], sw[a] + ys[(a + d) % m]) for a in range(m)]
             for a in range(m):
                 plgpu.store(x_ref.at[xb + cell(rows, line, a, lane)], ys[a], mask=on)
+            if exchange != "reduce":
+                barrier()  # the next line reads this one's neighbours at +-1 (other threads' cells)
             return tuple(ys), nxt
 
         first = tuple(load_x(rows, s - 1 if reverse else 0, a) for a in range(m))
-        jax.lax.fori_loop(0, s - 2, body, (first, ahead(s - 2 if reverse else 1)))
-        barrier()  # the next sweep reads this one's lines across
+        jax.lax.fori_loop(0, s - 2, body, (first, ahead(s - 2 if reverse else 1) if prefetch else ()))
+        if exchange == "reduce":
+            barrier()  # the next sweep reads this one's lines across
 
-    sweep = sweep_reduce if exchange == "reduce" else sweep_memory
 
     for _ in range(rounds):
         for rows, reverse, dirs in _SWEEPS:
@@ -204,7 +191,7 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused):
 _NB_ORDER = tuple((dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1))
 
 
-def _launch(p, s, m, w8, sw, n_keys, ins, *, fused, rounds, interpret, exchange, warps):
+def _launch(p, s, m, w8, sw, n_keys, ins, *, fused, rounds, interpret, exchange, warps, prefetch):
     """Run :func:`_kernel` over ``p`` windows; returns the (P, S, M, S) windows and (P, n_keys) keys."""
     if sw.shape[0] == 0:  # one mode: the kernel still takes a ref
         sw = jnp.full((1,) + w8.shape[1:], jnp.inf, jnp.float32)
@@ -213,7 +200,7 @@ def _launch(p, s, m, w8, sw, n_keys, ins, *, fused, rounds, interpret, exchange,
     # value it read), so clipped addresses would collide; they may run past the last window by this much.
     spill = (lanes - s) * m * s + lanes
     kernel = partial(_kernel, s=s, m=m, n_tiles=w8.shape[1], lanes=lanes, rounds=rounds, interpret=interpret,
-                     exchange=exchange, fused=fused)
+                     exchange=exchange, fused=fused, prefetch=prefetch)
     ins = [a.reshape(-1) for a in ins]
     ins = ins[:-1] + [w8.reshape(-1), sw.reshape(-1)] + ins[-1:] if fused else ins + [w8.reshape(-1), sw.reshape(-1)]
     x, keys = pl.pallas_call(
@@ -227,9 +214,9 @@ def _launch(p, s, m, w8, sw, n_keys, ins, *, fused, rounds, interpret, exchange,
     return x[: p * s * m * s].reshape(p, s, m, s), keys.reshape(p, n_keys)
 
 
-@partial(jax.jit, static_argnames=("rounds", "interpret", "exchange", "warps"))
+@partial(jax.jit, static_argnames=("rounds", "interpret", "exchange", "warps", "prefetch"))
 def relax_tiles(vt, idx, nb, w8, sw, ring, *, rounds: int = 1, interpret: bool = False, exchange: str = "memory",
-                warps: int | None = None):
+                warps: int | None = None, prefetch: bool = False):
     """Relax tiles ``idx`` in one kernel, windows gathered and neighbour keys computed on chip.
 
     Args:
@@ -243,12 +230,12 @@ def relax_tiles(vt, idx, nb, w8, sw, ring, *, rounds: int = 1, interpret: bool =
     _, t, m, _ = vt.shape
     ins = [idx.astype(jnp.int32), vt, nb.astype(jnp.int32), ring]
     return _launch(idx.shape[0], t + 2, m, w8, sw, 9, ins, fused=True, rounds=rounds, interpret=interpret,
-                   exchange=exchange, warps=warps)
+                   exchange=exchange, warps=warps, prefetch=prefetch)
 
 
-@partial(jax.jit, static_argnames=("rounds", "interpret", "exchange", "warps"))
+@partial(jax.jit, static_argnames=("rounds", "interpret", "exchange", "warps", "prefetch"))
 def relax_windows(x0, idx, w8, sw, *, rounds: int = 1, interpret: bool = False, exchange: str = "memory",
-                  warps: int | None = None):
+                  warps: int | None = None, prefetch: bool = False):
     """Relax a batch of windows in one kernel.
 
     Args:
@@ -263,5 +250,5 @@ def relax_windows(x0, idx, w8, sw, *, rounds: int = 1, interpret: bool = False, 
     """
     p, s, m, _ = x0.shape
     x, left = _launch(p, s, m, w8, sw, 1, [idx.astype(jnp.int32), x0], fused=False, rounds=rounds,
-                      interpret=interpret, exchange=exchange, warps=warps)
+                      interpret=interpret, exchange=exchange, warps=warps, prefetch=prefetch)
     return x, left[:, 0]
