@@ -24,6 +24,8 @@ VARIANTS = [
     {"prefetch": True},
     {"fused": True, "prefetch": True},
     {"exchange": "reduce"},
+    {"parallel": True},
+    {"parallel": True, "fused": True, "exchange": "reduce", "prefetch": True},
     {"fused": True, "exchange": "reduce", "steps": 2, "prefetch": True},
 ]
 

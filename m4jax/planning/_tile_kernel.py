@@ -43,7 +43,7 @@ _SWEEPS = (
 )
 
 
-def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused, prefetch):
+def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused, prefetch, parallel):
     if fused:
         idx_ref, vt_ref, nb_ref, w8_ref, sw_ref, ring_ref, x_ref, keys_ref = refs
     else:
@@ -52,7 +52,7 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused, pre
     p = pl.program_id(0)
     t = idx_ref[p]
     win = s * m * s
-    xb, wb, plane = p * win, t * win, n_tiles * win
+    xb, wb, plane = p * win * (5 if parallel else 1), t * win, n_tiles * win  # parallel: + 4 sweep buffers
     lane = jnp.arange(lanes, dtype=jnp.int32)
     on = lane < s
     lane_c = jnp.minimum(lane, s - 1)  # loads: masked lanes still get in-window addresses
@@ -64,10 +64,11 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused, pre
     def cell(rows, line, mode, pos):  # offset in a window of the cell at position ``pos`` on a row/column line
         return ((line * m + mode) * s + pos) if rows else ((pos * m + mode) * s + line)
 
-    def load_x(rows, line, mode, off=0):
+    def load_x(rows, line, mode, off=0, buf=0):
         q = lane + off
         ok = on & (q >= 0) & (q < s)
-        return plgpu.load(x_ref.at[xb + cell(rows, line, mode, jnp.clip(q, 0, s - 1))], mask=ok, other=inf)
+        return plgpu.load(x_ref.at[xb + buf * win + cell(rows, line, mode, jnp.clip(q, 0, s - 1))], mask=ok,
+                          other=inf)
 
     def load_w(ref, k, rows, line, mode):
         return plgpu.load(ref.at[k * plane + wb + cell(rows, line, mode, lane_c)], mask=on, other=inf)
@@ -91,7 +92,7 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused, pre
             if fused:
                 v = plgpu.load(vt_ref.at[((src * tt + rr) * m + a) * tt + cc], mask=on, other=inf)
             else:
-                v = plgpu.load(x0_ref.at[xb + cell(True, r, a, lane_c)], mask=on, other=inf)
+                v = plgpu.load(x0_ref.at[p * win + cell(True, r, a, lane_c)], mask=on, other=inf)
             plgpu.store(x_ref.at[xb + cell(True, r, a, lane)], v, mask=on)
         return 0
 
@@ -101,54 +102,85 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused, pre
     row, col = lane[:, None], lane[None, :]
     per = 4 + (m - 1)  # per mode: own value, three move weights, m - 1 switch weights
 
-    def sweep(rows, reverse, dirs):
+    def ahead(rows, ks, line, buf):  # what step ``line`` reads that no step of its sweep writes; with
+        # ``prefetch`` it is issued a step early, so its L2 latency overlaps the previous step
+        out = []
+        for a in range(m):
+            out += [load_x(rows, line, a, buf=buf)] + [load_w(w8_ref, k, rows, line, a) for k in ks]
+            out += [load_w(sw_ref, d - 1, rows, line, a) for d in range(1, m)]
+        return tuple(out)
+
+    def step(sweep, i, carry, buf):  # line ``i`` of one sweep; ``carry``: the line before and prefetched loads
+        rows, reverse, dirs = sweep
         ks = [_IDX[d] for d in dirs]
+        prev, got = carry
+        line = s - 2 - i if reverse else 1 + i
+        src = line + 1 if reverse else line - 1
+        if prefetch:
+            nxt = ahead(rows, ks, jnp.clip(line - 1 if reverse else line + 1, 1, s - 2), buf)
+        else:
+            got, nxt = ahead(rows, ks, line, buf), ()
+        ys = []
+        for a in range(m):
+            x, w_lo, w_mid, w_hi = got[per * a : per * a + 4]
+            if exchange == "reduce":
+                # The 3-point stencil as a banded (min, +) product over the previous line: no memory trip.
+                band = jnp.where(col == row - 1, w_lo[:, None], jnp.where(
+                    col == row, w_mid[:, None], jnp.where(col == row + 1, w_hi[:, None], inf)))
+                ys.append(jnp.minimum(x, jnp.min(band + prev[a][None, :], axis=1)))
+            else:  # the previous line's neighbours at +-1 read back from this window's output
+                ys.append(jnp.minimum(jnp.minimum(x, w_mid + prev[a]), jnp.minimum(
+                    w_lo + load_x(rows, src, a, -1, buf), w_hi + load_x(rows, src, a, 1, buf))))
+        for d in range(1, m):  # morphs, as tiled._morph
+            sw = [got[per * a + 4 + d - 1] for a in range(m)]
+            ys = [jnp.minimum(ys[a], sw[a] + ys[(a + d) % m]) for a in range(m)]
+        for a in range(m):
+            plgpu.store(x_ref.at[xb + buf * win + cell(rows, line, a, lane)], ys[a], mask=on)
+        return tuple(ys), nxt
 
-        def ahead(line):  # what step ``line`` reads that no step of this sweep writes; with ``prefetch`` it is
-            # issued a step early, so its L2 latency overlaps the previous step
-            out = []
-            for a in range(m):
-                out += [load_x(rows, line, a)] + [load_w(w8_ref, k, rows, line, a) for k in ks]
-                out += [load_w(sw_ref, d - 1, rows, line, a) for d in range(1, m)]
-            return tuple(out)
+    def start(sweep, buf):
+        rows, reverse, dirs = sweep
+        first = tuple(load_x(rows, s - 1 if reverse else 0, a, buf=buf) for a in range(m))
+        return first, ahead(rows, [_IDX[d] for d in dirs], s - 2 if reverse else 1, buf) if prefetch else ()
 
-        def body(i, carry):
-            prev, got = carry
-            line = s - 2 - i if reverse else 1 + i
-            src = line + 1 if reverse else line - 1
-            if prefetch:
-                nxt = ahead(jnp.clip(line - 1 if reverse else line + 1, 1, s - 2))
-            else:
-                got, nxt = ahead(line), ()
-            ys = []
-            for a in range(m):
-                x, w_lo, w_mid, w_hi = got[per * a : per * a + 4]
-                if exchange == "reduce":
-                    # The 3-point stencil as a banded (min, +) product over the previous line: no memory trip.
-                    band = jnp.where(col == row - 1, w_lo[:, None], jnp.where(
-                        col == row, w_mid[:, None], jnp.where(col == row + 1, w_hi[:, None], inf)))
-                    ys.append(jnp.minimum(x, jnp.min(band + prev[a][None, :], axis=1)))
-                else:  # the previous line's neighbours at +-1 read back from this window's output
-                    ys.append(jnp.minimum(jnp.minimum(x, w_mid + prev[a]), jnp.minimum(
-                        w_lo + load_x(rows, src, a, -1), w_hi + load_x(rows, src, a, 1))))
-            for d in range(1, m):  # morphs, as tiled._morph
-                sw = [got[per * a + 4 + d - 1] for a in range(m)]
-                ys = [jnp.minimum(ys[a], sw[a] + ys[(a + d) % m]) for a in range(m)]
-            for a in range(m):
-                plgpu.store(x_ref.at[xb + cell(rows, line, a, lane)], ys[a], mask=on)
+    def sweeps(group):  # sweeps ``group`` (index, buffer) side by side, one line step of each per trip
+        def body(i, carries):
+            out = tuple(step(_SWEEPS[k], i, c, buf) for (k, buf), c in zip(group, carries))
             if exchange != "reduce":
                 barrier()  # the next line reads this one's neighbours at +-1 (other threads' cells)
-            return tuple(ys), nxt
+            return out
 
-        first = tuple(load_x(rows, s - 1 if reverse else 0, a) for a in range(m))
-        jax.lax.fori_loop(0, s - 2, body, (first, ahead(s - 2 if reverse else 1) if prefetch else ()))
+        jax.lax.fori_loop(0, s - 2, body, tuple(start(_SWEEPS[k], buf) for k, buf in group))
         if exchange == "reduce":
             barrier()  # the next sweep reads this one's lines across
 
+    def spread(r, _):  # parallel: each sweep starts from the window in its own buffer
+        for a in range(m):
+            v = load_x(True, r, a)
+            for buf in range(1, 5):
+                plgpu.store(x_ref.at[xb + buf * win + cell(True, r, a, lane)], v, mask=on)
+        return 0
+
+    def gather(r, _):  # parallel: the window is the least of the four sweeps' results
+        for a in range(m):
+            v = load_x(True, r, a, buf=1)
+            for buf in range(2, 5):
+                v = jnp.minimum(v, load_x(True, r, a, buf=buf))
+            plgpu.store(x_ref.at[xb + cell(True, r, a, lane)], v, mask=on)
+        return 0
 
     for _ in range(rounds):
-        for rows, reverse, dirs in _SWEEPS:
-            sweep(rows, reverse, dirs)
+        if parallel:
+            # Four independent cone sweeps at once from the same window, then their minimum: a quarter of the
+            # dependent line steps per round (four chains overlap their latency), fewer paths settled per round.
+            jax.lax.fori_loop(0, s, spread, 0)
+            barrier()
+            sweeps([(k, k + 1) for k in range(4)])
+            jax.lax.fori_loop(0, s, gather, 0)
+            barrier()
+        else:
+            for k in range(4):
+                sweeps([(k, 0)])
 
     def test(r, acc):  # the best one-step value per interior cell of row r (tiled._best_step)
         xs = [load_x(True, r, a) for a in range(m)]
@@ -191,7 +223,7 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused, pre
 _NB_ORDER = tuple((dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1))
 
 
-def _launch(p, s, m, w8, sw, n_keys, ins, *, fused, rounds, interpret, exchange, warps, prefetch):
+def _launch(p, s, m, w8, sw, n_keys, ins, *, fused, rounds, interpret, exchange, warps, prefetch, parallel):
     """Run :func:`_kernel` over ``p`` windows; returns the (P, S, M, S) windows and (P, n_keys) keys."""
     if sw.shape[0] == 0:  # one mode: the kernel still takes a ref
         sw = jnp.full((1,) + w8.shape[1:], jnp.inf, jnp.float32)
@@ -199,24 +231,25 @@ def _launch(p, s, m, w8, sw, n_keys, ins, *, fused, rounds, interpret, exchange,
     # Stores address masked lanes too, unclipped: the interpreter writes every lane back (masked ones with the
     # value it read), so clipped addresses would collide; they may run past the last window by this much.
     spill = (lanes - s) * m * s + lanes
+    nbuf = 5 if parallel else 1
     kernel = partial(_kernel, s=s, m=m, n_tiles=w8.shape[1], lanes=lanes, rounds=rounds, interpret=interpret,
-                     exchange=exchange, fused=fused, prefetch=prefetch)
+                     exchange=exchange, fused=fused, prefetch=prefetch, parallel=parallel)
     ins = [a.reshape(-1) for a in ins]
     ins = ins[:-1] + [w8.reshape(-1), sw.reshape(-1)] + ins[-1:] if fused else ins + [w8.reshape(-1), sw.reshape(-1)]
     x, keys = pl.pallas_call(
         kernel,
-        out_shape=(jax.ShapeDtypeStruct((p * s * m * s + spill,), jnp.float32),
+        out_shape=(jax.ShapeDtypeStruct((p * nbuf * s * m * s + spill,), jnp.float32),
                    jax.ShapeDtypeStruct((p * n_keys,), jnp.float32)),
         grid=(p,),
         interpret=interpret,
         compiler_params=plgpu.CompilerParams(num_warps=warps or max(1, lanes // 32), num_stages=1),
     )(*ins)
-    return x[: p * s * m * s].reshape(p, s, m, s), keys.reshape(p, n_keys)
+    return x[: p * nbuf * s * m * s].reshape(p, nbuf, s, m, s)[:, 0], keys.reshape(p, n_keys)
 
 
-@partial(jax.jit, static_argnames=("rounds", "interpret", "exchange", "warps", "prefetch"))
+@partial(jax.jit, static_argnames=("rounds", "interpret", "exchange", "warps", "prefetch", "parallel"))
 def relax_tiles(vt, idx, nb, w8, sw, ring, *, rounds: int = 1, interpret: bool = False, exchange: str = "memory",
-                warps: int | None = None, prefetch: bool = False):
+                warps: int | None = None, prefetch: bool = False, parallel: bool = False):
     """Relax tiles ``idx`` in one kernel, windows gathered and neighbour keys computed on chip.
 
     Args:
@@ -230,12 +263,12 @@ def relax_tiles(vt, idx, nb, w8, sw, ring, *, rounds: int = 1, interpret: bool =
     _, t, m, _ = vt.shape
     ins = [idx.astype(jnp.int32), vt, nb.astype(jnp.int32), ring]
     return _launch(idx.shape[0], t + 2, m, w8, sw, 9, ins, fused=True, rounds=rounds, interpret=interpret,
-                   exchange=exchange, warps=warps, prefetch=prefetch)
+                   exchange=exchange, warps=warps, prefetch=prefetch, parallel=parallel)
 
 
-@partial(jax.jit, static_argnames=("rounds", "interpret", "exchange", "warps", "prefetch"))
+@partial(jax.jit, static_argnames=("rounds", "interpret", "exchange", "warps", "prefetch", "parallel"))
 def relax_windows(x0, idx, w8, sw, *, rounds: int = 1, interpret: bool = False, exchange: str = "memory",
-                  warps: int | None = None, prefetch: bool = False):
+                  warps: int | None = None, prefetch: bool = False, parallel: bool = False):
     """Relax a batch of windows in one kernel.
 
     Args:
@@ -250,5 +283,5 @@ def relax_windows(x0, idx, w8, sw, *, rounds: int = 1, interpret: bool = False, 
     """
     p, s, m, _ = x0.shape
     x, left = _launch(p, s, m, w8, sw, 1, [idx.astype(jnp.int32), x0], fused=False, rounds=rounds,
-                      interpret=interpret, exchange=exchange, warps=warps, prefetch=prefetch)
+                      interpret=interpret, exchange=exchange, warps=warps, prefetch=prefetch, parallel=parallel)
     return x, left[:, 0]
