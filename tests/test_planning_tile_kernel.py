@@ -26,6 +26,7 @@ VARIANTS = [
     {"exchange": "reduce"},
     {"parallel": True},
     {"parallel": True, "fused": True, "exchange": "reduce", "prefetch": True},
+    {"fused": True, "inplace": True},
     {"fused": True, "exchange": "reduce", "steps": 2, "prefetch": True},
 ]
 

@@ -43,9 +43,12 @@ _SWEEPS = (
 )
 
 
-def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused, prefetch, parallel):
+def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused, prefetch, parallel, inplace):
     if fused:
-        idx_ref, vt_ref, nb_ref, w8_ref, sw_ref, ring_ref, x_ref, keys_ref = refs
+        if inplace:  # vt_ref is also the output ``out_ref`` (aliased): the new interior goes straight back
+            idx_ref, vt_ref, nb_ref, w8_ref, sw_ref, ring_ref, out_ref, x_ref, keys_ref = refs
+        else:
+            idx_ref, vt_ref, nb_ref, w8_ref, sw_ref, ring_ref, x_ref, keys_ref = refs
     else:
         idx_ref, x0_ref, w8_ref, sw_ref, x_ref, left_ref = refs
     inf = jnp.float32(jnp.inf)
@@ -218,12 +221,23 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused, pre
             jnp.minimum(pick(bottom, first), pick(left, last)), jnp.minimum(pick(bottom, last), pick(right, last)))
     for j, key in enumerate(keys):  # own key, then the neighbours in tiled.KEY_ORDER
         keys_ref[p * 9 + j] = key
+    if inplace:
+        # Other programs of this launch may read this tile's edge as their halo meanwhile: old or new, either is
+        # a valid upper bound, and a neighbour that read old values is marked by this tile's keys above.
+        def put(r, _):  # interior row r: lane j holds window column j + 1 (unclipped store addresses, as above)
+            for a in range(m):
+                plgpu.store(out_ref.at[((t * tt + r - 1) * m + a) * tt + lane], load_x(True, r, a, 1),
+                            mask=lane < tt)
+            return 0
+
+        jax.lax.fori_loop(1, s - 1, put, 0)
 
 
 _NB_ORDER = tuple((dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1))
 
 
-def _launch(p, s, m, w8, sw, n_keys, ins, *, fused, rounds, interpret, exchange, warps, prefetch, parallel):
+def _launch(p, s, m, w8, sw, n_keys, ins, *, fused, rounds, interpret, exchange, warps, prefetch, parallel,
+            inplace=False):
     """Run :func:`_kernel` over ``p`` windows; returns the (P, S, M, S) windows and (P, n_keys) keys."""
     if sw.shape[0] == 0:  # one mode: the kernel still takes a ref
         sw = jnp.full((1,) + w8.shape[1:], jnp.inf, jnp.float32)
@@ -233,23 +247,28 @@ def _launch(p, s, m, w8, sw, n_keys, ins, *, fused, rounds, interpret, exchange,
     spill = (lanes - s) * m * s + lanes
     nbuf = 5 if parallel else 1
     kernel = partial(_kernel, s=s, m=m, n_tiles=w8.shape[1], lanes=lanes, rounds=rounds, interpret=interpret,
-                     exchange=exchange, fused=fused, prefetch=prefetch, parallel=parallel)
+                     exchange=exchange, fused=fused, prefetch=prefetch, parallel=parallel,
+                     inplace=inplace)
     ins = [a.reshape(-1) for a in ins]
     ins = ins[:-1] + [w8.reshape(-1), sw.reshape(-1)] + ins[-1:] if fused else ins + [w8.reshape(-1), sw.reshape(-1)]
-    x, keys = pl.pallas_call(
+    shapes = (jax.ShapeDtypeStruct((p * nbuf * s * m * s + spill,), jnp.float32),
+              jax.ShapeDtypeStruct((p * n_keys,), jnp.float32))
+    out = pl.pallas_call(
         kernel,
-        out_shape=(jax.ShapeDtypeStruct((p * nbuf * s * m * s + spill,), jnp.float32),
-                   jax.ShapeDtypeStruct((p * n_keys,), jnp.float32)),
+        out_shape=((jax.ShapeDtypeStruct(ins[1].shape, jnp.float32),) if inplace else ()) + shapes,
         grid=(p,),
+        input_output_aliases={1: 0} if inplace else {},
         interpret=interpret,
         compiler_params=plgpu.CompilerParams(num_warps=warps or max(1, lanes // 32), num_stages=1),
     )(*ins)
-    return x[: p * nbuf * s * m * s].reshape(p, nbuf, s, m, s)[:, 0], keys.reshape(p, n_keys)
+    x, keys = out[-2:]
+    x = out[0] if inplace else x[: p * nbuf * s * m * s].reshape(p, nbuf, s, m, s)[:, 0]
+    return x, keys.reshape(p, n_keys)
 
 
-@partial(jax.jit, static_argnames=("rounds", "interpret", "exchange", "warps", "prefetch", "parallel"))
+@partial(jax.jit, static_argnames=("rounds", "interpret", "exchange", "warps", "prefetch", "parallel", "inplace"))
 def relax_tiles(vt, idx, nb, w8, sw, ring, *, rounds: int = 1, interpret: bool = False, exchange: str = "memory",
-                warps: int | None = None, prefetch: bool = False, parallel: bool = False):
+                warps: int | None = None, prefetch: bool = False, parallel: bool = False, inplace: bool = False):
     """Relax tiles ``idx`` in one kernel, windows gathered and neighbour keys computed on chip.
 
     Args:
@@ -259,11 +278,13 @@ def relax_tiles(vt, idx, nb, w8, sw, ring, *, rounds: int = 1, interpret: bool =
     Returns:
         ``(x, keys)``: the relaxed ``(P, S, M, S)`` windows and ``(P, 9)`` keys: the tile's own (inf = at its
         local fixed point), then the value it offers each neighbour in ``tiled.KEY_ORDER`` (inf = none improved).
+        With ``inplace``, ``x`` is ``vt`` with the new interiors written by the kernel itself (no scatter).
     """
     _, t, m, _ = vt.shape
     ins = [idx.astype(jnp.int32), vt, nb.astype(jnp.int32), ring]
-    return _launch(idx.shape[0], t + 2, m, w8, sw, 9, ins, fused=True, rounds=rounds, interpret=interpret,
-                   exchange=exchange, warps=warps, prefetch=prefetch, parallel=parallel)
+    x, keys = _launch(idx.shape[0], t + 2, m, w8, sw, 9, ins, fused=True, rounds=rounds, interpret=interpret,
+                      exchange=exchange, warps=warps, prefetch=prefetch, parallel=parallel, inplace=inplace)
+    return (x.reshape(vt.shape) if inplace else x), keys
 
 
 @partial(jax.jit, static_argnames=("rounds", "interpret", "exchange", "warps", "prefetch", "parallel"))

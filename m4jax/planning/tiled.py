@@ -320,6 +320,8 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
         if kernel and variant.get("fused", False):
             x, keys = relax_tiles(vt, idx, nb_all, w8_all, sw_all, ring, rounds=local_rounds,
                                   interpret=jax.default_backend() != "gpu", **opts)
+            if opts.get("inplace", False):
+                vt, x = x, None  # the kernel wrote the interiors into vt itself
         else:
             x0 = _window(vt, idx, nb)
             if kernel:
@@ -336,7 +338,8 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
                 left = jnp.min(jnp.where(best < xi, best, INF), axis=(1, 2, 3))  # (P,) inf = at its fixed point
             nbk = _neighbour_keys(_ring_gain(x0, x, ring_b), x.shape[1])
             keys = jnp.stack([left] + [nbk[d] for d in KEY_ORDER], axis=1)  # (P, 9) as relax_tiles
-        vt = vt.at[idx].set(x[:, 1:-1, :, 1:-1])
+        if x is not None:
+            vt = vt.at[idx].set(x[:, 1:-1, :, 1:-1])
         # A tile not yet at its local fixed point (round cap hit) stays pending, keyed by its best open step.
         # One scatter-min for the batch's own keys and its neighbours' (a kernel each on a GPU).
         at = jnp.concatenate([idx] + [nb[d][idx] for d in KEY_ORDER])
