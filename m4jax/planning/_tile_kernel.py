@@ -13,12 +13,14 @@ instead of after each sweep), then the same exact local fixed-point test (:func:
 of monotone relaxations reaches the same fixed point, and a window is only left once its test passes, so the
 values are bit-identical to the XLA path's (checked on the H100 and, in Pallas' interpreter, by the tests).
 
-Two further variants aimed at the remaining per-step latency and per-batch launches are built and pass the
-same interpreter tests, but have not run on a GPU (no device time was left): ``exchange="reduce"`` computes the
-3-point stencil as a banded (min, +) product over the previous line held in registers (Triton does the
-cross-lane exchange; no barrier per step) and prefetches the next line's weights; :func:`relax_tiles` gathers
-the window from the tiles and computes the neighbours' keys on chip, so a batch is top_k, this kernel and two
-scatters.
+Further variants, each aimed at part of the remaining per-step latency or per-batch glue, pass the same
+interpreter tests (selected through ``tiled._KERNEL_OPTS``): ``prefetch`` issues a line's own values and
+weights one step early; ``exchange="reduce"`` computes the 3-point stencil as a banded (min, +) product over the
+previous line held in registers (Triton does the cross-lane exchange; no barrier per step); ``parallel`` runs
+the four cone sweeps side by side in their own buffers and takes their minimum (a quarter of the dependent line
+steps per round, four chains to overlap; a few more batches: 73 instead of 62 at 480^2 in the interpreter);
+:func:`relax_tiles` (``fused``) gathers the window from the tiles and computes the neighbours' keys on chip,
+and with ``inplace`` writes the new interiors straight back into the tile array.
 """
 
 from __future__ import annotations

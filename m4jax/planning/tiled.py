@@ -231,10 +231,10 @@ def _window(vt, idx, nb):
 
 
 # Kernel variants for GPU A/B runs, set before calling solve_tiles (it passes a copy as a static argument):
-# ``fused`` (relax_tiles: windows and neighbour keys on chip), ``exchange`` ("memory" or "reduce"), ``warps``,
-# ``steps`` (batches per loop trip). The default, empty, is the variant measured on an H100 (relax_windows,
-# "memory"); the others pass the interpreter tests but have not run on a GPU yet (the first try of ``fused``
-# hit a Triton lowering error, fixed since, not re-run).
+# ``fused`` (relax_tiles: windows and neighbour keys on chip), ``inplace`` (with ``fused``: interiors written by
+# the kernel), ``exchange`` ("memory" or "reduce"), ``prefetch``, ``parallel`` (the four sweeps side by side),
+# ``warps``, ``steps`` (batches per loop trip); see _tile_kernel. The default, empty, is the variant measured on
+# an H100 (relax_windows, "memory"); the others pass the same interpreter tests.
 _KERNEL_OPTS: dict = {}
 
 
