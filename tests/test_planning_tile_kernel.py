@@ -18,8 +18,9 @@ from m4jax.planning.reference import dijkstra_value
 from m4jax.planning import tiled
 from m4jax.planning.tiled import solve_tiles
 
-# The variant measured on an H100 (default), and the ones not yet run on a GPU (tiled._KERNEL_OPTS).
+# The GPU default first, then the other variants of tiled._KERNEL_OPTS ({} = relax_windows, "memory").
 VARIANTS = [
+    tiled.KERNEL_DEFAULT,
     {},
     {"prefetch": True},
     {"fused": True, "prefetch": True},
@@ -27,6 +28,8 @@ VARIANTS = [
     {"parallel": True},
     {"parallel": True, "fused": True, "exchange": "reduce", "prefetch": True},
     {"fused": True, "inplace": True},
+    {"transposed": True},
+    {"fused": True, "prefetch": True, "transposed": True, "inplace": True},
     {"fused": True, "exchange": "reduce", "steps": 2, "prefetch": True},
 ]
 

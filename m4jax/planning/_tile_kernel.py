@@ -45,7 +45,11 @@ _SWEEPS = (
 )
 
 
-def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused, prefetch, parallel, inplace):
+def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused, prefetch, parallel, inplace,
+            transposed):
+    refs = list(refs)
+    if transposed:  # the weights again with rows and columns swapped, for coalesced column sweeps
+        w8t_ref, swt_ref = refs.pop(6 if fused else 4), refs.pop(6 if fused else 4)
     if fused:
         if inplace:  # vt_ref is also the output ``out_ref`` (aliased): the new interior goes straight back
             idx_ref, vt_ref, nb_ref, w8_ref, sw_ref, ring_ref, out_ref, x_ref, keys_ref = refs
@@ -57,7 +61,8 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused, pre
     p = pl.program_id(0)
     t = idx_ref[p]
     win = s * m * s
-    xb, wb, plane = p * win * (5 if parallel else 1), t * win, n_tiles * win  # parallel: + 4 sweep buffers
+    # parallel: + 4 sweep buffers; transposed: + the window with rows and columns swapped
+    xb, wb, plane = p * win * (5 if parallel else 2 if transposed else 1), t * win, n_tiles * win
     lane = jnp.arange(lanes, dtype=jnp.int32)
     on = lane < s
     lane_c = jnp.minimum(lane, s - 1)  # loads: masked lanes still get in-window addresses
@@ -109,14 +114,19 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused, pre
 
     def ahead(rows, ks, line, buf):  # what step ``line`` reads that no step of its sweep writes; with
         # ``prefetch`` it is issued a step early, so its L2 latency overlaps the previous step
+        w_ref, s_ref = (w8t_ref, swt_ref) if transposed and buf == 1 else (w8_ref, sw_ref)
         out = []
         for a in range(m):
-            out += [load_x(rows, line, a, buf=buf)] + [load_w(w8_ref, k, rows, line, a) for k in ks]
-            out += [load_w(sw_ref, d - 1, rows, line, a) for d in range(1, m)]
+            out += [load_x(rows, line, a, buf=buf)] + [load_w(w_ref, k, rows, line, a) for k in ks]
+            out += [load_w(s_ref, d - 1, rows, line, a) for d in range(1, m)]
         return tuple(out)
 
-    def step(sweep, i, carry, buf):  # line ``i`` of one sweep; ``carry``: the line before and prefetched loads
+    def lay(sweep, buf):  # in the transposed buffer a column sweep reads and writes its lines as rows
         rows, reverse, dirs = sweep
+        return (True, reverse, dirs) if transposed and buf == 1 else sweep
+
+    def step(sweep, i, carry, buf):  # line ``i`` of one sweep; ``carry``: the line before and prefetched loads
+        rows, reverse, dirs = lay(sweep, buf)
         ks = [_IDX[d] for d in dirs]
         prev, got = carry
         line = s - 2 - i if reverse else 1 + i
@@ -144,7 +154,7 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused, pre
         return tuple(ys), nxt
 
     def start(sweep, buf):
-        rows, reverse, dirs = sweep
+        rows, reverse, dirs = lay(sweep, buf)
         first = tuple(load_x(rows, s - 1 if reverse else 0, a, buf=buf) for a in range(m))
         return first, ahead(rows, [_IDX[d] for d in dirs], s - 2 if reverse else 1, buf) if prefetch else ()
 
@@ -174,6 +184,15 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused, pre
             plgpu.store(x_ref.at[xb + cell(True, r, a, lane)], v, mask=on)
         return 0
 
+    def flip(src, dst):  # line r of buffer dst = the r-th column of buffer src
+        def body(r, _):
+            for a in range(m):
+                plgpu.store(x_ref.at[xb + dst * win + cell(True, r, a, lane)], load_x(False, r, a, buf=src),
+                            mask=on)
+            return 0
+
+        return body
+
     for _ in range(rounds):
         if parallel:
             # Four independent cone sweeps at once from the same window, then their minimum: a quarter of the
@@ -182,6 +201,17 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, exchange, fused, pre
             barrier()
             sweeps([(k, k + 1) for k in range(4)])
             jax.lax.fori_loop(0, s, gather, 0)
+            barrier()
+        elif transposed:
+            # Column lines are strided in the row layout: 32 lanes on 32 cache lines per load. Two strided
+            # copies (s x M loads each) instead of ~2 x s x 7M in the column sweeps.
+            sweeps([(0, 0)])
+            sweeps([(1, 0)])
+            jax.lax.fori_loop(0, s, flip(0, 1), 0)
+            barrier()
+            sweeps([(2, 1)])
+            sweeps([(3, 1)])
+            jax.lax.fori_loop(0, s, flip(1, 0), 0)
             barrier()
         else:
             for k in range(4):
@@ -239,20 +269,24 @@ _NB_ORDER = tuple((dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1))
 
 
 def _launch(p, s, m, w8, sw, n_keys, ins, *, fused, rounds, interpret, exchange, warps, prefetch, parallel,
-            inplace=False):
+            inplace=False, wt=None):
     """Run :func:`_kernel` over ``p`` windows; returns the (P, S, M, S) windows and (P, n_keys) keys."""
     if sw.shape[0] == 0:  # one mode: the kernel still takes a ref
         sw = jnp.full((1,) + w8.shape[1:], jnp.inf, jnp.float32)
+        wt = None if wt is None else (wt[0], sw)
     lanes = max(16, 1 << (s - 1).bit_length())
     # Stores address masked lanes too, unclipped: the interpreter writes every lane back (masked ones with the
     # value it read), so clipped addresses would collide; they may run past the last window by this much.
     spill = (lanes - s) * m * s + lanes
-    nbuf = 5 if parallel else 1
+    transposed = wt is not None and not parallel
+    nbuf = 5 if parallel else 2 if transposed else 1
     kernel = partial(_kernel, s=s, m=m, n_tiles=w8.shape[1], lanes=lanes, rounds=rounds, interpret=interpret,
                      exchange=exchange, fused=fused, prefetch=prefetch, parallel=parallel,
-                     inplace=inplace)
+                     inplace=inplace, transposed=transposed)
     ins = [a.reshape(-1) for a in ins]
     ins = ins[:-1] + [w8.reshape(-1), sw.reshape(-1)] + ins[-1:] if fused else ins + [w8.reshape(-1), sw.reshape(-1)]
+    if transposed:
+        ins += [a.reshape(-1) for a in wt]
     shapes = (jax.ShapeDtypeStruct((p * nbuf * s * m * s + spill,), jnp.float32),
               jax.ShapeDtypeStruct((p * n_keys,), jnp.float32))
     out = pl.pallas_call(
@@ -269,8 +303,9 @@ def _launch(p, s, m, w8, sw, n_keys, ins, *, fused, rounds, interpret, exchange,
 
 
 @partial(jax.jit, static_argnames=("rounds", "interpret", "exchange", "warps", "prefetch", "parallel", "inplace"))
-def relax_tiles(vt, idx, nb, w8, sw, ring, *, rounds: int = 1, interpret: bool = False, exchange: str = "memory",
-                warps: int | None = None, prefetch: bool = False, parallel: bool = False, inplace: bool = False):
+def relax_tiles(vt, idx, nb, w8, sw, ring, wt=None, *, rounds: int = 1, interpret: bool = False,
+                exchange: str = "memory", warps: int | None = None, prefetch: bool = False, parallel: bool = False,
+                inplace: bool = False):
     """Relax tiles ``idx`` in one kernel, windows gathered and neighbour keys computed on chip.
 
     Args:
@@ -285,12 +320,12 @@ def relax_tiles(vt, idx, nb, w8, sw, ring, *, rounds: int = 1, interpret: bool =
     _, t, m, _ = vt.shape
     ins = [idx.astype(jnp.int32), vt, nb.astype(jnp.int32), ring]
     x, keys = _launch(idx.shape[0], t + 2, m, w8, sw, 9, ins, fused=True, rounds=rounds, interpret=interpret,
-                      exchange=exchange, warps=warps, prefetch=prefetch, parallel=parallel, inplace=inplace)
+                      exchange=exchange, warps=warps, prefetch=prefetch, parallel=parallel, inplace=inplace, wt=wt)
     return (x.reshape(vt.shape) if inplace else x), keys
 
 
 @partial(jax.jit, static_argnames=("rounds", "interpret", "exchange", "warps", "prefetch", "parallel"))
-def relax_windows(x0, idx, w8, sw, *, rounds: int = 1, interpret: bool = False, exchange: str = "memory",
+def relax_windows(x0, idx, w8, sw, wt=None, *, rounds: int = 1, interpret: bool = False, exchange: str = "memory",
                   warps: int | None = None, prefetch: bool = False, parallel: bool = False):
     """Relax a batch of windows in one kernel.
 
@@ -299,6 +334,8 @@ def relax_windows(x0, idx, w8, sw, *, rounds: int = 1, interpret: bool = False, 
         idx: ``(P,)`` int32, each window's tile.
         w8: ``(8, nT, S, M, S)`` move weights per tile window in row layout, ``DIRS`` order, inf at halo cells.
         sw: ``(M-1, nT, S, M, S)`` switch weights a -> a+d (d = 1..M-1), same layout.
+        wt: optional ``(w8, sw)`` with axes 2 and 4 swapped: column sweeps then run on a transposed copy of
+            the window, every load coalesced.
         rounds: rounds of the four sweeps before the fixed-point test.
     Returns:
         ``(x, left)``: the relaxed windows and, per window, the least value one more step would still improve
@@ -306,5 +343,6 @@ def relax_windows(x0, idx, w8, sw, *, rounds: int = 1, interpret: bool = False, 
     """
     p, s, m, _ = x0.shape
     x, left = _launch(p, s, m, w8, sw, 1, [idx.astype(jnp.int32), x0], fused=False, rounds=rounds,
-                      interpret=interpret, exchange=exchange, warps=warps, prefetch=prefetch, parallel=parallel)
+                      interpret=interpret, exchange=exchange, warps=warps, prefetch=prefetch, parallel=parallel,
+                      wt=wt)
     return x, left[:, 0]

@@ -12,11 +12,11 @@ distance (what Dijkstra computes). Three schedules, same fixed point:
   (three moves: straight and both diagonals) and then across modes, so one sweep carries a value along any
   path that stays inside its 90-degree cone, however long. Rounds needed ~ number of cone changes along
   the optimal path (a handful on terrain), not one per cell as in a plain wavefront.
-* ``"scan"`` (default on GPU below 1024^2 cells): every sweep is fully parallel. Along each of the 8 directions a whole line
+* ``"scan"`` (default on non-GPU accelerators below 1024^2 cells): every sweep is fully parallel. Along each of the 8 directions a whole line
   is one (min, +) recurrence d_i = min(v_i, w_i + d_{i+1}) whose maps x -> min(a, b + x) compose
   associatively, so ``jax.lax.associative_scan`` solves all lines at once in log depth (diagonals on a
   skewed copy). REFERENCE §4 explains why sequential line scans are the GPU anti-pattern.
-* ``"tiles"`` (default for maps of 384^2 cells or more on the CPU, 1024^2 on a GPU): the map cut into 32 x 32 tiles, relaxed a batch
+* ``"tiles"`` (default on GPUs, and for maps of 384^2 cells or more on the CPU): the map cut into 32 x 32 tiles, relaxed a batch
   at a time in order of the least value a move into them would improve (:mod:`m4jax.planning.tiled`); on
   cluttered maps, where whole-map sweeps need a round per turn of the winding optimal paths while nearly
   every cell keeps changing, it settles the map outward from the goal (2-7x faster at 512^2-2048^2).
@@ -254,16 +254,20 @@ is 2-5x faster on the 160 x 240 scenarios and as fast or faster at 256^2, ``"til
 
 
 GPU_TILES_MIN_CELLS = 1024 * 1024
-"""From this many cells per mode on, the accelerator default is ``"tiles"`` (H100, same graphs, batches of 128
-tiles, XLA line loops unrolled: 55 vs 164 ms ``"scan"`` at 1024^2, 133 vs 1214 ms at 2048^2; with the Pallas
-kernel of :mod:`._tile_kernel`, 18.5 ms at 1024^2 and 5.1 ms at 256^2 with 32 x 32 tiles, 15.0 ms at 1024^2 with
-24 x 24); ``"scan"`` below (9.9 ms at 256^2 in another lease: not compared in one run, so the threshold stays)."""
+"""From this many cells per mode on, the default on accelerators other than GPUs is ``"tiles"`` (XLA line loops
+unrolled; H100 figures: 55 vs 164 ms ``"scan"`` at 1024^2, 133 vs 1214 ms at 2048^2). On GPUs ``"tiles"`` (with
+the Pallas kernel of :mod:`._tile_kernel`) is the default at every size: H100, one run of ``m4jax bench planner``
+on the same graphs, 2.7 vs 8.7 ms ``"scan"`` at 256^2, 6.0 vs 33.7 at 512^2, 14.1 vs 173 at 1024^2 and 0.9-2.3 vs
+4.4-15.1 ms on the four scenarios (BENCHMARKS.md, planner-gpu)."""
 
 
 def default_method(shape_hw: tuple[int, int] | None = None) -> str:
     """The schedule used when none is given: on the CPU ``"lines"`` below ``TILES_MIN_CELLS`` cells and
-    ``"tiles"`` from there on; on accelerators ``"scan"`` below ``GPU_TILES_MIN_CELLS`` and ``"tiles"`` from there."""
+    ``"tiles"`` from there on; on GPUs ``"tiles"``; on other accelerators ``"scan"`` below ``GPU_TILES_MIN_CELLS``
+    and ``"tiles"`` from there."""
     cells = 0 if shape_hw is None else shape_hw[0] * shape_hw[1]
+    if jax.default_backend() == "gpu":
+        return "tiles"
     if jax.default_backend() != "cpu":
         return "tiles" if cells >= GPU_TILES_MIN_CELLS else "scan"
     return "tiles" if cells >= TILES_MIN_CELLS else "lines"

@@ -230,12 +230,17 @@ def _window(vt, idx, nb):
     return jnp.concatenate([top[:, None], mid, bot[:, None]], axis=1)
 
 
+KERNEL_DEFAULT = {"fused": True, "prefetch": True}
+"""The kernel variant used on GPUs. H100, 1024^2, two modes, 24 x 24 tiles, one run, all bit-identical to the XLA
+path: relax_windows 14.85 ms (119 batches), + prefetch 14.75, fused + prefetch (this) 13.96; exchange="reduce"
+29.5, parallel 19.9 (149 batches), fused + reduce 27.7. Profile of this one (same card): the kernel 71 us of a
+batch's ~120 us, top_k's sort 16 us, the loop's device-to-host test and small scatters the rest."""
+
 # Kernel variants for GPU A/B runs, set before calling solve_tiles (it passes a copy as a static argument):
 # ``fused`` (relax_tiles: windows and neighbour keys on chip), ``inplace`` (with ``fused``: interiors written by
 # the kernel), ``exchange`` ("memory" or "reduce"), ``prefetch``, ``parallel`` (the four sweeps side by side),
-# ``warps``, ``steps`` (batches per loop trip); see _tile_kernel. The default, empty, is the variant measured on
-# an H100 (relax_windows, "memory"); the others pass the same interpreter tests.
-_KERNEL_OPTS: dict = {}
+# ``warps``, ``steps`` (batches per loop trip); see _tile_kernel.
+_KERNEL_OPTS: dict = dict(KERNEL_DEFAULT)
 
 
 GPU_TILE = 24
@@ -305,20 +310,22 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
     inner = jnp.min(vt, axis=(1, 2, 3))
     pending = jnp.append(jnp.min(jnp.stack([inner[v] for v in nb.values()]), axis=0), INF)
     take = lambda tree, idx: jax.tree.map(lambda a: a[idx], tree)  # noqa: E731
+    variant = dict(variant)  # a static copy of _KERNEL_OPTS: part of the jit cache key
     if kernel:
         from m4jax.planning._tile_kernel import _NB_ORDER, relax_tiles, relax_windows
 
         w8_all = jnp.stack(w8)
         sw_all = jnp.stack(swr) if swr else jnp.zeros((0,) + w8_all.shape[1:], jnp.float32)
         nb_all = jnp.stack([nb[d][:nt] for d in _NB_ORDER])
-    variant = dict(variant)  # a static copy of _KERNEL_OPTS: part of the jit cache key
-    opts = {k: v for k, v in variant.items() if k not in ("steps", "fused")}
+        # Column sweeps on a transposed window read these (a loop invariant: built once per solve)
+        wt = (jnp.swapaxes(w8_all, 2, 4), jnp.swapaxes(sw_all, 2, 4)) if variant.get("transposed") else None
+    opts = {k: v for k, v in variant.items() if k not in ("steps", "fused", "transposed")}
 
     def relax(state):
         vt, pending, it = state
         _, idx = jax.lax.top_k(-pending[:nt], p)
         if kernel and variant.get("fused", False):
-            x, keys = relax_tiles(vt, idx, nb_all, w8_all, sw_all, ring, rounds=local_rounds,
+            x, keys = relax_tiles(vt, idx, nb_all, w8_all, sw_all, ring, wt, rounds=local_rounds,
                                   interpret=jax.default_backend() != "gpu", **opts)
             if opts.get("inplace", False):
                 vt, x = x, None  # the kernel wrote the interiors into vt itself
@@ -326,7 +333,7 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
             x0 = _window(vt, idx, nb)
             if kernel:
                 ring_b = ring[idx]
-                x, left = relax_windows(x0, idx, w8_all, sw_all, rounds=local_rounds,
+                x, left = relax_windows(x0, idx, w8_all, sw_all, wt, rounds=local_rounds,
                                         interpret=jax.default_backend() != "gpu", **opts)
             else:
                 w8_b, wc_b, swr_b, swc_b, ring_b = take((w8, wc, swr, swc, ring), idx)
