@@ -17,34 +17,27 @@ from m4jax.planning import (
 from m4jax.planning.reference import dijkstra_value
 from m4jax.planning import tiled
 from m4jax.planning.tiled import solve_tiles
+from m4jax.traversability import classical_traversability
 
-# The GPU default first, then the other variants of tiled._KERNEL_OPTS ({} = relax_windows, "memory").
+# The GPU default first, then the other variants of tiled._KERNEL_OPTS ({} = relax_windows, no prefetch).
 VARIANTS = [
     tiled.KERNEL_DEFAULT,
     {},
     {"prefetch": True},
-    {"fused": True, "prefetch": True},
-    {"exchange": "reduce"},
-    {"parallel": True},
-    {"parallel": True, "fused": True, "exchange": "reduce", "prefetch": True},
-    {"fused": True, "inplace": True},
-    {"transposed": True},
-    {"fused": True, "prefetch": True, "transposed": True, "inplace": True},
-    {"fused": True, "exchange": "reduce", "steps": 2, "prefetch": True},
+    {"fused": True, "steps": 2},
 ]
 
 
-@pytest.fixture(params=VARIANTS, ids=lambda v: ",".join(f"{k}={x}" for k, x in v.items()) or "default")
+@pytest.fixture(params=VARIANTS, ids=lambda v: ",".join(f"{k}={x}" for k, x in v.items()) or "windows")
 def variant(request, monkeypatch):
     monkeypatch.setattr(tiled, "_KERNEL_OPTS", dict(request.param))
     return request.param
 
 
-@pytest.fixture(params=[VARIANTS[0], VARIANTS[-1]], ids=["default", "all-new"])
+@pytest.fixture(params=[VARIANTS[0], VARIANTS[-1]], ids=["default", "fused-steps2"])
 def variant2(request, monkeypatch):
     monkeypatch.setattr(tiled, "_KERNEL_OPTS", dict(request.param))
     return request.param
-from m4jax.traversability import classical_traversability
 
 
 def _graph(seed, shape, energy=None, extra=False):
@@ -78,6 +71,12 @@ def test_kernel_two_modes_ragged_tiles(variant):
     """8 x 8 tiles over 24 x 30 (ragged last column of tiles), batches of 3: halos, padding, pending logic."""
     g = _graph(0, (24, 30))
     _compare(g.move, g.switch, (3, 20), [0, 1], tile=8, batch=3)
+
+
+def test_kernel_two_local_rounds():
+    """The GPU default: two rounds of sweeps per batch before the local test (same values as the XLA path's)."""
+    g = _graph(1, (24, 30))
+    _compare(g.move, g.switch, (20, 4), [0], tile=8, batch=3, local_rounds=2)
 
 
 def test_kernel_three_modes(variant2):

@@ -231,15 +231,14 @@ def _window(vt, idx, nb):
 
 
 KERNEL_DEFAULT = {"fused": True, "prefetch": True}
-"""The kernel variant used on GPUs. H100, 1024^2, two modes, 24 x 24 tiles, one run, all bit-identical to the XLA
-path: relax_windows 14.85 ms (119 batches), + prefetch 14.75, fused + prefetch (this) 13.96; exchange="reduce"
-29.5, parallel 19.9 (149 batches), fused + reduce 27.7. Profile of this one (same card): the kernel 71 us of a
-batch's ~120 us, top_k's sort 16 us, the loop's device-to-host test and small scatters the rest."""
+"""The kernel variant used on GPUs (see _tile_kernel). H100, 1024^2, two modes, 24 x 24 tiles, one lease, all
+bit-identical to the XLA path: relax_windows 14.85 ms (119 batches), + prefetch 14.75, relax_tiles + prefetch
+(this) 13.96; a second lease 14.34. Profile of this one: the kernel ~71 us of a batch's ~120 us, top_k's sort
+~16 us, the loop's device-to-host test and small scatters the rest."""
 
 # Kernel variants for GPU A/B runs, set before calling solve_tiles (it passes a copy as a static argument):
-# ``fused`` (relax_tiles: windows and neighbour keys on chip), ``inplace`` (with ``fused``: interiors written by
-# the kernel), ``exchange`` ("memory" or "reduce"), ``prefetch``, ``parallel`` (the four sweeps side by side),
-# ``warps``, ``steps`` (batches per loop trip); see _tile_kernel.
+# ``fused`` (relax_tiles: windows and neighbour keys on chip), ``prefetch``, ``warps``, ``steps`` (batches per
+# loop trip).
 _KERNEL_OPTS: dict = dict(KERNEL_DEFAULT)
 
 
@@ -262,7 +261,7 @@ def auto_batch(n_tiles: int, backend: str = "cpu") -> int:
 
 
 def solve_tiles(move, switch, goal_value, *, tile: int | None = None, batch: int | None = None,
-                local_rounds: int = 1, max_iters: int = 1_000_000, unroll: bool | None = None,
+                local_rounds: int | None = None, max_iters: int = 1_000_000, unroll: bool | None = None,
                 kernel: bool | None = None):
     """Cost-to-go ``(M, H, W)`` and the number of tile batches relaxed (see module docstring).
 
@@ -270,8 +269,9 @@ def solve_tiles(move, switch, goal_value, *, tile: int | None = None, batch: int
 
     ``batch``: tiles relaxed together, default :func:`auto_batch`.
 
-    ``local_rounds``: rounds of the four sweeps per batch before the exact local fixed-point test; one was
-    fastest at 512^2 and 1024^2 (a tile not yet settled simply stays pending).
+    ``local_rounds``: rounds of the four sweeps per batch before the exact local fixed-point test (a tile not
+    yet settled simply stays pending). Default 1 (fastest at 512^2 and 1024^2 on the CPU), 2 with the GPU kernel
+    (H100, 1024^2: 13.40 vs 13.96 ms and 13.81 vs 14.34 ms in two leases, 96 instead of 119 batches).
 
     ``unroll``: unroll the sweeps' line loops (default: on accelerators only). On a GPU each trip of a loop is a
     few kernel launches plus a loop test; unrolled, XLA runs the 128 line steps of a batch as straight-line code
@@ -282,8 +282,9 @@ def solve_tiles(move, switch, goal_value, *, tile: int | None = None, batch: int
     it runs in Pallas' interpreter, for tests only (slow)."""
     m, _, h, w = move.shape
     kernel = jax.default_backend() == "gpu" if kernel is None else bool(kernel)
-    if tile is None:
-        tile = GPU_TILE if kernel and jax.default_backend() == "gpu" else 32
+    on_gpu = kernel and jax.default_backend() == "gpu"
+    tile = (GPU_TILE if on_gpu else 32) if tile is None else tile
+    local_rounds = (2 if on_gpu else 1) if local_rounds is None else local_rounds
     if tile < 1 or (batch is not None and batch < 1) or local_rounds < 1:
         raise ValueError(f"tile, batch and local_rounds must be >= 1, got {tile}, {batch}, {local_rounds}")
     return _solve_tiles(move, switch, goal_value, tile=tile,
@@ -317,23 +318,19 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
         w8_all = jnp.stack(w8)
         sw_all = jnp.stack(swr) if swr else jnp.zeros((0,) + w8_all.shape[1:], jnp.float32)
         nb_all = jnp.stack([nb[d][:nt] for d in _NB_ORDER])
-        # Column sweeps on a transposed window read these (a loop invariant: built once per solve)
-        wt = (jnp.swapaxes(w8_all, 2, 4), jnp.swapaxes(sw_all, 2, 4)) if variant.get("transposed") else None
-    opts = {k: v for k, v in variant.items() if k not in ("steps", "fused", "transposed")}
+    opts = {k: v for k, v in variant.items() if k not in ("steps", "fused")}
 
     def relax(state):
         vt, pending, it = state
         _, idx = jax.lax.top_k(-pending[:nt], p)
         if kernel and variant.get("fused", False):
-            x, keys = relax_tiles(vt, idx, nb_all, w8_all, sw_all, ring, wt, rounds=local_rounds,
+            x, keys = relax_tiles(vt, idx, nb_all, w8_all, sw_all, ring, rounds=local_rounds,
                                   interpret=jax.default_backend() != "gpu", **opts)
-            if opts.get("inplace", False):
-                vt, x = x, None  # the kernel wrote the interiors into vt itself
         else:
             x0 = _window(vt, idx, nb)
             if kernel:
                 ring_b = ring[idx]
-                x, left = relax_windows(x0, idx, w8_all, sw_all, wt, rounds=local_rounds,
+                x, left = relax_windows(x0, idx, w8_all, sw_all, rounds=local_rounds,
                                         interpret=jax.default_backend() != "gpu", **opts)
             else:
                 w8_b, wc_b, swr_b, swc_b, ring_b = take((w8, wc, swr, swc, ring), idx)
@@ -345,8 +342,7 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
                 left = jnp.min(jnp.where(best < xi, best, INF), axis=(1, 2, 3))  # (P,) inf = at its fixed point
             nbk = _neighbour_keys(_ring_gain(x0, x, ring_b), x.shape[1])
             keys = jnp.stack([left] + [nbk[d] for d in KEY_ORDER], axis=1)  # (P, 9) as relax_tiles
-        if x is not None:
-            vt = vt.at[idx].set(x[:, 1:-1, :, 1:-1])
+        vt = vt.at[idx].set(x[:, 1:-1, :, 1:-1])
         # A tile not yet at its local fixed point (round cap hit) stays pending, keyed by its best open step.
         # One scatter-min for the batch's own keys and its neighbours' (a kernel each on a GPU).
         at = jnp.concatenate([idx] + [nb[d][idx] for d in KEY_ORDER])
