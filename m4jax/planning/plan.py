@@ -144,7 +144,8 @@ def plan(height, grid: GridSpec, start_xy, goal_xy, *, energy: EnergyModel | Non
         costmap: ``"energy"`` (physical joules) or ``"thesis"`` (Algorithm 1 weights).
         snap_tolerance_m: move a start/goal that lies in a forbidden cell to the nearest allowed cell within
             this distance (reported in ``Plan.snapped``); 0 = raise instead.
-        method: solver schedule, ``"lines"``, ``"scan"`` or ``"tiles"`` (default by backend and map size: ``default_method``).
+        method: solver schedule, ``"lines"``, ``"scan"`` or ``"tiles"`` (default: ``solve.default_method``,
+            by backend and map size).
     The robot starts on the ground (best ground mode at the start) and, with ``energy.ground_goal``, ends on
     the ground.
     """

@@ -12,14 +12,15 @@ distance (what Dijkstra computes). Three schedules, same fixed point:
   (three moves: straight and both diagonals) and then across modes, so one sweep carries a value along any
   path that stays inside its 90-degree cone, however long. Rounds needed ~ number of cone changes along
   the optimal path (a handful on terrain), not one per cell as in a plain wavefront.
-* ``"scan"`` (default on non-GPU accelerators below 1024^2 cells): every sweep is fully parallel. Along each of the 8 directions a whole line
-  is one (min, +) recurrence d_i = min(v_i, w_i + d_{i+1}) whose maps x -> min(a, b + x) compose
-  associatively, so ``jax.lax.associative_scan`` solves all lines at once in log depth (diagonals on a
-  skewed copy). REFERENCE §4 explains why sequential line scans are the GPU anti-pattern.
-* ``"tiles"`` (default on GPUs, and for maps of 384^2 cells or more on the CPU): the map cut into 32 x 32 tiles, relaxed a batch
-  at a time in order of the least value a move into them would improve (:mod:`m4jax.planning.tiled`); on
-  cluttered maps, where whole-map sweeps need a round per turn of the winding optimal paths while nearly
-  every cell keeps changing, it settles the map outward from the goal (2-7x faster at 512^2-2048^2).
+* ``"scan"`` (default on non-GPU accelerators below 1024^2 cells): every sweep is fully parallel. Along each
+  of the 8 directions a whole line is one (min, +) recurrence d_i = min(v_i, w_i + d_{i+1}) whose maps
+  x -> min(a, b + x) compose associatively, so ``jax.lax.associative_scan`` solves all lines at once in log
+  depth (diagonals on a skewed copy). REFERENCE §4 explains why sequential line scans are the GPU anti-pattern.
+* ``"tiles"`` (default on GPUs, and for maps of 384^2 cells or more on the CPU): the map cut into tiles (32 x 32;
+  24 x 24 with the GPU kernel), relaxed a batch at a time in order of the least value a move into them would
+  improve (:mod:`m4jax.planning.tiled`); on cluttered maps, where whole-map sweeps need a round per turn of the
+  winding optimal paths while nearly every cell keeps changing, it settles the map outward from the goal (2-7x
+  faster at 512^2-2048^2 on the CPU; 3-32x faster than ``"scan"`` on an H100).
 All stop when nothing changes any more (bit-exact), so the result does not depend on a tolerance, and all
 three reach the same fixed point.
 """
