@@ -20,7 +20,7 @@ distance (what Dijkstra computes). Three schedules, same fixed point:
   24 x 24 with the GPU kernel), relaxed a batch at a time in order of the least value a move into them would
   improve (:mod:`m4jax.planning.tiled`); on cluttered maps, where whole-map sweeps need a round per turn of the
   winding optimal paths while nearly every cell keeps changing, it settles the map outward from the goal (2-7x
-  faster at 512^2-2048^2 on the CPU; 3-32x faster than ``"scan"`` on an H100).
+  faster at 512^2-2048^2 on the CPU; 2.7-32x faster than ``"scan"`` on an H100).
 All stop when nothing changes any more (bit-exact), so the result does not depend on a tolerance, and all
 three reach the same fixed point.
 """
