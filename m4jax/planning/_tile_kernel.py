@@ -21,8 +21,8 @@ Tried on the same H100 and dropped (each slower; the code is in the history at 0
 a banded (min, +) product over the previous line in registers, no barrier per step (29.5 ms); the four sweeps
 side by side in their own buffers, then their minimum (19.9 ms, 149 batches instead of 119); column sweeps on a
 transposed copy of the window so every load is coalesced (16.5 vs 14.3 ms); the interiors written by the
-kernel into the tile array instead of a scatter (no change). So the kernel's time follows the loads and
-instructions its single warp issues, not the number of dependent line steps nor uncoalesced loads.
+kernel into the tile array instead of a scatter (no change). This suggests the kernel's time follows the loads
+and instructions its single warp issues, rather than the number of dependent line steps or uncoalesced loads.
 """
 
 from __future__ import annotations
@@ -95,7 +95,7 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, prefetch):
             if fused:
                 v = plgpu.load(vt_ref.at[((src * tt + rr) * m + a) * tt + cc], mask=on, other=inf)
             else:
-                v = plgpu.load(x0_ref.at[p * win + cell(True, r, a, lane_c)], mask=on, other=inf)
+                v = plgpu.load(x0_ref.at[xb + cell(True, r, a, lane_c)], mask=on, other=inf)
             plgpu.store(x_ref.at[xb + cell(True, r, a, lane)], v, mask=on)
         return 0
 

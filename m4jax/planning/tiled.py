@@ -311,13 +311,13 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
     inner = jnp.min(vt, axis=(1, 2, 3))
     pending = jnp.append(jnp.min(jnp.stack([inner[v] for v in nb.values()]), axis=0), INF)
     take = lambda tree, idx: jax.tree.map(lambda a: a[idx], tree)  # noqa: E731
-    variant = dict(variant)  # a static copy of _KERNEL_OPTS: part of the jit cache key
     if kernel:
         from m4jax.planning._tile_kernel import _NB_ORDER, relax_tiles, relax_windows
 
         w8_all = jnp.stack(w8)
         sw_all = jnp.stack(swr) if swr else jnp.zeros((0,) + w8_all.shape[1:], jnp.float32)
         nb_all = jnp.stack([nb[d][:nt] for d in _NB_ORDER])
+    variant = dict(variant)  # a static copy of _KERNEL_OPTS: part of the jit cache key
     opts = {k: v for k, v in variant.items() if k not in ("steps", "fused")}
 
     def relax(state):
