@@ -54,7 +54,8 @@ class Config:
     quick: bool = False
     """Smoke run: sizes 256 and 512 only, 10 s limits, one repeat."""
     methods: tuple[str, ...] = ()
-    """Solver schedules to time (``lines``, ``scan``, ``tiles``); empty = ``lines tiles`` on the CPU, the default (``tiles``) on a GPU."""
+    """Solver schedules to time (``lines``, ``scan``, ``tiles``); empty = ``lines tiles`` on the CPU, the default
+    (``tiles``) on a GPU."""
     baselines: tuple[str, ...] = ("scipy", "wavefront", "python", "astar", "pyastar2d")
     """Which baselines to run (scipy is needed for the error columns)."""
     wavefront_limit_s: float = 60.0

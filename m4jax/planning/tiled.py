@@ -243,8 +243,9 @@ _KERNEL_OPTS: dict = dict(KERNEL_DEFAULT)
 
 
 GPU_TILE = 24
-"""Tile side with the GPU kernel. H100, 1024^2, default batches, same lease: 24 -> 15.0 ms (119 batches), 16 ->
-17.6 ms (153), 32 -> 18.4 ms (101), 48 -> 21.0 ms (77), 62 -> 26.0 ms (70): smaller tiles mean more batches but
+"""Tile side with the GPU kernel. H100, 1024^2, default batches, KERNEL_DEFAULT, one round, same lease: 24 ->
+14.3 ms (119 batches), 16 -> 16.1 ms (153), 20 -> 14.9 ms (127), 30 -> 17.2 ms (102), 32 ->
+18.0 ms (101); the other lease 12 -> 20.9 ms (196); earlier, with relax_windows, 48 -> 21.0 and 62 -> 26.0 ms. Smaller tiles mean more batches but
 fewer dependent line steps per batch. The CPU keeps 32."""
 
 
