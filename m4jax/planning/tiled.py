@@ -244,9 +244,9 @@ _KERNEL_OPTS: dict = dict(KERNEL_DEFAULT)
 
 GPU_TILE = 24
 """Tile side with the GPU kernel. H100, 1024^2, default batches, KERNEL_DEFAULT, one round, same lease: 24 ->
-14.3 ms (119 batches), 16 -> 16.1 ms (153), 20 -> 14.9 ms (127), 30 -> 17.2 ms (102), 32 ->
-18.0 ms (101); the other lease 12 -> 20.9 ms (196); earlier, with relax_windows, 48 -> 21.0 and 62 -> 26.0 ms. Smaller tiles mean more batches but
-fewer dependent line steps per batch. The CPU keeps 32."""
+14.3 ms (119 batches), 16 -> 16.1 ms (153), 20 -> 14.9 ms (127), 30 -> 17.2 ms (102), 32 -> 18.0 ms (101); the
+other lease 12 -> 20.9 ms (196); earlier, with relax_windows, 48 -> 21.0 and 62 -> 26.0 ms. Smaller tiles mean
+more batches but fewer dependent line steps per batch. The CPU keeps 32."""
 
 
 def auto_batch(n_tiles: int, backend: str = "cpu") -> int:
