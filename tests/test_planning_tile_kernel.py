@@ -25,6 +25,9 @@ VARIANTS = [
     {},
     {"prefetch": True},
     {"fused": True, "steps": 2},
+    {"fused": True, "shuffle": True, "depth": 3},
+    {"fused": True, "select": True, "shuffle": True, "depth": 2, "bulk": True},
+    {"fused": True, "select": True, "bulk": False},
 ]
 
 

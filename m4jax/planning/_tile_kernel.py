@@ -36,6 +36,8 @@ from jax.experimental.pallas import triton as plgpu
 
 from m4jax.planning.costmap import DIRS
 
+_KEY_ORDER = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))  # = tiled.KEY_ORDER
+
 _IDX = {d: i for i, d in enumerate(DIRS)}
 # (rows?, reverse?, three directions in order of offset -1, 0, +1 along the line): rows down, rows up,
 # columns right, columns left; a reverse sweep visits lines from the far end and reads line l + 1.
@@ -47,14 +49,54 @@ _SWEEPS = (
 )
 
 
-def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, prefetch):
-    if fused:
+def _shift_lanes(v, k: int, interpret: bool):
+    """``v[lane + k]`` (k = +-1) across the lanes of one warp, by a register shuffle on the GPU (Triton puts
+    element i of a 32-element vector on lane i of a one-warp program); the last/first lane gets its own value."""
+    if interpret:
+        return jnp.concatenate([v[1:], v[-1:]]) if k > 0 else jnp.concatenate([v[:1], v[:-1]])
+    asm = "shfl.sync.down.b32 $0, $1, 1, 31, 0xffffffff;" if k > 0 else "shfl.sync.up.b32 $0, $1, 1, 0, 0xffffffff;"
+    [out] = plgpu.elementwise_inline_asm(asm, args=[v], constraints="=f,f", pack=1,
+                                         result_shape_dtypes=[jax.ShapeDtypeStruct(v.shape, v.dtype)])
+    return out
+
+
+def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, prefetch, shuffle=False, depth=None,
+            bulk=False, select=False):
+    if select:  # vt_ref and new_ref alias their inputs vt_in and fill: this kernel updates them in place
+        pend_ref, tau_ref, _, nb_ref, w8_ref, sw_ref, ring_ref, _, vt_ref, new_ref, x_ref = refs
+    elif fused:
         idx_ref, vt_ref, nb_ref, w8_ref, sw_ref, ring_ref, x_ref, keys_ref = refs
     else:
         idx_ref, x0_ref, w8_ref, sw_ref, x_ref, left_ref = refs
     inf = jnp.float32(jnp.inf)
     p = pl.program_id(0)
-    t = idx_ref[p]
+    if not select:
+        _relax(refs, p, idx_ref[p], s=s, m=m, n_tiles=n_tiles, lanes=lanes, rounds=rounds, interpret=interpret,
+               fused=fused, prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk)
+        return
+    # One program per tile; only those keyed at most tau work, the others carry their key over.
+    key, tau = pend_ref[p], tau_ref[0]
+
+    @pl.when((key > tau) & (key < inf))
+    def _():
+        plgpu.atomic_min(new_ref, p, key)
+
+    @pl.when(key <= tau)
+    def _():
+        _relax(refs, p, p, s=s, m=m, n_tiles=n_tiles, lanes=lanes, rounds=rounds, interpret=interpret,
+               fused=True, prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk, select=True)
+
+
+def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, prefetch, shuffle, depth, bulk,
+           select=False):
+    """Relax window ``p`` (tile ``t``): see the module docstring; ``refs`` as :func:`_kernel`."""
+    if select:
+        pend_ref, tau_ref, _, nb_ref, w8_ref, sw_ref, ring_ref, _, vt_ref, new_ref, x_ref = refs
+    elif fused:
+        idx_ref, vt_ref, nb_ref, w8_ref, sw_ref, ring_ref, x_ref, keys_ref = refs
+    else:
+        idx_ref, x0_ref, w8_ref, sw_ref, x_ref, left_ref = refs
+    inf = jnp.float32(jnp.inf)
     win = s * m * s
     xb, wb, plane = p * win, t * win, n_tiles * win
     lane = jnp.arange(lanes, dtype=jnp.int32)
@@ -73,42 +115,52 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, prefetch):
         ok = on & (q >= 0) & (q < s)
         return plgpu.load(x_ref.at[xb + cell(rows, line, mode, jnp.clip(q, 0, s - 1))], mask=ok, other=inf)
 
+    def near(v, k):  # v at lane + k, inf off the window: the line's neighbours without a memory round trip
+        ok = on & (lane + k >= 0) & (lane + k < s)
+        return jnp.where(ok, _shift_lanes(v, k, interpret), inf)
+
     def load_w(ref, k, rows, line, mode):
         return plgpu.load(ref.at[k * plane + wb + cell(rows, line, mode, lane_c)], mask=on, other=inf)
 
     tt = s - 2
-    i32 = lambda b: b.astype(jnp.int32)  # noqa: E731  (Triton lowering: no int x bool products)
+    i32 = lambda b: jnp.asarray(b).astype(jnp.int32)  # noqa: E731  (Triton lowering: no int x bool products)
     if fused:  # the window straight from the tiles: interior from tile t, halo from its neighbours' edges
         nbs = [nb_ref[k * n_tiles + t] for k in range(9)]  # (dy, dx) row-major over -1, 0, 1
         dx = 1 - i32(lane == 0) + i32(lane >= s - 1)
         cc = jnp.clip(lane - 1 + tt * i32(lane == 0) - tt * i32(lane == s - 1), 0, tt - 1)
 
-    def copy(r, _):
-        if fused:
-            dy = 1 - i32(r == 0) + i32(r == s - 1)
-            rr = r - 1 + tt * i32(r == 0) - tt * i32(r == s - 1)
-            k = 3 * dy + dx
-            src = nbs[0]
-            for j in range(1, 9):
-                src = jnp.where(k == j, nbs[j], src)
-        for a in range(m):
-            if fused:
-                v = plgpu.load(vt_ref.at[((src * tt + rr) * m + a) * tt + cc], mask=on, other=inf)
-            else:
-                v = plgpu.load(x0_ref.at[xb + cell(True, r, a, lane_c)], mask=on, other=inf)
-            plgpu.store(x_ref.at[xb + cell(True, r, a, lane)], v, mask=on)
-        return 0
+    def fetch(r):  # row r of the window, per mode
+        if not fused:
+            return [plgpu.load(x0_ref.at[xb + cell(True, r, a, lane_c)], mask=on, other=inf) for a in range(m)]
+        dy = 1 - i32(r == 0) + i32(r == s - 1)
+        rr = r - 1 + tt * i32(r == 0) - tt * i32(r == s - 1)
+        k = 3 * dy + dx
+        src = nbs[0]
+        for j in range(1, 9):
+            src = jnp.where(k == j, nbs[j], src)
+        return [plgpu.load(vt_ref.at[((src * tt + rr) * m + a) * tt + cc], mask=on, other=inf) for a in range(m)]
 
-    jax.lax.fori_loop(0, s, copy, 0)
+    def put(r, vs):
+        for a in range(m):
+            plgpu.store(x_ref.at[xb + cell(True, r, a, lane)], vs[a], mask=on)
+
+    if bulk:  # every load first, then every store: the loads' latencies overlap
+        for r, vs in [(r, fetch(r)) for r in range(s)]:
+            put(r, vs)
+    else:
+        jax.lax.fori_loop(0, s, lambda r, _: (put(r, fetch(r)), 0)[1], 0)
     barrier()
 
     per = 4 + (m - 1)  # per mode: own value, three move weights, m - 1 switch weights
+    ahead_n = (1 if prefetch else 0) if depth is None else depth  # line steps a step's loads are issued early
 
     def sweep(rows, reverse, dirs):
         ks = [_IDX[d] for d in dirs]
+        start, step = (s - 2, -1) if reverse else (1, 1)
 
-        def ahead(line):  # what step ``line`` reads that no step of this sweep writes; with ``prefetch`` it is
-            # issued a step early, so its L2 latency overlaps the previous step
+        def ahead(j):  # what the sweep's j-th line step reads that no step of this sweep writes; with ``depth`` it
+            # is issued that many steps early, so its L2 latency overlaps the steps before
+            line = start + step * jnp.minimum(j, s - 3)
             out = []
             for a in range(m):
                 out += [load_x(rows, line, a)] + [load_w(w8_ref, k, rows, line, a) for k in ks]
@@ -116,57 +168,84 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, prefetch):
             return tuple(out)
 
         def body(i, carry):
-            prev, got = carry
-            line = s - 2 - i if reverse else 1 + i
-            src = line + 1 if reverse else line - 1
-            if prefetch:
-                nxt = ahead(jnp.clip(line - 1 if reverse else line + 1, 1, s - 2))
+            prev, queue = carry
+            line = start + step * i
+            src = line - step
+            if ahead_n:
+                got, queue = queue[0], queue[1:] + (ahead(i + ahead_n),)
             else:
-                got, nxt = ahead(line), ()
+                got = ahead(i)
             ys = []
             for a in range(m):
                 x, w_lo, w_mid, w_hi = got[per * a : per * a + 4]
-                # the previous line's neighbours at +-1 read back from this window's output
-                ys.append(jnp.minimum(jnp.minimum(x, w_mid + prev[a]), jnp.minimum(
-                    w_lo + load_x(rows, src, a, -1), w_hi + load_x(rows, src, a, 1))))
+                # the previous line's neighbours at +-1: shuffled between lanes, or read back from the output
+                lo, hi = (near(prev[a], -1), near(prev[a], 1)) if shuffle else (load_x(rows, src, a, -1),
+                                                                                 load_x(rows, src, a, 1))
+                ys.append(jnp.minimum(jnp.minimum(x, w_mid + prev[a]), jnp.minimum(w_lo + lo, w_hi + hi)))
             for d in range(1, m):  # morphs, as tiled._morph
                 sw = [got[per * a + 4 + d - 1] for a in range(m)]
                 ys = [jnp.minimum(ys[a], sw[a] + ys[(a + d) % m]) for a in range(m)]
             for a in range(m):
                 plgpu.store(x_ref.at[xb + cell(rows, line, a, lane)], ys[a], mask=on)
-            barrier()  # the next line reads this one's neighbours at +-1 (other threads' cells)
-            return tuple(ys), nxt
+            if not shuffle:
+                barrier()  # the next line reads this one's neighbours at +-1 (other threads' cells)
+            return tuple(ys), queue
 
         first = tuple(load_x(rows, s - 1 if reverse else 0, a) for a in range(m))
-        jax.lax.fori_loop(0, s - 2, body, (first, ahead(s - 2 if reverse else 1) if prefetch else ()))
+        jax.lax.fori_loop(0, s - 2, body, (first, tuple(ahead(j) for j in range(ahead_n))))
+        if shuffle:
+            barrier()  # the next sweep runs across these lines: other threads' cells
 
     for _ in range(rounds):
         for rows, reverse, dirs in _SWEEPS:
             sweep(rows, reverse, dirs)
 
-    def test(r, acc):  # the best one-step value per interior cell of row r (tiled._best_step)
-        xs = [load_x(True, r, a) for a in range(m)]
+    def test_row(r, rows3, acc):  # the best one-step value per interior cell of row r (tiled._best_step);
+        # rows3: rows r - 1, r, r + 1 per mode
+        xs = rows3[1]
+
+        def nbr(a, dr, dc):
+            if not shuffle:
+                return load_x(True, r + dr, a, dc)
+            return rows3[1 + dr][a] if dc == 0 else near(rows3[1 + dr][a], dc)
+
         for a in range(m):
             best = inf
             for k, (dr, dc) in enumerate(DIRS):
-                best = jnp.minimum(best, load_w(w8_ref, k, True, r, a) + load_x(True, r + dr, a, dc))
+                best = jnp.minimum(best, load_w(w8_ref, k, True, r, a) + nbr(a, dr, dc))
             for d in range(1, m):
                 best = jnp.minimum(best, load_w(sw_ref, d - 1, True, r, a) + xs[(a + d) % m])
             acc = jnp.minimum(acc, jnp.where(best < xs[a], best, inf))
         return acc
 
-    acc = jax.lax.fori_loop(1, s - 1, test, jnp.full((lanes,), inf))
+    acc = jnp.full((lanes,), inf)
+    if bulk:  # unrolled, each row loaded once: no store in between, so the loads can be issued early
+        lines = [[load_x(True, r, a) for a in range(m)] for r in range(s)]
+        for r in range(1, s - 1):
+            acc = test_row(r, lines[r - 1 : r + 2], acc)
+    else:
+        lines = None
+        acc = jax.lax.fori_loop(1, s - 1, lambda r, c: test_row(
+            r, [[load_x(True, r + dr, a) for a in range(m)] for dr in (-1, 0, 1)], c), acc)
     if not fused:
         left_ref[p] = jnp.min(acc)
         return
+    if select:  # the new interior straight into the tile array: lane j takes window position j + 1
+        # (unclipped addresses, as _launch's spill says; the dummy tile after the last one takes the overrun)
+        for r in range(1, s - 1):
+            for a in range(m):
+                v = near(lines[r][a], 1) if shuffle and lines is not None else load_x(True, r, a, 1)
+                plgpu.store(vt_ref.at[((t * tt + r - 1) * m + a) * tt + lane], v, mask=lane < tt)
 
     def gain(rows, halo_line, inner_line, k):  # tiled._ring_gain for one side: (lanes,) along the side
         g = jnp.full((lanes,), inf)
         for a in range(m):
             cand = inf
+            inner = load_x(rows, inner_line, a)
             for o in (-1, 0, 1):
                 wgt = plgpu.load(ring_ref.at[((t * 12 + 3 * k + o + 1) * m + a) * s + lane_c], mask=on, other=inf)
-                cand = jnp.minimum(cand, wgt + load_x(rows, inner_line, a, o))
+                x_o = inner if o == 0 else (near(inner, o) if shuffle else load_x(rows, inner_line, a, o))
+                cand = jnp.minimum(cand, wgt + x_o)
             g = jnp.minimum(g, jnp.where(cand < load_x(rows, halo_line, a), cand, inf))
         return g
 
@@ -178,23 +257,48 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, prefetch):
     keys = (jnp.min(acc), pick(top, mid), pick(bottom, mid), pick(left, mid), pick(right, mid),
             jnp.minimum(pick(top, first), pick(left, first)), jnp.minimum(pick(top, last), pick(right, first)),
             jnp.minimum(pick(bottom, first), pick(left, last)), jnp.minimum(pick(bottom, last), pick(right, last)))
+    if select:  # into the next pending keys, which other programs update at the same time
+        for key, d in zip(keys, ((0, 0),) + _KEY_ORDER):
+            plgpu.atomic_min(new_ref, nbs[3 * (d[0] + 1) + d[1] + 1], key)
+        return
     for j, key in enumerate(keys):  # own key, then the neighbours in tiled.KEY_ORDER
         keys_ref[p * 9 + j] = key
+
+
+def _tau_kernel(pend_ref, tau_ref, *, n, lanes, p, iters):
+    """tau_ref[0] = the least key t with at least min(P, pending) keys <= t (bisection; -1 if none pending)."""
+    inf = jnp.float32(jnp.inf)
+    i = jnp.arange(lanes, dtype=jnp.int32)
+    v = plgpu.load(pend_ref.at[jnp.minimum(i, n - 1)], mask=i < n, other=inf)
+    count = lambda t: jnp.sum((v <= t).astype(jnp.int32))  # noqa: E731
+    n_open = jnp.sum((v < inf).astype(jnp.int32))
+    target = jnp.minimum(n_open, p)
+    lo, hi = jnp.min(v), jnp.max(jnp.where(v < inf, v, -inf))
+
+    def halve(_, c):
+        lo, hi = c
+        mid = lo + 0.5 * (hi - lo)
+        ok = count(mid) >= target
+        return jnp.where(ok, lo, mid), jnp.where(ok, mid, hi)
+
+    lo, hi = jax.lax.fori_loop(0, iters, halve, (lo, hi))
+    tau_ref[0] = jnp.where(n_open > 0, hi, -1.0)
 
 
 _NB_ORDER = tuple((dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1))
 
 
-def _launch(p, s, m, w8, sw, n_keys, ins, *, fused, rounds, interpret, warps, prefetch):
+def _launch(p, s, m, w8, sw, n_keys, ins, *, fused, rounds, interpret, warps, prefetch, shuffle, depth, bulk):
     """Run :func:`_kernel` over ``p`` windows; returns the (P, S, M, S) windows and (P, n_keys) keys."""
     if sw.shape[0] == 0:  # one mode: the kernel still takes a ref
         sw = jnp.full((1,) + w8.shape[1:], jnp.inf, jnp.float32)
     lanes = max(16, 1 << (s - 1).bit_length())
+    shuffle = shuffle and lanes <= 32  # a shuffle stays within one warp: windows of up to 32 cells a side
     # Stores address masked lanes too, unclipped: the interpreter writes every lane back (masked ones with the
     # value it read), so clipped addresses would collide; they may run past the last window by this much.
     spill = (lanes - s) * m * s + lanes
     kernel = partial(_kernel, s=s, m=m, n_tiles=w8.shape[1], lanes=lanes, rounds=rounds, interpret=interpret,
-                     fused=fused, prefetch=prefetch)
+                     fused=fused, prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk)
     ins = [a.reshape(-1) for a in ins]
     ins = ins[:-1] + [w8.reshape(-1), sw.reshape(-1)] + ins[-1:] if fused else ins + [w8.reshape(-1), sw.reshape(-1)]
     x, keys = pl.pallas_call(
@@ -208,9 +312,9 @@ def _launch(p, s, m, w8, sw, n_keys, ins, *, fused, rounds, interpret, warps, pr
     return x[: p * s * m * s].reshape(p, s, m, s), keys.reshape(p, n_keys)
 
 
-@partial(jax.jit, static_argnames=("rounds", "interpret", "warps", "prefetch"))
+@partial(jax.jit, static_argnames=("rounds", "interpret", "warps", "prefetch", "shuffle", "depth", "bulk"))
 def relax_tiles(vt, idx, nb, w8, sw, ring, *, rounds: int = 1, interpret: bool = False, warps: int | None = None,
-                prefetch: bool = False):
+                prefetch: bool = False, shuffle: bool = False, depth: int | None = None, bulk: bool = False):
     """Relax tiles ``idx`` in one kernel, windows gathered and neighbour keys computed on chip.
 
     Args:
@@ -224,12 +328,12 @@ def relax_tiles(vt, idx, nb, w8, sw, ring, *, rounds: int = 1, interpret: bool =
     _, t, m, _ = vt.shape
     ins = [idx.astype(jnp.int32), vt, nb.astype(jnp.int32), ring]
     return _launch(idx.shape[0], t + 2, m, w8, sw, 9, ins, fused=True, rounds=rounds, interpret=interpret,
-                   warps=warps, prefetch=prefetch)
+                   warps=warps, prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk)
 
 
-@partial(jax.jit, static_argnames=("rounds", "interpret", "warps", "prefetch"))
+@partial(jax.jit, static_argnames=("rounds", "interpret", "warps", "prefetch", "shuffle", "depth", "bulk"))
 def relax_windows(x0, idx, w8, sw, *, rounds: int = 1, interpret: bool = False, warps: int | None = None,
-                  prefetch: bool = False):
+                  prefetch: bool = False, shuffle: bool = False, depth: int | None = None, bulk: bool = False):
     """Relax a batch of windows in one kernel.
 
     Args:
@@ -239,11 +343,72 @@ def relax_windows(x0, idx, w8, sw, *, rounds: int = 1, interpret: bool = False, 
         sw: ``(M-1, nT, S, M, S)`` switch weights a -> a+d (d = 1..M-1), same layout.
         rounds: rounds of the four sweeps before the fixed-point test.
         prefetch: issue each line's own values and weights one line step early.
+        shuffle: take the previous line's neighbours at +-1 from the other lanes' registers (a warp shuffle)
+            instead of reading them back from memory after a barrier; windows up to 32 cells a side.
+        depth: line steps ahead that a step's loads are issued (default 1 with ``prefetch``, else 0).
+        bulk: copy the window in and test it with unrolled code, all loads before the stores.
     Returns:
         ``(x, left)``: the relaxed windows and, per window, the least value one more step would still improve
         (inf = at its local fixed point).
     """
     p, s, m, _ = x0.shape
     x, left = _launch(p, s, m, w8, sw, 1, [idx.astype(jnp.int32), x0], fused=False, rounds=rounds,
-                      interpret=interpret, warps=warps, prefetch=prefetch)
+                      interpret=interpret, warps=warps, prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk)
     return x, left[:, 0]
+
+
+MAX_SELECT_TILES = 16384
+"""Most tiles :func:`relax_select` handles: its threshold kernel holds every key in one program's registers."""
+
+
+@partial(jax.jit, static_argnames=("batch", "rounds", "interpret", "warps", "prefetch", "shuffle", "depth", "bulk"))
+def relax_select(vt, pending, nb, w8, sw, ring, *, batch: int, rounds: int = 1, interpret: bool = False,
+                 warps: int | None = None, prefetch: bool = False, shuffle: bool = False, depth: int | None = None,
+                 bulk: bool = False):
+    """One batch without a sort or a scatter: relax the ``batch`` tiles with the least pending keys, in place.
+
+    A one-program kernel bisects for the least key ``tau`` with at least ``batch`` keys <= it; then one program
+    per tile relaxes its tile if its key is <= tau, writes the interior back into ``vt`` and min-combines its own
+    and its neighbours' new keys into the next pending array with atomics; the other programs carry their key
+    over. A program may read a neighbour's edge while the neighbour rewrites it: every value either holds is the
+    cost of some path, so the relaxation stays exact, and a tile's keys for a neighbour compare against what it
+    read, which is never below the neighbour's new values, so no improvement goes unmarked.
+
+    Args:
+        vt: ``(nT + 1, T, M, T)`` tile interiors (the last an all-inf dummy); ``pending``: ``(nT + 1,)`` keys
+            (inf = at its fixed point; the dummy's inf). Others as :func:`relax_tiles`.
+    Returns:
+        ``(vt, pending)`` after the batch.
+    """
+    n1, t, m, _ = vt.shape
+    nt = n1 - 1
+    if nt > MAX_SELECT_TILES:
+        raise ValueError(f"relax_select handles at most {MAX_SELECT_TILES} tiles, got {nt}")
+    s = t + 2
+    if sw.shape[0] == 0:  # one mode: the kernel still takes a ref
+        sw = jnp.full((1,) + w8.shape[1:], jnp.inf, jnp.float32)
+    lanes_k = max(16, 1 << (nt - 1).bit_length())
+    tau = pl.pallas_call(
+        partial(_tau_kernel, n=nt, lanes=lanes_k, p=batch, iters=30),
+        out_shape=jax.ShapeDtypeStruct((1,), jnp.float32),
+        grid=(1,),
+        interpret=interpret,
+        compiler_params=plgpu.CompilerParams(num_warps=min(8, max(1, lanes_k // 256)), num_stages=1),
+    )(pending)
+    lanes = max(16, 1 << (s - 1).bit_length())
+    shuffle = shuffle and lanes <= 32
+    spill = (lanes - s) * m * s + lanes
+    kernel = partial(_kernel, s=s, m=m, n_tiles=nt, lanes=lanes, rounds=rounds, interpret=interpret, fused=True,
+                     prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk, select=True)
+    fill = jnp.full((n1,), jnp.inf, jnp.float32)
+    vt_new, new, _ = pl.pallas_call(
+        kernel,
+        out_shape=(jax.ShapeDtypeStruct((vt.size,), jnp.float32), jax.ShapeDtypeStruct((n1,), jnp.float32),
+                   jax.ShapeDtypeStruct((nt * s * m * s + spill,), jnp.float32)),
+        grid=(nt,),
+        input_output_aliases={2: 0, 7: 1},
+        interpret=interpret,
+        compiler_params=plgpu.CompilerParams(num_warps=warps or max(1, lanes // 32), num_stages=1),
+    )(pending, tau, vt.reshape(-1), nb.astype(jnp.int32).reshape(-1), w8.reshape(-1), sw.reshape(-1),
+      ring.reshape(-1), fill)
+    return vt_new.reshape(vt.shape), new

@@ -93,7 +93,7 @@ def _best_step(x, w8, sw):
     >= x on the interior. ``w8``: the eight move weights in row layout, in ``DIRS`` order. Returns
     (best, x) on the interior, (P, T, M, T) each."""
     s = x.shape[1]
-    inner = lambda a, dr=0, dc=0: a[:, 1 + dr : s - 1 + dr, :, 1 + dc : s - 1 + dc]  # noqa: E731
+    inner = lambda a, dr=0, dc=0: a[:, 1 + dr : s - 1 + dr, :, 1 + dc : s - 1 + dc]
     best = None
     for (dr, dc), wd in zip(DIRS, w8):
         term = inner(wd) + inner(x, dr, dc)
@@ -120,7 +120,7 @@ def _prepare(move, switch, tile: int):
     def halo_axis(a, axis):  # (..., n*t, ...) -> (..., n, S, ...): each tile's rows plus its neighbours' edge rows
         n = a.shape[axis] // t
         core = a.reshape(a.shape[:axis] + (n, t) + a.shape[axis + 1 :])
-        edge = lambda k: jax.lax.index_in_dim(core, k, axis=axis + 1, keepdims=True)  # noqa: E731  (..., n, 1, ...)
+        edge = lambda k: jax.lax.index_in_dim(core, k, axis=axis + 1, keepdims=True)
         off = jnp.full(core.shape[:axis] + (1, 1) + core.shape[axis + 2 :], INF, core.dtype)
         before = jnp.concatenate([off, jax.lax.slice_in_dim(edge(t - 1), 0, n - 1, axis=axis)], axis=axis)
         after = jnp.concatenate([jax.lax.slice_in_dim(edge(0), 1, n, axis=axis), off], axis=axis)
@@ -222,7 +222,7 @@ def _window(vt, idx, nb):
     """The (P, S, M, S) windows of tiles ``idx`` from interiors ``vt`` (nT+1, T, M, T) and their neighbours'
     edges (only the edge cells are gathered)."""
     t = vt.shape[1]
-    g = lambda k: nb[k][idx]  # noqa: E731
+    g = lambda k: nb[k][idx]
     last, first = t - 1, 0
     mid = jnp.concatenate([vt[g((0, -1)), :, :, last:], vt[idx], vt[g((0, 1)), :, :, :1]], axis=-1)  # (P, T, M, S)
     top = jnp.concatenate([vt[g((-1, -1)), last, :, last:], vt[g((-1, 0)), last], vt[g((-1, 1)), last, :, :1]], axis=-1)
@@ -311,18 +311,23 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
     # Pending at the start: every tile whose window (halo included) holds a finite value, keyed by the least.
     inner = jnp.min(vt, axis=(1, 2, 3))
     pending = jnp.append(jnp.min(jnp.stack([inner[v] for v in nb.values()]), axis=0), INF)
-    take = lambda tree, idx: jax.tree.map(lambda a: a[idx], tree)  # noqa: E731
+    take = lambda tree, idx: jax.tree.map(lambda a: a[idx], tree)
     if kernel:
-        from m4jax.planning._tile_kernel import _NB_ORDER, relax_tiles, relax_windows
+        from m4jax.planning._tile_kernel import _NB_ORDER, MAX_SELECT_TILES, relax_select, relax_tiles, relax_windows
 
         w8_all = jnp.stack(w8)
         sw_all = jnp.stack(swr) if swr else jnp.zeros((0,) + w8_all.shape[1:], jnp.float32)
         nb_all = jnp.stack([nb[d][:nt] for d in _NB_ORDER])
     variant = dict(variant)  # a static copy of _KERNEL_OPTS: part of the jit cache key
-    opts = {k: v for k, v in variant.items() if k not in ("steps", "fused")}
+    opts = {k: v for k, v in variant.items() if k not in ("steps", "fused", "select")}
+    select = kernel and variant.get("select", False) and nt <= MAX_SELECT_TILES
 
     def relax(state):
         vt, pending, it = state
+        if select:
+            vt, pending = relax_select(vt, pending, nb_all, w8_all, sw_all, ring, batch=p, rounds=local_rounds,
+                                       interpret=jax.default_backend() != "gpu", **opts)
+            return vt, pending, it + 1
         _, idx = jax.lax.top_k(-pending[:nt], p)
         if kernel and variant.get("fused", False):
             x, keys = relax_tiles(vt, idx, nb_all, w8_all, sw_all, ring, rounds=local_rounds,
