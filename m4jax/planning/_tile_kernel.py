@@ -144,7 +144,7 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, prefet
         for a in range(m):
             plgpu.store(x_ref.at[xb + cell(True, r, a, lane)], vs[a], mask=on)
 
-    if bulk:  # every load first, then every store: the loads' latencies overlap
+    if bulk:  # every load first, then every store, unrolled: the loads' latencies overlap
         for r, vs in [(r, fetch(r)) for r in range(s)]:
             put(r, vs)
     else:
@@ -200,7 +200,11 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, prefet
         for rows, reverse, dirs in _SWEEPS:
             sweep(rows, reverse, dirs)
 
-    def test_row(r, rows3, acc):  # the best one-step value per interior cell of row r (tiled._best_step);
+    def test_weights(r):  # row r's weights for the test: eight moves, then m - 1 switches, per mode
+        return [[load_w(w8_ref, k, True, r, a) for k in range(len(DIRS))]
+                + [load_w(sw_ref, d - 1, True, r, a) for d in range(1, m)] for a in range(m)]
+
+    def test_row(r, rows3, wts, acc):  # the best one-step value per interior cell of row r (tiled._best_step);
         # rows3: rows r - 1, r, r + 1 per mode
         xs = rows3[1]
 
@@ -212,31 +216,42 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, prefet
         for a in range(m):
             best = inf
             for k, (dr, dc) in enumerate(DIRS):
-                best = jnp.minimum(best, load_w(w8_ref, k, True, r, a) + nbr(a, dr, dc))
+                best = jnp.minimum(best, wts[a][k] + nbr(a, dr, dc))
             for d in range(1, m):
-                best = jnp.minimum(best, load_w(sw_ref, d - 1, True, r, a) + xs[(a + d) % m])
+                best = jnp.minimum(best, wts[a][len(DIRS) + d - 1] + xs[(a + d) % m])
             acc = jnp.minimum(acc, jnp.where(best < xs[a], best, inf))
         return acc
 
-    acc = jnp.full((lanes,), inf)
-    if bulk:  # unrolled, each row loaded once: no store in between, so the loads can be issued early
-        lines = [[load_x(True, r, a) for a in range(m)] for r in range(s)]
-        for r in range(1, s - 1):
-            acc = test_row(r, lines[r - 1 : r + 2], acc)
-    else:
-        lines = None
-        acc = jax.lax.fori_loop(1, s - 1, lambda r, c: test_row(
-            r, [[load_x(True, r + dr, a) for a in range(m)] for dr in (-1, 0, 1)], c), acc)
+    def x_row(r):
+        return [load_x(True, r, a) for a in range(m)]
+
+    def write_back(r, xs):  # select: row r's new interior straight into the tile array; lane j takes window
+        # position j + 1 (unclipped addresses, as _launch's spill says; the dummy tile after the last one takes
+        # the overrun)
+        for a in range(m):
+            v = near(xs[a], 1) if shuffle else load_x(True, r, a, 1)
+            plgpu.store(vt_ref.at[((t * tt + r - 1) * m + a) * tt + lane], v, mask=lane < tt)
+
+    def test(r, carry):
+        acc, rows3, wts = carry
+        if not bulk:
+            acc = test_row(r, [x_row(r - 1), x_row(r), x_row(r + 1)], test_weights(r), acc)
+            if select:
+                write_back(r, x_row(r))
+            return acc, rows3, wts
+        # the next row's loads issued one row early, so their latency overlaps this row's work
+        nxt_x, nxt_w = x_row(jnp.minimum(r + 2, s - 1)), test_weights(jnp.minimum(r + 1, s - 2))
+        acc = test_row(r, rows3, wts, acc)
+        if select:
+            write_back(r, rows3[1])
+        return acc, rows3[1:] + [nxt_x], nxt_w
+
+    init = (jnp.full((lanes,), inf), [x_row(0), x_row(1), x_row(2)] if bulk else [],
+            test_weights(1) if bulk else [])
+    acc = jax.lax.fori_loop(1, s - 1, test, init)[0]
     if not fused:
         left_ref[p] = jnp.min(acc)
         return
-    if select:  # the new interior straight into the tile array: lane j takes window position j + 1
-        # (unclipped addresses, as _launch's spill says; the dummy tile after the last one takes the overrun)
-        for r in range(1, s - 1):
-            for a in range(m):
-                v = near(lines[r][a], 1) if shuffle and lines is not None else load_x(True, r, a, 1)
-                plgpu.store(vt_ref.at[((t * tt + r - 1) * m + a) * tt + lane], v, mask=lane < tt)
-
     def gain(rows, halo_line, inner_line, k):  # tiled._ring_gain for one side: (lanes,) along the side
         g = jnp.full((lanes,), inf)
         for a in range(m):
@@ -273,7 +288,7 @@ def _tau_kernel(pend_ref, tau_ref, *, n, lanes, p, iters):
     count = lambda t: jnp.sum((v <= t).astype(jnp.int32))  # noqa: E731
     n_open = jnp.sum((v < inf).astype(jnp.int32))
     target = jnp.minimum(n_open, p)
-    lo, hi = jnp.min(v), jnp.max(jnp.where(v < inf, v, -inf))
+    lo, hi = jnp.min(v), jnp.max(jnp.where(v < inf, v, jnp.float32(-jnp.inf)))
 
     def halve(_, c):
         lo, hi = c
@@ -346,7 +361,7 @@ def relax_windows(x0, idx, w8, sw, *, rounds: int = 1, interpret: bool = False, 
         shuffle: take the previous line's neighbours at +-1 from the other lanes' registers (a warp shuffle)
             instead of reading them back from memory after a barrier; windows up to 32 cells a side.
         depth: line steps ahead that a step's loads are issued (default 1 with ``prefetch``, else 0).
-        bulk: copy the window in and test it with unrolled code, all loads before the stores.
+        bulk: copy the window in with all loads before the stores, and issue the test's loads a row early.
     Returns:
         ``(x, left)``: the relaxed windows and, per window, the least value one more step would still improve
         (inf = at its local fixed point).

@@ -249,6 +249,10 @@ other lease 12 -> 20.9 ms (196); earlier, with relax_windows, 48 -> 21.0 and 62 
 more batches but fewer dependent line steps per batch. The CPU keeps 32."""
 
 
+GPU_LOCAL_ROUNDS = 2
+"""Rounds of sweeps per batch with the GPU kernel (see :func:`solve_tiles`)."""
+
+
 def auto_batch(n_tiles: int, backend: str = "cpu") -> int:
     """Tiles relaxed at once. CPU: ~sqrt(tiles) / 2, 4..64, measured on the 2-core VM (32 x 32 tiles; minimum of
     3-7 runs): 4-6 best at 256^2 (64 tiles), 4-12 equal at 512^2, 8-16 at 1024^2, 32 at 2048^2. Bigger batches
@@ -285,7 +289,7 @@ def solve_tiles(move, switch, goal_value, *, tile: int | None = None, batch: int
     kernel = jax.default_backend() == "gpu" if kernel is None else bool(kernel)
     on_gpu = kernel and jax.default_backend() == "gpu"
     tile = (GPU_TILE if on_gpu else 32) if tile is None else tile
-    local_rounds = (2 if on_gpu else 1) if local_rounds is None else local_rounds
+    local_rounds = (GPU_LOCAL_ROUNDS if on_gpu else 1) if local_rounds is None else local_rounds
     if tile < 1 or (batch is not None and batch < 1) or local_rounds < 1:
         raise ValueError(f"tile, batch and local_rounds must be >= 1, got {tile}, {batch}, {local_rounds}")
     return _solve_tiles(move, switch, goal_value, tile=tile,
