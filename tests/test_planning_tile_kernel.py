@@ -19,15 +19,17 @@ from m4jax.planning import tiled
 from m4jax.planning.tiled import solve_tiles
 from m4jax.traversability import classical_traversability
 
-# The GPU default first, then the other variants of tiled._KERNEL_OPTS ({} = relax_windows, no prefetch).
+# The GPU default (relax_select) first, then the other variants of tiled._KERNEL_OPTS ({} = relax_windows, no
+# prefetch). The interpreter runs programs one after another: relax_select's concurrent reads and atomics are
+# only exercised on the GPU (bit-identical to the XLA path there, see tiled.KERNEL_DEFAULT).
 VARIANTS = [
     tiled.KERNEL_DEFAULT,
     {},
     {"prefetch": True},
+    {"fused": True, "prefetch": True},
     {"fused": True, "steps": 2},
-    {"fused": True, "shuffle": True, "depth": 3},
-    {"fused": True, "select": True, "shuffle": True, "depth": 2, "bulk": True},
-    {"fused": True, "select": True, "bulk": False},
+    {"fused": True, "shuffle": True, "depth": 3, "bulk": True},
+    {"fused": True, "select": True},
 ]
 
 
@@ -104,3 +106,20 @@ def test_kernel_one_mode_diagonal_corridors(variant2):
     move, switch = diagonal_corridors(n)
     v = _compare(jnp.asarray(move), jnp.asarray(switch), (0, n - 1), [0], tile=4, batch=2)
     assert np.isfinite(v[0, n - 1, 0])
+
+
+def test_batch_threshold_selects_the_least_keys():
+    """relax_select's threshold kernel (interpreter) against numpy's sort: it admits exactly the ``batch`` least
+    finite keys (distinct keys), all of them when fewer are finite, none when all are inf."""
+    from m4jax.planning._tile_kernel import batch_threshold
+
+    rng = np.random.default_rng(7)
+    keys = rng.random(300).astype(np.float32) * 500
+    keys[rng.random(300) < 0.4] = np.inf
+    open_keys = np.sort(keys[np.isfinite(keys)])
+    for batch in (1, 7, 64, 1000):
+        tau = float(batch_threshold(jnp.asarray(keys), batch, n=299, interpret=True)[0])
+        k = min(batch, np.isfinite(keys[:299]).sum())
+        assert (keys[:299] <= tau).sum() == k, (batch, tau)
+    assert len(open_keys) < 300
+    assert float(batch_threshold(jnp.full((50,), jnp.inf), 8, interpret=True)[0]) == -1.0

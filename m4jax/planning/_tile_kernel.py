@@ -2,27 +2,32 @@
 
 Why a kernel: in XLA every line step of a Gauss-Seidel sweep is at least one kernel launch, so a batch's
 4 x 32 dependent line steps cost ~0.5 ms on an H100 however few cells they touch. Here one program relaxes one
-window (tile plus halo): it keeps the line it just wrote in registers, reads the neighbours' values at +-1 along
-the line back from its own output after a block barrier, and runs all line steps in one launch.
+window (tile plus halo): it keeps the line it just wrote in registers and runs all line steps in one launch.
+The neighbours at +-1 along the previous line come from the other lanes by a warp shuffle (``shuffle``: inline
+PTX ``shfl.sync``; Triton puts element i of a 32-element vector on lane i of a one-warp program), or are read
+back from the program's own output after a block barrier.
 
 Same relaxations as the XLA path (rows down, rows up, columns right, columns left, morphs after each line
 instead of after each sweep), then the same exact local fixed-point test (:func:`.tiled._best_step`). Any order
 of monotone relaxations reaches the same fixed point, and a window is only left once its test passes, so the
 values are bit-identical to the XLA path's (checked on the H100 and, in Pallas' interpreter, by the tests).
 
-Two entry points: :func:`relax_windows` takes windows XLA gathered; :func:`relax_tiles` (the GPU default,
-``tiled.KERNEL_DEFAULT``) gathers each window from the tile array itself and computes the neighbours' keys on
-chip, so a batch is a top_k, this kernel and two scatters. ``prefetch`` issues a line's own values and weights
-one step early. Measured on an H100 (1024^2, two modes, 24 x 24 tiles, one lease, bit-identical): 14.85 ms per
-solve with relax_windows, 13.96 ms with relax_tiles + prefetch (the XLA path with unrolled loops: 40.6 ms); the
-kernel is ~71 us of a batch's ~120 us, top_k's sort ~16 us.
+Three entry points: :func:`relax_windows` takes windows XLA gathered; :func:`relax_tiles` gathers each window
+from the tile array itself and computes the neighbours' keys on chip (a batch is then a top_k, this kernel and
+two scatters); :func:`relax_select` (the GPU default, ``tiled.KERNEL_DEFAULT``) drops the sort and the scatters:
+a one-program kernel bisects for the batch's key threshold, one program per tile relaxes the tiles under it in
+place and min-combines the new keys with atomics. ``depth`` issues a line's own values and weights that many
+steps early; ``bulk`` copies the window in with every load before the stores and prefetches the test's rows.
+Measured on an H100 (1024^2, two modes, 24 x 24 tiles, two rounds per batch, one lease, all bit-identical):
+relax_tiles with prefetch 12.55 ms per solve, + shuffle, depth 2 and bulk 11.62, relax_select 10.99, and four
+batches per loop trip 9.87 (the XLA path with unrolled loops: 41.0 ms). In an earlier lease relax_tiles with
+prefetch was 12.33 ms and with shuffle and depth 2 (no bulk) 12.59: the shuffle alone saves nothing, so the
+barrier and the memory round trip per step are not what bounds a step.
 
-Tried on the same H100 and dropped (each slower; the code is in the history at 03efa57): the 3-point stencil as
-a banded (min, +) product over the previous line in registers, no barrier per step (29.5 ms); the four sweeps
-side by side in their own buffers, then their minimum (19.9 ms, 149 batches instead of 119); column sweeps on a
-transposed copy of the window so every load is coalesced (16.5 vs 14.3 ms); the interiors written by the
-kernel into the tile array instead of a scatter (no change). This suggests the kernel's time follows the loads
-and instructions its single warp issues, rather than the number of dependent line steps or uncoalesced loads.
+Tried on the H100 and dropped (each slower; the code is in the history at 03efa57): the 3-point stencil as
+a banded (min, +) product over the previous line in registers, no barrier per step (29.5 ms vs 14.3 then); the
+four sweeps side by side in their own buffers, then their minimum (19.9 ms, 149 batches instead of 119); column
+sweeps on a transposed copy of the window so every load is coalesced (16.5 vs 14.3 ms).
 """
 
 from __future__ import annotations
@@ -308,7 +313,9 @@ def _launch(p, s, m, w8, sw, n_keys, ins, *, fused, rounds, interpret, warps, pr
     if sw.shape[0] == 0:  # one mode: the kernel still takes a ref
         sw = jnp.full((1,) + w8.shape[1:], jnp.inf, jnp.float32)
     lanes = max(16, 1 << (s - 1).bit_length())
-    shuffle = shuffle and lanes <= 32  # a shuffle stays within one warp: windows of up to 32 cells a side
+    # A shuffle stays within one warp; on the GPU it was checked with 32 lanes (windows of 17 to 32 cells). The
+    # interpreter's stand-in shifts any vector, so the tests run it on small windows.
+    shuffle = shuffle and (interpret or lanes == 32)
     # Stores address masked lanes too, unclipped: the interpreter writes every lane back (masked ones with the
     # value it read), so clipped addresses would collide; they may run past the last window by this much.
     spill = (lanes - s) * m * s + lanes
@@ -359,7 +366,7 @@ def relax_windows(x0, idx, w8, sw, *, rounds: int = 1, interpret: bool = False, 
         rounds: rounds of the four sweeps before the fixed-point test.
         prefetch: issue each line's own values and weights one line step early.
         shuffle: take the previous line's neighbours at +-1 from the other lanes' registers (a warp shuffle)
-            instead of reading them back from memory after a barrier; windows up to 32 cells a side.
+            instead of reading them back from memory after a barrier; windows of 17 to 32 cells a side.
         depth: line steps ahead that a step's loads are issued (default 1 with ``prefetch``, else 0).
         bulk: copy the window in with all loads before the stores, and issue the test's loads a row early.
     Returns:
@@ -370,6 +377,20 @@ def relax_windows(x0, idx, w8, sw, *, rounds: int = 1, interpret: bool = False, 
     x, left = _launch(p, s, m, w8, sw, 1, [idx.astype(jnp.int32), x0], fused=False, rounds=rounds,
                       interpret=interpret, warps=warps, prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk)
     return x, left[:, 0]
+
+
+def batch_threshold(keys, batch: int, *, n: int | None = None, interpret: bool = False):
+    """``(1,)``: the least threshold with at least min(batch, finite keys) of ``keys[:n]`` at or below it (to
+    within 2^-30 of the keys' range, by bisection in one program), -1 if every key is inf; keys >= 0."""
+    n = keys.shape[0] if n is None else n
+    lanes = max(16, 1 << (n - 1).bit_length())
+    return pl.pallas_call(
+        partial(_tau_kernel, n=n, lanes=lanes, p=batch, iters=30),
+        out_shape=jax.ShapeDtypeStruct((1,), jnp.float32),
+        grid=(1,),
+        interpret=interpret,
+        compiler_params=plgpu.CompilerParams(num_warps=min(8, max(1, lanes // 256)), num_stages=1),
+    )(keys)
 
 
 MAX_SELECT_TILES = 16384
@@ -402,16 +423,9 @@ def relax_select(vt, pending, nb, w8, sw, ring, *, batch: int, rounds: int = 1, 
     s = t + 2
     if sw.shape[0] == 0:  # one mode: the kernel still takes a ref
         sw = jnp.full((1,) + w8.shape[1:], jnp.inf, jnp.float32)
-    lanes_k = max(16, 1 << (nt - 1).bit_length())
-    tau = pl.pallas_call(
-        partial(_tau_kernel, n=nt, lanes=lanes_k, p=batch, iters=30),
-        out_shape=jax.ShapeDtypeStruct((1,), jnp.float32),
-        grid=(1,),
-        interpret=interpret,
-        compiler_params=plgpu.CompilerParams(num_warps=min(8, max(1, lanes_k // 256)), num_stages=1),
-    )(pending)
+    tau = batch_threshold(pending, batch, n=nt, interpret=interpret)
     lanes = max(16, 1 << (s - 1).bit_length())
-    shuffle = shuffle and lanes <= 32
+    shuffle = shuffle and (interpret or lanes == 32)  # as _launch
     spill = (lanes - s) * m * s + lanes
     kernel = partial(_kernel, s=s, m=m, n_tiles=nt, lanes=lanes, rounds=rounds, interpret=interpret, fused=True,
                      prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk, select=True)

@@ -258,8 +258,8 @@ GPU_TILES_MIN_CELLS = 1024 * 1024
 """From this many cells per mode on, the default on accelerators other than GPUs is ``"tiles"`` (XLA line loops
 unrolled; H100 figures: 55 vs 164 ms ``"scan"`` at 1024^2, 133 vs 1214 ms at 2048^2). On GPUs ``"tiles"`` (with
 the Pallas kernel of :mod:`._tile_kernel`) is the default at every size: H100, one run of ``m4jax bench planner``
-on the same graphs (BENCHMARKS.md, planner-gpu), 3.4 vs 9.7 ms ``"scan"`` at 256^2, 6.3 vs 34.6 at 512^2, 14.9 vs
-173 at 1024^2, 37.8 vs 1225 at 2048^2 and 1.2-2.6 vs 4.9-14.9 ms on the four scenarios."""
+on the same graphs (BENCHMARKS.md, planner-gpu), 2.2 vs 10.1 ms ``"scan"`` at 256^2, 4.2 vs 34.4 at 512^2, 10.0 vs
+173 at 1024^2, 23.4 vs 1226 at 2048^2 and 0.8-1.9 vs 5.1-15.0 ms on the four scenarios."""
 
 
 def default_method(shape_hw: tuple[int, int] | None = None) -> str:

@@ -230,20 +230,27 @@ def _window(vt, idx, nb):
     return jnp.concatenate([top[:, None], mid, bot[:, None]], axis=1)
 
 
-KERNEL_DEFAULT = {"fused": True, "prefetch": True}
-"""The kernel variant used on GPUs (see _tile_kernel). H100, 1024^2, two modes, 24 x 24 tiles, one lease, all
-bit-identical to the XLA path: relax_windows 14.85 ms (119 batches), + prefetch 14.75, relax_tiles + prefetch
-(this) 13.96; a second lease 14.34. Profile of this one: the kernel ~71 us of a batch's ~120 us, top_k's sort
-~16 us, the loop's device-to-host test and small scatters the rest."""
+KERNEL_DEFAULT = {"fused": True, "select": True, "shuffle": True, "depth": 2, "bulk": True, "steps": 4}
+"""The kernel variant used on GPUs (see _tile_kernel): one lease, H100, 1024^2, two modes, 24 x 24 tiles, two
+rounds per batch, every one bit-identical to the XLA path (41.0 ms): ``{"fused", "prefetch"}`` (relax_tiles,
+the previous default) 12.55 ms (96 batches); + shuffle, depth 2, bulk 11.62; + select (relax_select: no sort,
+no scatter) 10.99; + steps 4 (this) 9.87. In the same lease: local_rounds 3 12.71 ms (93 batches), batch 256
+11.15, XLA's command buffers for the while loop (``--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL``)
+10.03. An earlier lease: shuffle with depth 2 alone 12.59 vs 12.33 ms (no gain without bulk); the profile of the
+previous default there: kernel 68 us of a batch's ~128 us, top_k's sort 16 us, the rest small scatters, the
+loop's device-to-host test and idle gaps (2.7 of 12.7 ms)."""
 
 # Kernel variants for GPU A/B runs, set before calling solve_tiles (it passes a copy as a static argument):
-# ``fused`` (relax_tiles: windows and neighbour keys on chip), ``prefetch``, ``warps``, ``steps`` (batches per
+# ``fused`` (relax_tiles: windows and neighbour keys on chip), ``select`` (relax_select, with fused), ``prefetch``
+# / ``depth`` (loads issued 1 / depth line steps early), ``shuffle``, ``bulk``, ``warps``, ``steps`` (batches per
 # loop trip).
 _KERNEL_OPTS: dict = dict(KERNEL_DEFAULT)
 
 
 GPU_TILE = 24
-"""Tile side with the GPU kernel. H100, 1024^2, default batches, KERNEL_DEFAULT, one round, same lease: 24 ->
+"""Tile side with the GPU kernel. H100, 1024^2, default batches, relax_tiles with shuffle, depth 2 and bulk, two
+rounds, one lease: 24 -> 11.41 ms (96 batches), 20 -> 11.88 (102), 16 -> 13.55 (133). Earlier, relax_tiles with
+prefetch, one round, one lease: 24 ->
 14.3 ms (119 batches), 16 -> 16.1 ms (153), 20 -> 14.9 ms (127), 30 -> 17.2 ms (102), 32 -> 18.0 ms (101); the
 other lease 12 -> 20.9 ms (196); earlier, with relax_windows, 48 -> 21.0 and 62 -> 26.0 ms. Smaller tiles mean
 more batches but fewer dependent line steps per batch. The CPU keeps 32."""
@@ -275,8 +282,9 @@ def solve_tiles(move, switch, goal_value, *, tile: int | None = None, batch: int
     ``batch``: tiles relaxed together, default :func:`auto_batch`.
 
     ``local_rounds``: rounds of the four sweeps per batch before the exact local fixed-point test (a tile not
-    yet settled simply stays pending). Default 1 (fastest at 512^2 and 1024^2 on the CPU), 2 with the GPU kernel
-    (H100, 1024^2: 13.40 vs 13.96 ms and 13.81 vs 14.34 ms in two leases, 96 instead of 119 batches).
+    yet settled simply stays pending). Default 1 (fastest at 512^2 and 1024^2 on the CPU), ``GPU_LOCAL_ROUNDS``
+    = 2 with the GPU kernel (H100, 1024^2, relax_tiles: 13.40 vs 13.96 ms and 13.81 vs 14.34 ms in two leases, 96
+    instead of 119 batches; with the current default, 3 rounds: 12.71 vs 10.99 ms).
 
     ``unroll``: unroll the sweeps' line loops (default: on accelerators only). On a GPU each trip of a loop is a
     few kernel launches plus a loop test; unrolled, XLA runs the 128 line steps of a batch as straight-line code
