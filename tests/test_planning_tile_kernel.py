@@ -25,11 +25,10 @@ from m4jax.traversability import classical_traversability
 VARIANTS = [
     tiled.KERNEL_DEFAULT,
     {},
-    {"prefetch": True},
-    {"fused": True, "prefetch": True},
-    {"fused": True, "steps": 2},
+    {"fused": True, "prefetch": True, "steps": 2},
     {"fused": True, "shuffle": True, "depth": 3, "bulk": True},
     {"fused": True, "select": True},
+    {**tiled.KERNEL_DEFAULT, "lean": True},
 ]
 
 
@@ -39,7 +38,7 @@ def variant(request, monkeypatch):
     return request.param
 
 
-@pytest.fixture(params=[VARIANTS[0], VARIANTS[-1]], ids=["default", "fused-steps2"])
+@pytest.fixture(params=[VARIANTS[0], VARIANTS[-1]], ids=["default", "lean"])
 def variant2(request, monkeypatch):
     monkeypatch.setattr(tiled, "_KERNEL_OPTS", dict(request.param))
     return request.param
@@ -82,6 +81,13 @@ def test_kernel_two_local_rounds():
     """The GPU default: two rounds of sweeps per batch before the local test (same values as the XLA path's)."""
     g = _graph(1, (24, 30))
     _compare(g.move, g.switch, (20, 4), [0], tile=8, batch=3, local_rounds=2)
+
+
+def test_kernel_lean_odd_tiles(monkeypatch):
+    """``lean`` runs two line steps per loop trip: an odd tile side leaves one step for after the loop."""
+    monkeypatch.setattr(tiled, "_KERNEL_OPTS", dict(VARIANTS[-1]))
+    g = _graph(2, (21, 21))
+    _compare(g.move, g.switch, (10, 3), [0, 1], tile=7, batch=3)
 
 
 def test_kernel_three_modes(variant2):

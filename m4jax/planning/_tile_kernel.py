@@ -17,7 +17,9 @@ from the tile array itself and computes the neighbours' keys on chip (a batch is
 two scatters); :func:`relax_select` (the GPU default, ``tiled.KERNEL_DEFAULT``) drops the sort and the scatters:
 a one-program kernel bisects for the batch's key threshold, one program per tile relaxes the tiles under it in
 place and min-combines the new keys with atomics. ``depth`` issues a line's own values and weights that many
-steps early; ``bulk`` copies the window in with every load before the stores and prefetches the test's rows.
+steps early; ``bulk`` copies the window in with every load before the stores and prefetches the test's rows;
+``lean`` cuts the sweeps' SASS from 105 to 68 instructions per line step (counted on code compiled
+without a GPU, not yet timed on one: see docs/planning.md).
 Measured on an H100 (1024^2, two modes, 24 x 24 tiles, two rounds per batch, one lease, all bit-identical):
 relax_tiles with prefetch 12.55 ms per solve, + shuffle, depth 2 and bulk 11.62, relax_select 10.99, and four
 batches per loop trip 9.87 (the XLA path with unrolled loops: 41.0 ms). In an earlier lease relax_tiles with
@@ -65,8 +67,7 @@ def _shift_lanes(v, k: int, interpret: bool):
     return out
 
 
-def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, prefetch, shuffle=False, depth=None,
-            bulk=False, select=False):
+def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, select=False, **tune):
     if select:  # vt_ref and new_ref alias their inputs vt_in and fill: this kernel updates them in place
         pend_ref, tau_ref, _, nb_ref, w8_ref, sw_ref, ring_ref, _, vt_ref, new_ref, x_ref = refs
     elif fused:
@@ -77,7 +78,7 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, prefetch, shu
     p = pl.program_id(0)
     if not select:
         _relax(refs, p, idx_ref[p], s=s, m=m, n_tiles=n_tiles, lanes=lanes, rounds=rounds, interpret=interpret,
-               fused=fused, prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk)
+               fused=fused, **tune)
         return
     # One program per tile; only those keyed at most tau work, the others carry their key over.
     key, tau = pend_ref[p], tau_ref[0]
@@ -89,12 +90,13 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, prefetch, shu
     @pl.when(key <= tau)
     def _():
         _relax(refs, p, p, s=s, m=m, n_tiles=n_tiles, lanes=lanes, rounds=rounds, interpret=interpret,
-               fused=True, prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk, select=True)
+               fused=True, select=True, **tune)
 
 
-def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, prefetch, shuffle, depth, bulk,
-           select=False):
-    """Relax window ``p`` (tile ``t``): see the module docstring; ``refs`` as :func:`_kernel`."""
+def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select=False, prefetch=False,
+           shuffle=False, depth=None, bulk=False, lean=False):
+    """Relax window ``p`` (tile ``t``): see the module docstring; ``refs`` as :func:`_kernel`, options as
+    :func:`relax_windows`."""
     if select:
         pend_ref, tau_ref, _, nb_ref, w8_ref, sw_ref, ring_ref, _, vt_ref, new_ref, x_ref = refs
     elif fused:
@@ -115,17 +117,18 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, prefet
     def cell(rows, line, mode, pos):  # offset in a window of the cell at position ``pos`` on a row/column line
         return ((line * m + mode) * s + pos) if rows else ((pos * m + mode) * s + line)
 
-    def load_x(rows, line, mode, off=0):
+    def load_x(rows, line, mode, off=0, masked=True):
         q = lane + off
-        ok = on & (q >= 0) & (q < s)
-        return plgpu.load(x_ref.at[xb + cell(rows, line, mode, jnp.clip(q, 0, s - 1))], mask=ok, other=inf)
+        at = x_ref.at[xb + cell(rows, line, mode, jnp.clip(q, 0, s - 1))]
+        return plgpu.load(at, mask=on & (q >= 0) & (q < s), other=inf) if masked else plgpu.load(at)
 
     def near(v, k):  # v at lane + k, inf off the window: the line's neighbours without a memory round trip
         ok = on & (lane + k >= 0) & (lane + k < s)
         return jnp.where(ok, _shift_lanes(v, k, interpret), inf)
 
-    def load_w(ref, k, rows, line, mode):
-        return plgpu.load(ref.at[k * plane + wb + cell(rows, line, mode, lane_c)], mask=on, other=inf)
+    def load_w(ref, k, rows, line, mode, masked=True):
+        at = ref.at[k * plane + wb + cell(rows, line, mode, lane_c)]
+        return plgpu.load(at, mask=on, other=inf) if masked else plgpu.load(at)
 
     tt = s - 2
     i32 = lambda b: jnp.asarray(b).astype(jnp.int32)  # noqa: E731  (Triton lowering: no int x bool products)
@@ -162,30 +165,34 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, prefet
     def sweep(rows, reverse, dirs):
         ks = [_IDX[d] for d in dirs]
         start, step = (s - 2, -1) if reverse else (1, 1)
+        # lean: loads without masks (lanes past the window read its last, halo, position, whose weights are inf,
+        # and are never stored) and shifts without masks (the halo positions' weights are inf, so what they
+        # read never counts): fewer instructions per step, same values
+        masked = not lean
 
         def ahead(j):  # what the sweep's j-th line step reads that no step of this sweep writes; with ``depth`` it
             # is issued that many steps early, so its L2 latency overlaps the steps before
             line = start + step * jnp.minimum(j, s - 3)
             out = []
             for a in range(m):
-                out += [load_x(rows, line, a)] + [load_w(w8_ref, k, rows, line, a) for k in ks]
-                out += [load_w(sw_ref, d - 1, rows, line, a) for d in range(1, m)]
+                out += [load_x(rows, line, a, masked=masked)]
+                out += [load_w(w8_ref, k, rows, line, a, masked=masked) for k in ks]
+                out += [load_w(sw_ref, d - 1, rows, line, a, masked=masked) for d in range(1, m)]
             return tuple(out)
 
-        def body(i, carry):
-            prev, queue = carry
+        def relax_line(i, prev, got):
             line = start + step * i
             src = line - step
-            if ahead_n:
-                got, queue = queue[0], queue[1:] + (ahead(i + ahead_n),)
-            else:
-                got = ahead(i)
             ys = []
             for a in range(m):
                 x, w_lo, w_mid, w_hi = got[per * a : per * a + 4]
                 # the previous line's neighbours at +-1: shuffled between lanes, or read back from the output
-                lo, hi = (near(prev[a], -1), near(prev[a], 1)) if shuffle else (load_x(rows, src, a, -1),
-                                                                                 load_x(rows, src, a, 1))
+                if not shuffle:
+                    lo, hi = load_x(rows, src, a, -1), load_x(rows, src, a, 1)
+                elif lean:
+                    lo, hi = _shift_lanes(prev[a], -1, interpret), _shift_lanes(prev[a], 1, interpret)
+                else:
+                    lo, hi = near(prev[a], -1), near(prev[a], 1)
                 ys.append(jnp.minimum(jnp.minimum(x, w_mid + prev[a]), jnp.minimum(w_lo + lo, w_hi + hi)))
             for d in range(1, m):  # morphs, as tiled._morph
                 sw = [got[per * a + 4 + d - 1] for a in range(m)]
@@ -194,10 +201,32 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, prefet
                 plgpu.store(x_ref.at[xb + cell(rows, line, a, lane)], ys[a], mask=on)
             if not shuffle:
                 barrier()  # the next line reads this one's neighbours at +-1 (other threads' cells)
-            return tuple(ys), queue
+            return tuple(ys)
+
+        def body(i, carry):
+            prev, queue = carry
+            if not ahead_n:
+                return relax_line(i, prev, ahead(i)), queue
+            got, queue = queue[0], queue[1:] + (ahead(i + ahead_n),)
+            return relax_line(i, prev, got), queue
+
+        def body_pair(j, carry):  # lean: two steps a trip, each step's loads issued after its line is relaxed,
+            # so the queue ends a trip in the registers it started in (no moves to rotate it)
+            prev, queue = carry
+            for i in (2 * j, 2 * j + 1):
+                got, queue = queue[0], queue[1:]
+                prev = relax_line(i, prev, got)
+                queue = queue + (ahead(i + ahead_n),)
+            return prev, queue
 
         first = tuple(load_x(rows, s - 1 if reverse else 0, a) for a in range(m))
-        jax.lax.fori_loop(0, s - 2, body, (first, tuple(ahead(j) for j in range(ahead_n))))
+        carry = (first, tuple(ahead(j) for j in range(ahead_n)))
+        if lean and ahead_n:
+            carry = jax.lax.fori_loop(0, (s - 2) // 2, body_pair, carry)
+            if (s - 2) % 2:
+                body(s - 3, carry)
+        else:
+            jax.lax.fori_loop(0, s - 2, body, carry)
         if shuffle:
             barrier()  # the next sweep runs across these lines: other threads' cells
 
@@ -308,19 +337,28 @@ def _tau_kernel(pend_ref, tau_ref, *, n, lanes, p, iters):
 _NB_ORDER = tuple((dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1))
 
 
-def _launch(p, s, m, w8, sw, n_keys, ins, *, fused, rounds, interpret, warps, prefetch, shuffle, depth, bulk):
-    """Run :func:`_kernel` over ``p`` windows; returns the (P, S, M, S) windows and (P, n_keys) keys."""
-    if sw.shape[0] == 0:  # one mode: the kernel still takes a ref
-        sw = jnp.full((1,) + w8.shape[1:], jnp.inf, jnp.float32)
+def _switch_weights(w8, sw):
+    """``sw``, or for one mode an all-inf plane: the kernel still takes a ref."""
+    return jnp.full((1,) + w8.shape[1:], jnp.inf, jnp.float32) if sw.shape[0] == 0 else sw
+
+
+def _lanes(s, interpret, tune):
+    """Vector width for windows of ``s`` cells a side, and ``tune`` with ``shuffle`` only where it is exact."""
     lanes = max(16, 1 << (s - 1).bit_length())
     # A shuffle stays within one warp; on the GPU it was checked with 32 lanes (windows of 17 to 32 cells). The
     # interpreter's stand-in shifts any vector, so the tests run it on small windows.
-    shuffle = shuffle and (interpret or lanes == 32)
+    return lanes, {**tune, "shuffle": tune.get("shuffle", False) and (interpret or lanes == 32)}
+
+
+def _launch(p, s, m, w8, sw, n_keys, ins, *, fused, rounds, interpret, warps, **tune):
+    """Run :func:`_kernel` over ``p`` windows; returns the (P, S, M, S) windows and (P, n_keys) keys."""
+    sw = _switch_weights(w8, sw)
+    lanes, tune = _lanes(s, interpret, tune)
     # Stores address masked lanes too, unclipped: the interpreter writes every lane back (masked ones with the
     # value it read), so clipped addresses would collide; they may run past the last window by this much.
     spill = (lanes - s) * m * s + lanes
     kernel = partial(_kernel, s=s, m=m, n_tiles=w8.shape[1], lanes=lanes, rounds=rounds, interpret=interpret,
-                     fused=fused, prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk)
+                     fused=fused, **tune)
     ins = [a.reshape(-1) for a in ins]
     ins = ins[:-1] + [w8.reshape(-1), sw.reshape(-1)] + ins[-1:] if fused else ins + [w8.reshape(-1), sw.reshape(-1)]
     x, keys = pl.pallas_call(
@@ -334,9 +372,10 @@ def _launch(p, s, m, w8, sw, n_keys, ins, *, fused, rounds, interpret, warps, pr
     return x[: p * s * m * s].reshape(p, s, m, s), keys.reshape(p, n_keys)
 
 
-@partial(jax.jit, static_argnames=("rounds", "interpret", "warps", "prefetch", "shuffle", "depth", "bulk"))
+@partial(jax.jit, static_argnames=("rounds", "interpret", "warps", "prefetch", "shuffle", "depth", "bulk", "lean"))
 def relax_tiles(vt, idx, nb, w8, sw, ring, *, rounds: int = 1, interpret: bool = False, warps: int | None = None,
-                prefetch: bool = False, shuffle: bool = False, depth: int | None = None, bulk: bool = False):
+                prefetch: bool = False, shuffle: bool = False, depth: int | None = None, bulk: bool = False,
+                lean: bool = False):
     """Relax tiles ``idx`` in one kernel, windows gathered and neighbour keys computed on chip.
 
     Args:
@@ -350,12 +389,14 @@ def relax_tiles(vt, idx, nb, w8, sw, ring, *, rounds: int = 1, interpret: bool =
     _, t, m, _ = vt.shape
     ins = [idx.astype(jnp.int32), vt, nb.astype(jnp.int32), ring]
     return _launch(idx.shape[0], t + 2, m, w8, sw, 9, ins, fused=True, rounds=rounds, interpret=interpret,
-                   warps=warps, prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk)
+                   warps=warps, prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk,
+                   lean=lean)
 
 
-@partial(jax.jit, static_argnames=("rounds", "interpret", "warps", "prefetch", "shuffle", "depth", "bulk"))
+@partial(jax.jit, static_argnames=("rounds", "interpret", "warps", "prefetch", "shuffle", "depth", "bulk", "lean"))
 def relax_windows(x0, idx, w8, sw, *, rounds: int = 1, interpret: bool = False, warps: int | None = None,
-                  prefetch: bool = False, shuffle: bool = False, depth: int | None = None, bulk: bool = False):
+                  prefetch: bool = False, shuffle: bool = False, depth: int | None = None, bulk: bool = False,
+                lean: bool = False):
     """Relax a batch of windows in one kernel.
 
     Args:
@@ -369,13 +410,15 @@ def relax_windows(x0, idx, w8, sw, *, rounds: int = 1, interpret: bool = False, 
             instead of reading them back from memory after a barrier; windows of 17 to 32 cells a side.
         depth: line steps ahead that a step's loads are issued (default 1 with ``prefetch``, else 0).
         bulk: copy the window in with all loads before the stores, and issue the test's loads a row early.
+        lean: sweeps with unmasked loads and shifts and two line steps per loop trip (not yet timed on a GPU).
     Returns:
         ``(x, left)``: the relaxed windows and, per window, the least value one more step would still improve
         (inf = at its local fixed point).
     """
     p, s, m, _ = x0.shape
     x, left = _launch(p, s, m, w8, sw, 1, [idx.astype(jnp.int32), x0], fused=False, rounds=rounds,
-                      interpret=interpret, warps=warps, prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk)
+                      interpret=interpret, warps=warps, prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk,
+                   lean=lean)
     return x, left[:, 0]
 
 
@@ -397,10 +440,10 @@ MAX_SELECT_TILES = 16384
 """Most tiles :func:`relax_select` handles: its threshold kernel holds every key in one program's registers."""
 
 
-@partial(jax.jit, static_argnames=("batch", "rounds", "interpret", "warps", "prefetch", "shuffle", "depth", "bulk"))
+@partial(jax.jit, static_argnames=("batch", "rounds", "interpret", "warps", "prefetch", "shuffle", "depth", "bulk", "lean"))
 def relax_select(vt, pending, nb, w8, sw, ring, *, batch: int, rounds: int = 1, interpret: bool = False,
                  warps: int | None = None, prefetch: bool = False, shuffle: bool = False, depth: int | None = None,
-                 bulk: bool = False):
+                 bulk: bool = False, lean: bool = False):
     """One batch without a sort or a scatter: relax the ``batch`` tiles with the least pending keys, in place.
 
     A one-program kernel bisects for the least key ``tau`` with at least ``batch`` keys <= it; then one program
@@ -421,14 +464,13 @@ def relax_select(vt, pending, nb, w8, sw, ring, *, batch: int, rounds: int = 1, 
     if nt > MAX_SELECT_TILES:
         raise ValueError(f"relax_select handles at most {MAX_SELECT_TILES} tiles, got {nt}")
     s = t + 2
-    if sw.shape[0] == 0:  # one mode: the kernel still takes a ref
-        sw = jnp.full((1,) + w8.shape[1:], jnp.inf, jnp.float32)
+    tune = dict(prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk, lean=lean)
+    sw = _switch_weights(w8, sw)
     tau = batch_threshold(pending, batch, n=nt, interpret=interpret)
-    lanes = max(16, 1 << (s - 1).bit_length())
-    shuffle = shuffle and (interpret or lanes == 32)  # as _launch
+    lanes, tune = _lanes(s, interpret, tune)
     spill = (lanes - s) * m * s + lanes
     kernel = partial(_kernel, s=s, m=m, n_tiles=nt, lanes=lanes, rounds=rounds, interpret=interpret, fused=True,
-                     prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk, select=True)
+                     select=True, **tune)
     fill = jnp.full((n1,), jnp.inf, jnp.float32)
     vt_new, new, _ = pl.pallas_call(
         kernel,

@@ -93,7 +93,7 @@ def _best_step(x, w8, sw):
     >= x on the interior. ``w8``: the eight move weights in row layout, in ``DIRS`` order. Returns
     (best, x) on the interior, (P, T, M, T) each."""
     s = x.shape[1]
-    inner = lambda a, dr=0, dc=0: a[:, 1 + dr : s - 1 + dr, :, 1 + dc : s - 1 + dc]
+    inner = lambda a, dr=0, dc=0: a[:, 1 + dr : s - 1 + dr, :, 1 + dc : s - 1 + dc]  # noqa: E731
     best = None
     for (dr, dc), wd in zip(DIRS, w8):
         term = inner(wd) + inner(x, dr, dc)
@@ -120,7 +120,7 @@ def _prepare(move, switch, tile: int):
     def halo_axis(a, axis):  # (..., n*t, ...) -> (..., n, S, ...): each tile's rows plus its neighbours' edge rows
         n = a.shape[axis] // t
         core = a.reshape(a.shape[:axis] + (n, t) + a.shape[axis + 1 :])
-        edge = lambda k: jax.lax.index_in_dim(core, k, axis=axis + 1, keepdims=True)
+        edge = lambda k: jax.lax.index_in_dim(core, k, axis=axis + 1, keepdims=True)  # noqa: E731  (..., n, 1, ...)
         off = jnp.full(core.shape[:axis] + (1, 1) + core.shape[axis + 2 :], INF, core.dtype)
         before = jnp.concatenate([off, jax.lax.slice_in_dim(edge(t - 1), 0, n - 1, axis=axis)], axis=axis)
         after = jnp.concatenate([jax.lax.slice_in_dim(edge(0), 1, n, axis=axis), off], axis=axis)
@@ -222,7 +222,7 @@ def _window(vt, idx, nb):
     """The (P, S, M, S) windows of tiles ``idx`` from interiors ``vt`` (nT+1, T, M, T) and their neighbours'
     edges (only the edge cells are gathered)."""
     t = vt.shape[1]
-    g = lambda k: nb[k][idx]
+    g = lambda k: nb[k][idx]  # noqa: E731
     last, first = t - 1, 0
     mid = jnp.concatenate([vt[g((0, -1)), :, :, last:], vt[idx], vt[g((0, 1)), :, :, :1]], axis=-1)  # (P, T, M, S)
     top = jnp.concatenate([vt[g((-1, -1)), last, :, last:], vt[g((-1, 0)), last], vt[g((-1, 1)), last, :, :1]], axis=-1)
@@ -242,8 +242,8 @@ loop's device-to-host test and idle gaps (2.7 of 12.7 ms)."""
 
 # Kernel variants for GPU A/B runs, set before calling solve_tiles (it passes a copy as a static argument):
 # ``fused`` (relax_tiles: windows and neighbour keys on chip), ``select`` (relax_select, with fused), ``prefetch``
-# / ``depth`` (loads issued 1 / depth line steps early), ``shuffle``, ``bulk``, ``warps``, ``steps`` (batches per
-# loop trip).
+# / ``depth`` (loads issued 1 / depth line steps early), ``shuffle``, ``bulk``, ``lean``, ``warps``, ``steps``
+# (batches per loop trip).
 _KERNEL_OPTS: dict = dict(KERNEL_DEFAULT)
 
 
@@ -323,7 +323,7 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
     # Pending at the start: every tile whose window (halo included) holds a finite value, keyed by the least.
     inner = jnp.min(vt, axis=(1, 2, 3))
     pending = jnp.append(jnp.min(jnp.stack([inner[v] for v in nb.values()]), axis=0), INF)
-    take = lambda tree, idx: jax.tree.map(lambda a: a[idx], tree)
+    take = lambda tree, idx: jax.tree.map(lambda a: a[idx], tree)  # noqa: E731
     if kernel:
         from m4jax.planning._tile_kernel import _NB_ORDER, MAX_SELECT_TILES, relax_select, relax_tiles, relax_windows
 
