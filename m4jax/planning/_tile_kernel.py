@@ -119,8 +119,9 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
 
     def load_x(rows, line, mode, off=0, masked=True):
         q = lane + off
+        ok = on & (q >= 0) & (q < s)
         at = x_ref.at[xb + cell(rows, line, mode, jnp.clip(q, 0, s - 1))]
-        return plgpu.load(at, mask=on & (q >= 0) & (q < s), other=inf) if masked else plgpu.load(at)
+        return plgpu.load(at, mask=ok, other=inf) if masked else plgpu.load(at)
 
     def near(v, k):  # v at lane + k, inf off the window: the line's neighbours without a memory round trip
         ok = on & (lane + k >= 0) & (lane + k < s)
@@ -180,9 +181,7 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
                 out += [load_w(sw_ref, d - 1, rows, line, a, masked=masked) for d in range(1, m)]
             return tuple(out)
 
-        def relax_line(i, prev, got):
-            line = start + step * i
-            src = line - step
+        def relax_line(line, src, prev, got):
             ys = []
             for a in range(m):
                 x, w_lo, w_mid, w_hi = got[per * a : per * a + 4]
@@ -205,17 +204,19 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
 
         def body(i, carry):
             prev, queue = carry
+            line = start + step * i
+            src = line - step
             if not ahead_n:
-                return relax_line(i, prev, ahead(i)), queue
+                return relax_line(line, src, prev, ahead(i)), queue
             got, queue = queue[0], queue[1:] + (ahead(i + ahead_n),)
-            return relax_line(i, prev, got), queue
+            return relax_line(line, src, prev, got), queue
 
         def body_pair(j, carry):  # lean: two steps a trip, each step's loads issued after its line is relaxed,
             # so the queue ends a trip in the registers it started in (no moves to rotate it)
             prev, queue = carry
             for i in (2 * j, 2 * j + 1):
                 got, queue = queue[0], queue[1:]
-                prev = relax_line(i, prev, got)
+                prev = relax_line(start + step * i, start + step * (i - 1), prev, got)
                 queue = queue + (ahead(i + ahead_n),)
             return prev, queue
 
