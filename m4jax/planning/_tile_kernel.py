@@ -67,25 +67,31 @@ def _shift_lanes(v, k: int, interpret: bool):
     return out
 
 
-def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, select=False, **tune):
-    if select:  # vt_ref and new_ref alias their inputs vt_in and fill: this kernel updates them in place
-        pend_ref, tau_ref, _, nb_ref, w8_ref, sw_ref, ring_ref, _, vt_ref, new_ref, x_ref = refs
+def _refs(refs, fused: bool, select: bool) -> dict:
+    """The kernel's refs by name: its inputs, then its outputs, as the entry points pass them."""
+    if select:  # "vt" and "new" alias the inputs "vt_in" and "fill": the kernel updates them in place
+        names = ("pend", "tau", "vt_in", "nb", "w8", "sw", "ring", "fill", "vt", "new", "x")
     elif fused:
-        idx_ref, vt_ref, nb_ref, w8_ref, sw_ref, ring_ref, x_ref, keys_ref = refs
+        names = ("idx", "vt", "nb", "w8", "sw", "ring", "x", "keys")
     else:
-        idx_ref, x0_ref, w8_ref, sw_ref, x_ref, left_ref = refs
+        names = ("idx", "x0", "w8", "sw", "x", "left")
+    return dict(zip(names, refs, strict=True))
+
+
+def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, select=False, **tune):
+    r = _refs(refs, fused, select)
     inf = jnp.float32(jnp.inf)
     p = pl.program_id(0)
     if not select:
-        _relax(refs, p, idx_ref[p], s=s, m=m, n_tiles=n_tiles, lanes=lanes, rounds=rounds, interpret=interpret,
+        _relax(refs, p, r["idx"][p], s=s, m=m, n_tiles=n_tiles, lanes=lanes, rounds=rounds, interpret=interpret,
                fused=fused, **tune)
         return
     # One program per tile; only those keyed at most tau work, the others carry their key over.
-    key, tau = pend_ref[p], tau_ref[0]
+    key, tau = r["pend"][p], r["tau"][0]
 
     @pl.when((key > tau) & (key < inf))
     def _():
-        plgpu.atomic_min(new_ref, p, key)
+        plgpu.atomic_min(r["new"], p, key)
 
     @pl.when(key <= tau)
     def _():
@@ -97,12 +103,10 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
            shuffle=False, depth=None, bulk=False, lean=False):
     """Relax window ``p`` (tile ``t``): see the module docstring; ``refs`` as :func:`_kernel`, options as
     :func:`relax_windows`."""
-    if select:
-        pend_ref, tau_ref, _, nb_ref, w8_ref, sw_ref, ring_ref, _, vt_ref, new_ref, x_ref = refs
-    elif fused:
-        idx_ref, vt_ref, nb_ref, w8_ref, sw_ref, ring_ref, x_ref, keys_ref = refs
-    else:
-        idx_ref, x0_ref, w8_ref, sw_ref, x_ref, left_ref = refs
+    r = _refs(refs, fused, select)
+    x_ref, w8_ref, sw_ref = r["x"], r["w8"], r["sw"]
+    vt_ref, nb_ref, ring_ref, x0_ref = r.get("vt"), r.get("nb"), r.get("ring"), r.get("x0")
+    keys_ref, left_ref, new_ref = r.get("keys"), r.get("left"), r.get("new")
     inf = jnp.float32(jnp.inf)
     win = s * m * s
     xb, wb, plane = p * win, t * win, n_tiles * win
