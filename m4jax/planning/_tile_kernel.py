@@ -1,4 +1,4 @@
-"""One batch of ``"tiles"`` relaxations as a single Pallas (Triton) kernel: the GPU path of :mod:`.tiled`.
+"""One batch of ``"tiles"`` relaxations in Pallas (Triton) kernels: the GPU path of :mod:`.tiled`.
 
 Why a kernel: in XLA every line step of a Gauss-Seidel sweep is at least one kernel launch, so a batch's
 4 x 32 dependent line steps cost ~0.5 ms on an H100 however few cells they touch. Here one program relaxes one
@@ -19,12 +19,11 @@ a one-program kernel bisects for the batch's key threshold, one program per tile
 place and min-combines the new keys with atomics. ``depth`` issues a line's own values and weights that many
 steps early; ``bulk`` copies the window in with every load before the stores and prefetches the test's rows;
 ``lean`` cuts the sweeps' SASS from 105 to 68 instructions per line step (counted on code compiled
-without a GPU, not yet timed on one: see docs/planning.md).
-Measured on an H100 (1024^2, two modes, 24 x 24 tiles, two rounds per batch, one lease, all bit-identical):
+without a GPU, not yet timed on one: see docs/planning.md). Measured on an H100 (1024^2, two modes, 24 x 24 tiles, two rounds per batch, one lease, all bit-identical):
 relax_tiles with prefetch 12.55 ms per solve, + shuffle, depth 2 and bulk 11.62, relax_select 10.99, and four
 batches per loop trip 9.87 (the XLA path with unrolled loops: 41.0 ms). In an earlier lease relax_tiles with
-prefetch was 12.33 ms and with shuffle and depth 2 (no bulk) 12.59: the shuffle alone saves nothing, so the
-barrier and the memory round trip per step are not what bounds a step.
+prefetch was 12.33 ms and with shuffle and depth 2 (no bulk) 12.59: the shuffle alone saved nothing, which
+suggests the barrier and the memory round trip per step are not what bounds a step.
 
 Tried on the H100 and dropped (each slower; the code is in the history at 03efa57): the 3-point stencil as
 a banded (min, +) product over the previous line in registers, no barrier per step (29.5 ms vs 14.3 then); the
@@ -42,8 +41,7 @@ from jax.experimental import pallas as pl
 from jax.experimental.pallas import triton as plgpu
 
 from m4jax.planning.costmap import DIRS
-
-_KEY_ORDER = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))  # = tiled.KEY_ORDER
+from m4jax.planning.tiled import KEY_ORDER
 
 _IDX = {d: i for i, d in enumerate(DIRS)}
 # (rows?, reverse?, three directions in order of offset -1, 0, +1 along the line): rows down, rows up,
@@ -312,7 +310,7 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
             jnp.minimum(pick(top, first), pick(left, first)), jnp.minimum(pick(top, last), pick(right, first)),
             jnp.minimum(pick(bottom, first), pick(left, last)), jnp.minimum(pick(bottom, last), pick(right, last)))
     if select:  # into the next pending keys, which other programs update at the same time
-        for key, d in zip(keys, ((0, 0),) + _KEY_ORDER):
+        for key, d in zip(keys, ((0, 0),) + KEY_ORDER):
             plgpu.atomic_min(new_ref, nbs[3 * (d[0] + 1) + d[1] + 1], key)
         return
     for j, key in enumerate(keys):  # own key, then the neighbours in tiled.KEY_ORDER
