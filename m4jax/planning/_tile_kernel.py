@@ -19,7 +19,8 @@ a one-program kernel bisects for the batch's key threshold, one program per tile
 place and min-combines the new keys with atomics. ``depth`` issues a line's own values and weights that many
 steps early; ``bulk`` copies the window in with every load before the stores and prefetches the test's rows;
 ``lean`` cuts the sweeps' SASS from 105 to 68 instructions per line step (counted on code compiled
-without a GPU, not yet timed on one: see docs/planning.md). Measured on an H100 (1024^2, two modes, 24 x 24 tiles, two rounds per batch, one lease, all bit-identical):
+without a GPU, not yet timed on one: see docs/planning.md). Measured on an H100 (1024^2, two modes, 24 x 24
+tiles, two rounds per batch, one lease, all bit-identical):
 relax_tiles with prefetch 12.55 ms per solve, + shuffle, depth 2 and bulk 11.62, relax_select 10.99, and four
 batches per loop trip 9.87 (the XLA path with unrolled loops: 41.0 ms). In an earlier lease relax_tiles with
 prefetch was 12.33 ms and with shuffle and depth 2 (no bulk) 12.59: the shuffle alone saved nothing, which
@@ -443,7 +444,8 @@ MAX_SELECT_TILES = 16384
 """Most tiles :func:`relax_select` handles: its threshold kernel holds every key in one program's registers."""
 
 
-@partial(jax.jit, static_argnames=("batch", "rounds", "interpret", "warps", "prefetch", "shuffle", "depth", "bulk", "lean"))
+@partial(jax.jit, static_argnames=("batch", "rounds", "interpret", "warps", "prefetch", "shuffle", "depth", "bulk",
+                                   "lean"))
 def relax_select(vt, pending, nb, w8, sw, ring, *, batch: int, rounds: int = 1, interpret: bool = False,
                  warps: int | None = None, prefetch: bool = False, shuffle: bool = False, depth: int | None = None,
                  bulk: bool = False, lean: bool = False):
