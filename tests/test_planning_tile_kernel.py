@@ -122,10 +122,9 @@ def test_batch_threshold_selects_the_least_keys():
     rng = np.random.default_rng(7)
     keys = rng.random(300).astype(np.float32) * 500
     keys[rng.random(300) < 0.4] = np.inf
-    open_keys = np.sort(keys[np.isfinite(keys)])
+    assert np.isinf(keys[:299]).sum() > 50 and np.unique(keys).size == 300 - np.isinf(keys).sum() + 1
     for batch in (1, 7, 64, 1000):
         tau = float(batch_threshold(jnp.asarray(keys), batch, n=299, interpret=True)[0])
         k = min(batch, np.isfinite(keys[:299]).sum())
         assert (keys[:299] <= tau).sum() == k, (batch, tau)
-    assert len(open_keys) < 300
     assert float(batch_threshold(jnp.full((50,), jnp.inf), 8, interpret=True)[0]) == -1.0
