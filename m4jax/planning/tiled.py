@@ -250,10 +250,9 @@ _KERNEL_OPTS: dict = dict(KERNEL_DEFAULT)
 GPU_TILE = 24
 """Tile side with the GPU kernel. H100, 1024^2, default batches, relax_tiles with shuffle, depth 2 and bulk, two
 rounds, one lease: 24 -> 11.41 ms (96 batches), 20 -> 11.88 (102), 16 -> 13.55 (133). Earlier, relax_tiles with
-prefetch, one round, one lease: 24 ->
-14.3 ms (119 batches), 16 -> 16.1 ms (153), 20 -> 14.9 ms (127), 30 -> 17.2 ms (102), 32 -> 18.0 ms (101); the
-other lease 12 -> 20.9 ms (196); earlier, with relax_windows, 48 -> 21.0 and 62 -> 26.0 ms. Smaller tiles mean
-more batches but fewer dependent line steps per batch. The CPU keeps 32."""
+prefetch, one round, one lease: 24 -> 14.3 ms (119 batches), 16 -> 16.1 ms (153), 20 -> 14.9 ms (127), 30 -> 17.2
+ms (102), 32 -> 18.0 ms (101); the other lease 12 -> 20.9 ms (196); earlier, with relax_windows, 48 -> 21.0 and
+62 -> 26.0 ms. Smaller tiles mean more batches but fewer dependent line steps per batch. The CPU keeps 32."""
 
 
 GPU_LOCAL_ROUNDS = 2
