@@ -28,7 +28,8 @@ VARIANTS = [
     {"fused": True, "prefetch": True, "steps": 2},
     {"fused": True, "shuffle": True, "depth": 3, "bulk": True},
     {"fused": True, "select": True},
-    {**tiled.KERNEL_DEFAULT, "lean": True},
+    {**tiled.KERNEL_DEFAULT, "lean": True, "tcol": True, "tau_iters": 12},
+    {**tiled.KERNEL_DEFAULT, "lean": True, "lean_test": True},
 ]
 
 
@@ -84,8 +85,8 @@ def test_kernel_two_local_rounds():
 
 
 def test_kernel_lean_odd_tiles(monkeypatch):
-    """``lean`` runs two line steps per loop trip: an odd tile side leaves one step for after the loop."""
-    monkeypatch.setattr(tiled, "_KERNEL_OPTS", dict(VARIANTS[-1]))
+    """``lean`` runs ``depth`` line steps per loop trip: 7 steps at depth 3 leave one for after the loop."""
+    monkeypatch.setattr(tiled, "_KERNEL_OPTS", {**VARIANTS[-1], "depth": 3})
     g = _graph(2, (21, 21))
     _compare(g.move, g.switch, (10, 3), [0, 1], tile=7, batch=3)
 

@@ -66,10 +66,18 @@ def _shift_lanes(v, k: int, interpret: bool):
     return out
 
 
-def _refs(refs, fused: bool, select: bool) -> dict:
+def _repeat(step, first, n: int, carry):
+    """``step(first + k, carry)`` for k = 0..n-1, unrolled."""
+    for k in range(n):
+        carry = step(first + k, carry)
+    return carry
+
+
+def _refs(refs, fused: bool, select: bool, tcol: bool = False) -> dict:
     """The kernel's refs by name: its inputs, then its outputs, as the entry points pass them."""
     if select:  # "vt" and "new" alias the inputs "vt_in" and "fill": the kernel updates them in place
-        names = ("pend", "tau", "vt_in", "nb", "w8", "sw", "ring", "fill", "vt", "new", "x")
+        names = ("pend", "tau", "vt_in", "nb", "w8", "sw", "ring") + (("w8t", "swt") if tcol else ())
+        names += ("fill", "vt", "new", "x")
     elif fused:
         names = ("idx", "vt", "nb", "w8", "sw", "ring", "x", "keys")
     else:
@@ -78,7 +86,7 @@ def _refs(refs, fused: bool, select: bool) -> dict:
 
 
 def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, select=False, **tune):
-    r = _refs(refs, fused, select)
+    r = _refs(refs, fused, select, tune.get("tcol", False))
     inf = jnp.float32(jnp.inf)
     p = pl.program_id(0)
     if not select:
@@ -99,13 +107,14 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, select=False,
 
 
 def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select=False, prefetch=False,
-           shuffle=False, depth=None, bulk=False, lean=False):
+           shuffle=False, depth=None, bulk=False, lean=False, tcol=False, lean_test=False):
     """Relax window ``p`` (tile ``t``): see the module docstring; ``refs`` as :func:`_kernel`, options as
     :func:`relax_windows`."""
-    r = _refs(refs, fused, select)
+    r = _refs(refs, fused, select, tcol)
     x_ref, w8_ref, sw_ref = r["x"], r["w8"], r["sw"]
     vt_ref, nb_ref, ring_ref, x0_ref = r.get("vt"), r.get("nb"), r.get("ring"), r.get("x0")
     keys_ref, left_ref, new_ref = r.get("keys"), r.get("left"), r.get("new")
+    w8t_ref, swt_ref = r.get("w8t"), r.get("swt")
     inf = jnp.float32(jnp.inf)
     win = s * m * s
     xb, wb, plane = p * win, t * win, n_tiles * win
@@ -180,6 +189,10 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
             out = []
             for a in range(m):
                 out += [load_x(rows, line, a, masked=masked)]
+                if tcol and not rows:  # the column sweeps' weights from their transposed copy: lines contiguous
+                    out += [load_w(w8t_ref, _TCOL.index(DIRS[k]), True, line, a, masked=masked) for k in ks]
+                    out += [load_w(swt_ref, d - 1, True, line, a, masked=masked) for d in range(1, m)]
+                    continue
                 out += [load_w(w8_ref, k, rows, line, a, masked=masked) for k in ks]
                 out += [load_w(sw_ref, d - 1, rows, line, a, masked=masked) for d in range(1, m)]
             return tuple(out)
@@ -214,10 +227,10 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
             got, queue = queue[0], queue[1:] + (ahead(i + ahead_n),)
             return relax_line(line, src, prev, got), queue
 
-        def body_pair(j, carry):  # lean: two steps a trip, each step's loads issued after its line is relaxed,
-            # so the queue ends a trip in the registers it started in (no moves to rotate it)
+        def body_run(j, carry):  # lean: ``ahead_n`` steps a trip, each step's loads issued after its line is
+            # relaxed, so the queue ends a trip in the registers it started in (no moves to rotate it)
             prev, queue = carry
-            for i in (2 * j, 2 * j + 1):
+            for i in [ahead_n * j + k for k in range(ahead_n)]:
                 got, queue = queue[0], queue[1:]
                 prev = relax_line(start + step * i, start + step * (i - 1), prev, got)
                 queue = queue + (ahead(i + ahead_n),)
@@ -226,9 +239,10 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
         first = tuple(load_x(rows, s - 1 if reverse else 0, a) for a in range(m))
         carry = (first, tuple(ahead(j) for j in range(ahead_n)))
         if lean and ahead_n:
-            carry = jax.lax.fori_loop(0, (s - 2) // 2, body_pair, carry)
-            if (s - 2) % 2:
-                body(s - 3, carry)
+            trips = (s - 2) // ahead_n
+            carry = jax.lax.fori_loop(0, trips, body_run, carry)
+            for i in range(trips * ahead_n, s - 2):  # the steps left over, unrolled
+                carry = body(i, carry)
         else:
             jax.lax.fori_loop(0, s - 2, body, carry)
         if shuffle:
@@ -238,9 +252,11 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
         for rows, reverse, dirs in _SWEEPS:
             sweep(rows, reverse, dirs)
 
+    masked = not lean  # lean: the test too loads and shifts without masks (exact for the sweeps' reasons)
+
     def test_weights(r):  # row r's weights for the test: eight moves, then m - 1 switches, per mode
-        return [[load_w(w8_ref, k, True, r, a) for k in range(len(DIRS))]
-                + [load_w(sw_ref, d - 1, True, r, a) for d in range(1, m)] for a in range(m)]
+        return [[load_w(w8_ref, k, True, r, a, masked) for k in range(len(DIRS))]
+                + [load_w(sw_ref, d - 1, True, r, a, masked) for d in range(1, m)] for a in range(m)]
 
     def test_row(r, rows3, wts, acc):  # the best one-step value per interior cell of row r (tiled._best_step);
         # rows3: rows r - 1, r, r + 1 per mode
@@ -249,7 +265,9 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
         def nbr(a, dr, dc):
             if not shuffle:
                 return load_x(True, r + dr, a, dc)
-            return rows3[1 + dr][a] if dc == 0 else near(rows3[1 + dr][a], dc)
+            if dc == 0:
+                return rows3[1 + dr][a]
+            return _shift_lanes(rows3[1 + dr][a], dc, interpret) if lean else near(rows3[1 + dr][a], dc)
 
         for a in range(m):
             best = inf
@@ -261,13 +279,13 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
         return acc
 
     def x_row(r):
-        return [load_x(True, r, a) for a in range(m)]
+        return [load_x(True, r, a, masked=masked) for a in range(m)]
 
     def write_back(r, xs):  # select: row r's new interior straight into the tile array; lane j takes window
         # position j + 1 (unclipped addresses, as _launch's spill says; the dummy tile after the last one takes
         # the overrun)
         for a in range(m):
-            v = near(xs[a], 1) if shuffle else load_x(True, r, a, 1)
+            v = (_shift_lanes(xs[a], 1, interpret) if lean else near(xs[a], 1)) if shuffle else load_x(True, r, a, 1)
             plgpu.store(vt_ref.at[((t * tt + r - 1) * m + a) * tt + lane], v, mask=lane < tt)
 
     def test(r, carry):
@@ -284,9 +302,23 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
             write_back(r, rows3[1])
         return acc, rows3[1:] + [nxt_x], nxt_w
 
-    init = (jnp.full((lanes,), inf), [x_row(0), x_row(1), x_row(2)] if bulk else [],
-            test_weights(1) if bulk else [])
-    acc = jax.lax.fori_loop(1, s - 1, test, init)[0]
+    def test_step(r, carry):  # lean_test: a row's loads issued after its test, into the registers it freed; rows
+        # three, weights two rows ahead, six rows per loop trip so both queues end a trip where they began
+        acc, xq, wq = carry
+        acc = test_row(r, xq, wq[0], acc)
+        if select:
+            write_back(r, xq[1])
+        return acc, xq[1:] + [x_row(jnp.minimum(r + 2, s - 1))], wq[1:] + [test_weights(jnp.minimum(r + 2, s - 2))]
+
+    acc = jnp.full((lanes,), inf)
+    if lean_test and bulk and shuffle:
+        carry = (acc, [x_row(0), x_row(1), x_row(2)], [test_weights(1), test_weights(2)])
+        trips = (s - 2) // 6
+        carry = jax.lax.fori_loop(0, trips, lambda j, c: _repeat(test_step, 1 + 6 * j, 6, c), carry)
+        acc = _repeat(test_step, 1 + 6 * trips, s - 2 - 6 * trips, carry)[0]
+    else:
+        init = (acc, [x_row(0), x_row(1), x_row(2)] if bulk else [], test_weights(1) if bulk else [])
+        acc = jax.lax.fori_loop(1, s - 1, test, init)[0]
     if not fused:
         left_ref[p] = jnp.min(acc)
         return
@@ -337,6 +369,9 @@ def _tau_kernel(pend_ref, tau_ref, *, n, lanes, p, iters):
     lo, hi = jax.lax.fori_loop(0, iters, halve, (lo, hi))
     tau_ref[0] = jnp.where(n_open > 0, hi, -1.0)
 
+
+# The directions of the column sweeps, in the order of relax_select's ``w8t``.
+_TCOL = tuple(d for _, _, dirs in _SWEEPS[2:] for d in dirs)
 
 _NB_ORDER = tuple((dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1))
 
@@ -414,7 +449,7 @@ def relax_windows(x0, idx, w8, sw, *, rounds: int = 1, interpret: bool = False, 
             instead of reading them back from memory after a barrier; windows of 17 to 32 cells a side.
         depth: line steps ahead that a step's loads are issued (default 1 with ``prefetch``, else 0).
         bulk: copy the window in with all loads before the stores, and issue the test's loads a row early.
-        lean: sweeps with unmasked loads and shifts and two line steps per loop trip (not yet timed on a GPU).
+        lean: sweeps with unmasked loads and shifts and ``depth`` line steps per loop trip (no queue rotation).
     Returns:
         ``(x, left)``: the relaxed windows and, per window, the least value one more step would still improve
         (inf = at its local fixed point).
@@ -426,13 +461,13 @@ def relax_windows(x0, idx, w8, sw, *, rounds: int = 1, interpret: bool = False, 
     return x, left[:, 0]
 
 
-def batch_threshold(keys, batch: int, *, n: int | None = None, interpret: bool = False):
+def batch_threshold(keys, batch: int, *, n: int | None = None, interpret: bool = False, iters: int = 30):
     """``(1,)``: the least threshold with at least min(batch, finite keys) of ``keys[:n]`` at or below it (to
     within 2^-30 of the keys' range, by bisection in one program), -1 if every key is inf; keys >= 0."""
     n = keys.shape[0] if n is None else n
     lanes = max(16, 1 << (n - 1).bit_length())
     return pl.pallas_call(
-        partial(_tau_kernel, n=n, lanes=lanes, p=batch, iters=30),
+        partial(_tau_kernel, n=n, lanes=lanes, p=batch, iters=iters),
         out_shape=jax.ShapeDtypeStruct((1,), jnp.float32),
         grid=(1,),
         interpret=interpret,
@@ -440,15 +475,22 @@ def batch_threshold(keys, batch: int, *, n: int | None = None, interpret: bool =
     )(keys)
 
 
+def column_weights(w8, sw):
+    """relax_select's ``wt``: the column sweeps' weights ``(6, nT, S, M, S)`` and the switch weights, each
+    window with lines and positions swapped."""
+    w8t = jnp.stack([w8[_IDX[d]] for d in _TCOL])
+    return jnp.swapaxes(w8t, 2, 4), jnp.swapaxes(_switch_weights(w8, sw), 2, 4)
+
+
 MAX_SELECT_TILES = 16384
 """Most tiles :func:`relax_select` handles: its threshold kernel holds every key in one program's registers."""
 
 
 @partial(jax.jit, static_argnames=("batch", "rounds", "interpret", "warps", "prefetch", "shuffle", "depth", "bulk",
-                                   "lean"))
-def relax_select(vt, pending, nb, w8, sw, ring, *, batch: int, rounds: int = 1, interpret: bool = False,
+                                   "lean", "lean_test", "tau_iters"))
+def relax_select(vt, pending, nb, w8, sw, ring, wt=None, *, batch: int, rounds: int = 1, interpret: bool = False,
                  warps: int | None = None, prefetch: bool = False, shuffle: bool = False, depth: int | None = None,
-                 bulk: bool = False, lean: bool = False):
+                 bulk: bool = False, lean: bool = False, lean_test: bool = False, tau_iters: int = 30):
     """One batch without a sort or a scatter: relax the ``batch`` tiles with the least pending keys, in place.
 
     A one-program kernel bisects for the least key ``tau`` with at least ``batch`` keys <= it; then one program
@@ -461,6 +503,11 @@ def relax_select(vt, pending, nb, w8, sw, ring, *, batch: int, rounds: int = 1, 
     Args:
         vt: ``(nT + 1, T, M, T)`` tile interiors (the last an all-inf dummy); ``pending``: ``(nT + 1,)`` keys
             (inf = at its fixed point; the dummy's inf). Others as :func:`relax_tiles`.
+        wt: optional ``(w8t, swt)``: the column sweeps' move weights (``_TCOL`` order) and the switch weights
+            with lines and positions swapped (:func:`column_weights`), so column sweeps load contiguous lines.
+        lean_test: the fixed-point test with :func:`relax_windows`' ``lean`` treatment: unmasked loads and shifts,
+            rows loaded after the row they free, six rows per loop trip (no register moves).
+        tau_iters: bisection steps for the threshold (fewer: a coarser threshold, possibly a larger batch).
     Returns:
         ``(vt, pending)`` after the batch.
     """
@@ -469,9 +516,10 @@ def relax_select(vt, pending, nb, w8, sw, ring, *, batch: int, rounds: int = 1, 
     if nt > MAX_SELECT_TILES:
         raise ValueError(f"relax_select handles at most {MAX_SELECT_TILES} tiles, got {nt}")
     s = t + 2
-    tune = dict(prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk, lean=lean)
+    tune = dict(prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk, lean=lean, lean_test=lean_test,
+                tcol=wt is not None)
     sw = _switch_weights(w8, sw)
-    tau = batch_threshold(pending, batch, n=nt, interpret=interpret)
+    tau = batch_threshold(pending, batch, n=nt, interpret=interpret, iters=tau_iters)
     lanes, tune = _lanes(s, interpret, tune)
     spill = (lanes - s) * m * s + lanes
     kernel = partial(_kernel, s=s, m=m, n_tiles=nt, lanes=lanes, rounds=rounds, interpret=interpret, fused=True,
@@ -482,9 +530,9 @@ def relax_select(vt, pending, nb, w8, sw, ring, *, batch: int, rounds: int = 1, 
         out_shape=(jax.ShapeDtypeStruct((vt.size,), jnp.float32), jax.ShapeDtypeStruct((n1,), jnp.float32),
                    jax.ShapeDtypeStruct((nt * s * m * s + spill,), jnp.float32)),
         grid=(nt,),
-        input_output_aliases={2: 0, 7: 1},
+        input_output_aliases={2: 0, 7 + 2 * (wt is not None): 1},
         interpret=interpret,
         compiler_params=plgpu.CompilerParams(num_warps=warps or max(1, lanes // 32), num_stages=1),
     )(pending, tau, vt.reshape(-1), nb.astype(jnp.int32).reshape(-1), w8.reshape(-1), sw.reshape(-1),
-      ring.reshape(-1), fill)
+      ring.reshape(-1), *[a.reshape(-1) for a in (wt or ())], fill)
     return vt_new.reshape(vt.shape), new

@@ -242,8 +242,8 @@ loop's device-to-host test and idle gaps (2.7 of 12.7 ms)."""
 
 # Kernel variants for GPU A/B runs, set before calling solve_tiles (it passes a copy as a static argument):
 # ``fused`` (relax_tiles: windows and neighbour keys on chip), ``select`` (relax_select, with fused), ``prefetch``
-# / ``depth`` (loads issued 1 / depth line steps early), ``shuffle``, ``bulk``, ``lean``, ``warps``, ``steps``
-# (batches per loop trip).
+# / ``depth`` (loads issued 1 / depth line steps early), ``shuffle``, ``bulk``, ``lean``, ``tcol`` (the column
+# sweeps' weights from a transposed copy), ``tau_iters``, ``warps``, ``steps`` (batches per loop trip).
 _KERNEL_OPTS: dict = dict(KERNEL_DEFAULT)
 
 
@@ -330,8 +330,12 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
         sw_all = jnp.stack(swr) if swr else jnp.zeros((0,) + w8_all.shape[1:], jnp.float32)
         nb_all = jnp.stack([nb[d][:nt] for d in _NB_ORDER])
     variant = dict(variant)  # a static copy of _KERNEL_OPTS: part of the jit cache key
-    opts = {k: v for k, v in variant.items() if k not in ("steps", "fused", "select")}
+    opts = {k: v for k, v in variant.items() if k not in ("steps", "fused", "select", "tcol")}
     select = kernel and variant.get("select", False) and nt <= MAX_SELECT_TILES
+    if select and variant.get("tcol", False):  # built once per solve, outside the loop
+        from m4jax.planning._tile_kernel import column_weights
+
+        opts["wt"] = column_weights(w8_all, sw_all)
 
     def relax(state):
         vt, pending, it = state
