@@ -19,17 +19,19 @@ from m4jax.planning import tiled
 from m4jax.planning.tiled import solve_tiles
 from m4jax.traversability import classical_traversability
 
-# The GPU default (relax_select) first, then the other variants of tiled._KERNEL_OPTS ({} = relax_windows, no
-# prefetch). The interpreter runs programs one after another: relax_select's concurrent reads and atomics are
-# only exercised on the GPU (bit-identical to the XLA path there, see tiled.KERNEL_DEFAULT).
+# The GPU default (relax_select with lean) first, then the other variants of tiled._KERNEL_OPTS ({} =
+# relax_windows, no prefetch). The interpreter runs programs one after another: relax_select's concurrent reads
+# and atomics are only exercised on the GPU (bit-identical to the XLA path there, see tiled.KERNEL_DEFAULT).
+_NOT_LEAN = {k: v for k, v in tiled.KERNEL_DEFAULT.items() if k != "lean"}
 VARIANTS = [
     tiled.KERNEL_DEFAULT,
     {},
     {"fused": True, "prefetch": True, "steps": 2},
     {"fused": True, "shuffle": True, "depth": 3, "bulk": True},
     {"fused": True, "select": True},
-    {**tiled.KERNEL_DEFAULT, "lean": True, "tcol": True, "tau_iters": 12},
-    {**tiled.KERNEL_DEFAULT, "lean": True, "lean_test": True},
+    _NOT_LEAN,
+    {**tiled.KERNEL_DEFAULT, "tcol": True, "tau_iters": 12},
+    {**tiled.KERNEL_DEFAULT, "lean_test": True},
 ]
 
 
@@ -39,7 +41,7 @@ def variant(request, monkeypatch):
     return request.param
 
 
-@pytest.fixture(params=[VARIANTS[0], VARIANTS[-1]], ids=["default", "lean"])
+@pytest.fixture(params=[VARIANTS[0], VARIANTS[-1]], ids=["default", "lean_test"])
 def variant2(request, monkeypatch):
     monkeypatch.setattr(tiled, "_KERNEL_OPTS", dict(request.param))
     return request.param
@@ -85,7 +87,8 @@ def test_kernel_two_local_rounds():
 
 
 def test_kernel_lean_odd_tiles(monkeypatch):
-    """``lean`` runs ``depth`` line steps per loop trip: 7 steps at depth 3 leave one for after the loop."""
+    """``lean`` runs ``depth`` line steps per loop trip and ``lean_test`` six rows: 7 steps at depth 3 leave one
+    for after each loop."""
     monkeypatch.setattr(tiled, "_KERNEL_OPTS", {**VARIANTS[-1], "depth": 3})
     g = _graph(2, (21, 21))
     _compare(g.move, g.switch, (10, 3), [0, 1], tile=7, batch=3)

@@ -230,7 +230,7 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
         def body_run(j, carry):  # lean: ``ahead_n`` steps a trip, each step's loads issued after its line is
             # relaxed, so the queue ends a trip in the registers it started in (no moves to rotate it)
             prev, queue = carry
-            for i in [ahead_n * j + k for k in range(ahead_n)]:
+            for i in [ahead_n * j + k if k else ahead_n * j for k in range(ahead_n)]:
                 got, queue = queue[0], queue[1:]
                 prev = relax_line(start + step * i, start + step * (i - 1), prev, got)
                 queue = queue + (ahead(i + ahead_n),)
@@ -252,7 +252,7 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
         for rows, reverse, dirs in _SWEEPS:
             sweep(rows, reverse, dirs)
 
-    masked = not lean  # lean: the test too loads and shifts without masks (exact for the sweeps' reasons)
+    masked = not lean_test  # lean_test: the test too loads and shifts without masks (exact as in the sweeps)
 
     def test_weights(r):  # row r's weights for the test: eight moves, then m - 1 switches, per mode
         return [[load_w(w8_ref, k, True, r, a, masked) for k in range(len(DIRS))]
@@ -267,7 +267,7 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
                 return load_x(True, r + dr, a, dc)
             if dc == 0:
                 return rows3[1 + dr][a]
-            return _shift_lanes(rows3[1 + dr][a], dc, interpret) if lean else near(rows3[1 + dr][a], dc)
+            return _shift_lanes(rows3[1 + dr][a], dc, interpret) if lean_test else near(rows3[1 + dr][a], dc)
 
         for a in range(m):
             best = inf
@@ -285,7 +285,10 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
         # position j + 1 (unclipped addresses, as _launch's spill says; the dummy tile after the last one takes
         # the overrun)
         for a in range(m):
-            v = (_shift_lanes(xs[a], 1, interpret) if lean else near(xs[a], 1)) if shuffle else load_x(True, r, a, 1)
+            if shuffle:
+                v = _shift_lanes(xs[a], 1, interpret) if lean_test else near(xs[a], 1)
+            else:
+                v = load_x(True, r, a, 1)
             plgpu.store(vt_ref.at[((t * tt + r - 1) * m + a) * tt + lane], v, mask=lane < tt)
 
     def test(r, carry):

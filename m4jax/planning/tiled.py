@@ -230,15 +230,16 @@ def _window(vt, idx, nb):
     return jnp.concatenate([top[:, None], mid, bot[:, None]], axis=1)
 
 
-KERNEL_DEFAULT = {"fused": True, "select": True, "shuffle": True, "depth": 2, "bulk": True, "steps": 4}
-"""The kernel variant used on GPUs (see _tile_kernel): one lease, H100, 1024^2, two modes, 24 x 24 tiles, two
-rounds per batch, every one bit-identical to the XLA path (41.0 ms): ``{"fused", "prefetch"}`` (relax_tiles,
-the previous default) 12.55 ms (96 batches); + shuffle, depth 2, bulk 11.62; + select (relax_select: no sort,
-no scatter) 10.99; + steps 4 (this) 9.87. In the same lease: local_rounds 3 12.71 ms (93 batches), batch 256
-11.15, XLA's command buffers for the while loop (``--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL``)
-10.03. An earlier lease: shuffle with depth 2 alone 12.59 vs 12.33 ms (no gain without bulk); the profile of the
-previous default there: kernel 68 us of a batch's ~128 us, top_k's sort 16 us, the rest small scatters, the
-loop's device-to-host test and idle gaps (2.7 of 12.7 ms)."""
+KERNEL_DEFAULT = {"fused": True, "select": True, "shuffle": True, "depth": 2, "bulk": True, "steps": 4, "lean": True}
+"""The kernel variant used on GPUs (see _tile_kernel). H100, 1024^2, two modes, 24 x 24 tiles, two rounds per
+batch, every variant bit-identical to the XLA path. Last lease (XLA path 41.6 ms): this 8.76 ms (96 batches),
+without ``lean`` 10.66, without ``lean`` and with 8 batches per trip 10.28; ``lean`` with depth 3 8.90 and 4 9.22
+(both two steps per trip then, so the queue rotated through moves). The lease before (XLA path 41.0 ms):
+``{"fused", "prefetch"}`` (relax_tiles, the default before) 12.55 ms; + shuffle, depth 2, bulk 11.62; + select
+(relax_select: no sort, no scatter) 10.99; + steps 4 9.87; local_rounds 3 12.71 ms (93 batches), batch 256 11.15,
+XLA's command buffers for the while loop (``--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL``) 10.03.
+Profile of the last lease's solve: relax kernel 84.6 us per batch without ``lean``, 72.8 with it; threshold
+kernel 5.6 us; idle gaps 1.2 ms of the 9.3-10.4 ms span."""
 
 # Kernel variants for GPU A/B runs, set before calling solve_tiles (it passes a copy as a static argument):
 # ``fused`` (relax_tiles: windows and neighbour keys on chip), ``select`` (relax_select, with fused), ``prefetch``
