@@ -18,13 +18,17 @@ two scatters); :func:`relax_select` (the GPU default, ``tiled.KERNEL_DEFAULT``) 
 a one-program kernel bisects for the batch's key threshold, one program per tile relaxes the tiles under it in
 place and min-combines the new keys with atomics. ``depth`` issues a line's own values and weights that many
 steps early; ``bulk`` copies the window in with every load before the stores and prefetches the test's rows;
-``lean`` cuts the sweeps' SASS from 105 to 68 instructions per line step (counted on code compiled
-without a GPU, not yet timed on one: see docs/planning.md). Measured on an H100 (1024^2, two modes, 24 x 24
-tiles, two rounds per batch, one lease, all bit-identical):
-relax_tiles with prefetch 12.55 ms per solve, + shuffle, depth 2 and bulk 11.62, relax_select 10.99, and four
-batches per loop trip 9.87 (the XLA path with unrolled loops: 41.0 ms). In an earlier lease relax_tiles with
-prefetch was 12.33 ms and with shuffle and depth 2 (no bulk) 12.59: the shuffle alone saved nothing, which
-suggests the barrier and the memory round trip per step are not what bounds a step.
+``lean`` (default) runs ``depth`` line steps per loop trip with each step's loads issued after its line, so the
+prefetch queue never rotates through register moves (a move waits for its load: that is why depth 2 alone gained
+nothing), and loads and shifts without masks: 105 -> 68 SASS instructions per line step. Measured on an H100
+(1024^2, two modes, 24 x 24 tiles, two rounds per batch, all bit-identical to the XLA path): in the last lease
+without ``lean`` 10.66 ms per solve, with it 8.76; the lease before: relax_tiles with prefetch 12.55 ms, +
+shuffle, depth 2 and bulk 11.62, relax_select 10.99, four batches per loop trip 9.87 (the XLA path: 41.0 ms).
+One batch of 172 tiles timed alone from a mid-solve state (another lease): 38 us of kernel (in the solve's profile
+73 us per batch: not yet explained), 13.7 of it the window copy, test and keys, 96 row steps ~7 us, 96 column
+steps ~12 us. Not default, not yet timed on a GPU:
+``lean_test`` (the test loop the same way: 205 -> ~134 instructions per row, no moves) and ``tau_iters``.
+``tcol`` (column sweeps' weights from a transposed copy, contiguous loads) made that batch slower (40.8 vs 38.0 us).
 
 Tried on the H100 and dropped (each slower; the code is in the history at 03efa57): the 3-point stencil as
 a banded (min, +) product over the previous line in registers, no barrier per step (29.5 ms vs 14.3 then); the
