@@ -234,7 +234,7 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
         def body_run(j, carry):  # lean: ``ahead_n`` steps a trip, each step's loads issued after its line is
             # relaxed, so the queue ends a trip in the registers it started in (no moves to rotate it)
             prev, queue = carry
-            for i in [ahead_n * j + k if k else ahead_n * j for k in range(ahead_n)]:
+            for i in [ahead_n * j + k if k else ahead_n * j for k in range(ahead_n)]:  # (no "+ 0": same IR as timed)
                 got, queue = queue[0], queue[1:]
                 prev = relax_line(start + step * i, start + step * (i - 1), prev, got)
                 queue = queue + (ahead(i + ahead_n),)
@@ -470,7 +470,8 @@ def relax_windows(x0, idx, w8, sw, *, rounds: int = 1, interpret: bool = False, 
 
 def batch_threshold(keys, batch: int, *, n: int | None = None, interpret: bool = False, iters: int = 30):
     """``(1,)``: the least threshold with at least min(batch, finite keys) of ``keys[:n]`` at or below it (to
-    within 2^-30 of the keys' range, by bisection in one program), -1 if every key is inf; keys >= 0."""
+    within 2^-iters of the keys' range, by bisection in one program: fewer iterations may admit more keys), -1 if
+    every key is inf; keys >= 0."""
     n = keys.shape[0] if n is None else n
     lanes = max(16, 1 << (n - 1).bit_length())
     return pl.pallas_call(
