@@ -325,7 +325,14 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
     pending = jnp.append(jnp.min(jnp.stack([inner[v] for v in nb.values()]), axis=0), INF)
     take = lambda tree, idx: jax.tree.map(lambda a: a[idx], tree)  # noqa: E731
     if kernel:
-        from m4jax.planning._tile_kernel import _NB_ORDER, MAX_SELECT_TILES, relax_select, relax_tiles, relax_windows
+        from m4jax.planning._tile_kernel import (
+            _NB_ORDER,
+            MAX_SELECT_TILES,
+            column_weights,
+            relax_select,
+            relax_tiles,
+            relax_windows,
+        )
 
         w8_all = jnp.stack(w8)
         sw_all = jnp.stack(swr) if swr else jnp.zeros((0,) + w8_all.shape[1:], jnp.float32)
@@ -334,8 +341,6 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
     opts = {k: v for k, v in variant.items() if k not in ("steps", "fused", "select", "tcol")}
     select = kernel and variant.get("select", False) and nt <= MAX_SELECT_TILES
     if select and variant.get("tcol", False):  # built once per solve, outside the loop
-        from m4jax.planning._tile_kernel import column_weights
-
         opts["wt"] = column_weights(w8_all, sw_all)
 
     def relax(state):
