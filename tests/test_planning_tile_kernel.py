@@ -131,4 +131,7 @@ def test_batch_threshold_selects_the_least_keys():
         tau = float(batch_threshold(jnp.asarray(keys), batch, n=299, interpret=True)[0])
         k = min(batch, np.isfinite(keys[:299]).sum())
         assert (keys[:299] <= tau).sum() == k, (batch, tau)
+        # a coarser bisection (tau_iters) may admit more keys, never fewer
+        coarse = float(batch_threshold(jnp.asarray(keys), batch, n=299, interpret=True, iters=6)[0])
+        assert coarse >= tau and (keys[:299] <= coarse).sum() >= k, (batch, coarse)
     assert float(batch_threshold(jnp.full((50,), jnp.inf), 8, interpret=True)[0]) == -1.0
