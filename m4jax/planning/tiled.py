@@ -338,7 +338,7 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
         sw_all = jnp.stack(swr) if swr else jnp.zeros((0,) + w8_all.shape[1:], jnp.float32)
         nb_all = jnp.stack([nb[d][:nt] for d in _NB_ORDER])
     variant = dict(variant)  # a static copy of _KERNEL_OPTS: part of the jit cache key
-    opts = {k: v for k, v in variant.items() if k not in ("steps", "fused", "select", "tcol")}
+    opts = {k: v for k, v in variant.items() if k not in ("steps", "inner", "fused", "select", "tcol")}
     select = kernel and variant.get("select", False) and nt <= MAX_SELECT_TILES
     if select and variant.get("tcol", False):  # built once per solve, outside the loop
         opts["wt"] = column_weights(w8_all, sw_all)
@@ -379,7 +379,7 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
     def go_on(state):
         return jnp.any(state[1] < INF) & (state[2] < max_iters)
 
-    def trip(state):
+    def batches(state):
         # Several batches per loop trip: on a GPU each trip pays a device-to-host copy of the loop test. A batch
         # taken when nothing is pending relaxes tiles at their fixed point (no change) and is not counted.
         for _ in range(variant.get("steps", 1)):
@@ -387,6 +387,10 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
             vt, pending, it = relax(state)
             state = vt, pending, it - 1 + more
         return state
+
+    def trip(state):  # ``inner``: a loop with a known trip count, which XLA runs without testing on the host
+        inner = variant.get("inner", 1)
+        return batches(state) if inner == 1 else jax.lax.fori_loop(0, inner, lambda _, c: batches(c), state)
 
     vt, _, iters = jax.lax.while_loop(go_on, trip, (vt, pending, jnp.array(0)))
     vp = jnp.transpose(vt[:nt].reshape(ny, nx, t, m, t), (3, 0, 2, 1, 4)).reshape(m, ny * t, nx * t)
