@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from _graphs import mixed_terrain
 from m4jax.grid import GridSpec
 from m4jax.planning import EnergyModel, Mode, Switch, build_graph, goal_values, solve_value, thesis_modes
 from m4jax.planning.path import extract_states
@@ -29,13 +30,12 @@ def _check(graph, goal_rc, goal_modes, method, **kw):
 
 
 def _random_graph(seed, shape=(24, 30)):
-    rng = np.random.default_rng(seed)
-    h = np.cumsum(rng.normal(0, 0.03, shape), axis=1).astype(np.float32)
-    h[rng.random(shape) < 0.12] += 1.0  # clutter the ground mode can't cross
-    trav = np.clip(rng.random(shape) * 1.2, 0, 1).astype(np.float32)
+    h, trav = mixed_terrain(seed, shape)  # driving open on about half the map, walls to fly over
     grid = GridSpec(0.1, shape)
     energy = thesis_modes(robot_radius_m=0.1)
-    return build_graph(h, grid, energy, {"drive": np.minimum(trav, classical_traversability(h, 0.1))}), shape
+    graph = build_graph(h, grid, energy, {"drive": np.minimum(trav, classical_traversability(h, 0.1))})
+    assert np.isfinite(np.asarray(graph.move[0])).mean() > 0.1  # the drive layer has moves to relax
+    return graph, shape
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -177,9 +177,25 @@ def test_tiles_unrolled_sweeps_give_the_same_values():
     """Accelerators unroll the sweeps' line loops (a speed choice only): the values must not change."""
     from m4jax.planning.tiled import solve_tiles
 
-    graph, (h, w) = _random_graph(4, shape=(12, 14))
+    graph, (h, w) = _random_graph(4, shape=(16, 20))
     gv = goal_values((2, h, w), jnp.array([3, 9]), jnp.array([True, False]))
     a, _ = solve_tiles(graph.move, graph.switch, gv, tile=4, batch=3, unroll=False)
     b, _ = solve_tiles(graph.move, graph.switch, gv, tile=4, batch=3, unroll=True)
     assert np.array_equal(np.asarray(a), np.asarray(b))
     _check(graph, (3, 9), [0], "tiles", tile=4, batch=3)
+
+
+def test_tiles_batches_per_trip_change_nothing(monkeypatch):
+    """``steps`` batches per loop trip, ``inner`` trips in a loop without a host test (GPU speed options): the
+    batches past the fixed point are empty, so values and the batch count stay the same."""
+    from m4jax.planning import tiled
+
+    graph, (h, w) = _random_graph(5, shape=(24, 28))
+    gv = goal_values((2, h, w), jnp.array([20, 3]), jnp.array([True, False]))
+    monkeypatch.setattr(tiled, "_KERNEL_OPTS", {})
+    a, na = tiled.solve_tiles(graph.move, graph.switch, gv, tile=4, batch=2, kernel=False)
+    monkeypatch.setattr(tiled, "_KERNEL_OPTS", {"steps": 2, "inner": 3})
+    b, nb = tiled.solve_tiles(graph.move, graph.switch, gv, tile=4, batch=2, kernel=False)
+    assert int(na) == int(nb) > 6  # more batches than one trip holds
+    assert np.array_equal(np.asarray(a), np.asarray(b))
+    _check(graph, (20, 3), [0], "tiles", tile=4, batch=2)

@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from _graphs import mixed_terrain
 from m4jax.grid import GridSpec
 from m4jax.planning import (
     EnergyModel,
@@ -48,13 +49,14 @@ def variant2(request, monkeypatch):
 
 
 def _graph(seed, shape, energy=None, extra=False):
+    h, drive = mixed_terrain(seed, shape)  # driving open on about half the map, walls to fly over
+    trav = {"drive": np.minimum(drive, classical_traversability(h, 0.1))}
     rng = np.random.default_rng(seed)
-    h = np.cumsum(rng.normal(0, 0.03, shape), axis=1).astype(np.float32)
-    h[rng.random(shape) < 0.12] += 1.0  # clutter the ground mode can't cross
-    trav = {"drive": np.minimum(np.clip(rng.random(shape) * 1.2, 0, 1), classical_traversability(h, 0.1))}
     if extra:
         trav["segway"] = np.where(rng.random(shape) < 0.3, 0.0, trav["drive"]).astype(np.float32)
-    return build_graph(h, GridSpec(0.1, shape), energy or thesis_modes(robot_radius_m=0.1), trav)
+    g = build_graph(h, GridSpec(0.1, shape), energy or thesis_modes(robot_radius_m=0.1), trav)
+    assert np.isfinite(np.asarray(g.move[0])).mean() > 0.1  # the drive sweeps see finite weights
+    return g
 
 
 def _compare(move, switch, goal, goal_modes, **kw):
