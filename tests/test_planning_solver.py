@@ -186,7 +186,7 @@ def test_tiles_unrolled_sweeps_give_the_same_values():
 
 
 def test_tiles_batches_per_trip_change_nothing(monkeypatch):
-    """``steps`` batches per loop trip, ``inner`` trips in a loop without a host test (GPU speed options): the
+    """``steps`` batches per loop trip (a GPU speed option, the kernel's ``inner`` is tested with the kernel): the
     batches past the fixed point are empty, so values and the batch count stay the same."""
     from m4jax.planning import tiled
 
@@ -194,8 +194,8 @@ def test_tiles_batches_per_trip_change_nothing(monkeypatch):
     gv = goal_values((2, h, w), jnp.array([20, 3]), jnp.array([True, False]))
     monkeypatch.setattr(tiled, "_KERNEL_OPTS", {})
     a, na = tiled.solve_tiles(graph.move, graph.switch, gv, tile=4, batch=2, kernel=False)
-    monkeypatch.setattr(tiled, "_KERNEL_OPTS", {"steps": 2, "inner": 3})
+    monkeypatch.setattr(tiled, "_KERNEL_OPTS", {"steps": 3})
     b, nb = tiled.solve_tiles(graph.move, graph.switch, gv, tile=4, batch=2, kernel=False)
-    assert int(na) == int(nb) > 6  # more batches than one trip holds
+    assert int(na) == int(nb) > 6 and int(na) % 3  # several trips, the last one partly empty
     assert np.array_equal(np.asarray(a), np.asarray(b))
     _check(graph, (20, 3), [0], "tiles", tile=4, batch=2)

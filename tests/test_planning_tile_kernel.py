@@ -20,10 +20,10 @@ from m4jax.planning import tiled
 from m4jax.planning.tiled import solve_tiles
 from m4jax.traversability import classical_traversability
 
-# The GPU default (relax_select with lean) first, then the other variants of tiled._KERNEL_OPTS ({} =
+# The GPU default (relax_select with lean and lean_test) first, then the other variants of tiled._KERNEL_OPTS ({} =
 # relax_windows, no prefetch). The interpreter runs programs one after another: relax_select's concurrent reads
 # and atomics are only exercised on the GPU (bit-identical to the XLA path there, see tiled.KERNEL_DEFAULT).
-_NOT_LEAN = {k: v for k, v in tiled.KERNEL_DEFAULT.items() if k != "lean"}
+_NOT_LEAN = {k: v for k, v in tiled.KERNEL_DEFAULT.items() if k not in ("lean", "lean_test")}
 VARIANTS = [
     tiled.KERNEL_DEFAULT,
     {},
@@ -32,7 +32,7 @@ VARIANTS = [
     {"fused": True, "select": True},
     _NOT_LEAN,
     {**tiled.KERNEL_DEFAULT, "tcol": True, "tau_iters": 12},
-    {**tiled.KERNEL_DEFAULT, "lean_test": True},
+    {**tiled.KERNEL_DEFAULT, "lean_test": False},
 ]
 
 
@@ -42,7 +42,7 @@ def variant(request, monkeypatch):
     return request.param
 
 
-@pytest.fixture(params=[VARIANTS[0], VARIANTS[-1]], ids=["default", "lean_test"])
+@pytest.fixture(params=[VARIANTS[0], VARIANTS[-1]], ids=["default", "masked_test"])
 def variant2(request, monkeypatch):
     monkeypatch.setattr(tiled, "_KERNEL_OPTS", dict(request.param))
     return request.param
@@ -91,7 +91,7 @@ def test_kernel_two_local_rounds():
 def test_kernel_lean_odd_tiles(monkeypatch):
     """``lean`` runs ``depth`` line steps per loop trip and ``lean_test`` six rows: 7 steps at depth 3 leave one
     for after each loop."""
-    monkeypatch.setattr(tiled, "_KERNEL_OPTS", {**VARIANTS[-1], "depth": 3})
+    monkeypatch.setattr(tiled, "_KERNEL_OPTS", {**tiled.KERNEL_DEFAULT, "depth": 3})
     g = _graph(2, (21, 21))
     _compare(g.move, g.switch, (10, 3), [0, 1], tile=7, batch=3)
 

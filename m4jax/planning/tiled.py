@@ -230,21 +230,26 @@ def _window(vt, idx, nb):
     return jnp.concatenate([top[:, None], mid, bot[:, None]], axis=1)
 
 
-KERNEL_DEFAULT = {"fused": True, "select": True, "shuffle": True, "depth": 2, "bulk": True, "steps": 4, "lean": True}
+KERNEL_DEFAULT = {"fused": True, "select": True, "shuffle": True, "depth": 2, "bulk": True, "steps": 4, "lean": True,
+                  "lean_test": True, "tau_iters": 10, "inner": 4}
 """The kernel variant used on GPUs (see _tile_kernel). H100, 1024^2, two modes, 24 x 24 tiles, two rounds per
-batch, every variant bit-identical to the XLA path. Last lease (XLA path 41.6 ms): this 8.76 ms (96 batches),
-without ``lean`` 10.66, without ``lean`` and with 8 batches per trip 10.28; ``lean`` with depth 3 8.90 and 4 9.22
-(both two steps per trip then, so the queue rotated through moves). The lease before (XLA path 41.0 ms):
-``{"fused", "prefetch"}`` (relax_tiles, the default before) 12.55 ms; + shuffle, depth 2, bulk 11.62; + select
-(relax_select: no sort, no scatter) 10.99; + steps 4 9.87; local_rounds 3 12.71 ms (93 batches), batch 256 11.15,
-XLA's command buffers for the while loop (``--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL``) 10.03.
-Profile of the last lease's solve: relax kernel 84.6 us per batch without ``lean``, 72.8 with it; threshold
-kernel 5.6 us; idle gaps 1.2 ms of the 9.3-10.4 ms span."""
+batch, every variant bit-identical to the XLA path. Last two leases (XLA path 41.30 / 41.22 ms): this 7.95 / 7.97
+ms (96 batches; first call, compile included, 48 s); in the first of them the previous default (no ``lean_test``,
+``tau_iters`` or ``inner``) 8.93, + ``inner`` 4 8.68, + ``inner`` and ``lean_test`` 8.23, + ``inner`` and
+``tau_iters`` 10 8.41 (first call 25 s without ``lean_test``). ``lean`` with depth 8 did not compile within 4
+minutes. The lease before (XLA path 41.6 ms): ``lean`` alone 8.76, without it 10.66, without it and with 8 batches
+per trip 10.28; ``lean`` with depth 3 and 4 8.90 / 9.22 (two steps per trip then, so the queue rotated through
+moves). The lease before that (XLA path 41.0 ms): ``{"fused", "prefetch"}`` (relax_tiles) 12.55 ms; + shuffle,
+depth 2, bulk 11.62; + select (relax_select: no sort, no scatter) 10.99; + steps 4 9.87; local_rounds 3 12.71 ms (93
+batches), batch 256 11.15, XLA's command buffers for the while loop (``--xla_gpu_enable_command_buffer=+WHILE,
++CONDITIONAL``) 10.03. Profile of the previous default's solve (last lease): relax kernel 72.0 us per batch (median
+72.7, 48-88 for the middle 80 %), threshold kernel 5.6 us, idle gaps 1.08 ms of the 9.02 ms span."""
 
 # Kernel variants for GPU A/B runs, set before calling solve_tiles (it passes a copy as a static argument):
 # ``fused`` (relax_tiles: windows and neighbour keys on chip), ``select`` (relax_select, with fused), ``prefetch``
 # / ``depth`` (loads issued 1 / depth line steps early), ``shuffle``, ``bulk``, ``lean``, ``tcol`` (the column
-# sweeps' weights from a transposed copy), ``tau_iters``, ``warps``, ``steps`` (batches per loop trip).
+# sweeps' weights from a transposed copy), ``lean_test``, ``tau_iters``, ``warps``, ``steps`` (batches per loop
+# trip), ``inner`` (trips per loop test: a loop of known trip count, which XLA runs without a device-to-host test).
 _KERNEL_OPTS: dict = dict(KERNEL_DEFAULT)
 
 
@@ -388,8 +393,9 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
             state = vt, pending, it - 1 + more
         return state
 
-    def trip(state):  # ``inner``: a loop with a known trip count, which XLA runs without testing on the host
-        inner = variant.get("inner", 1)
+    def trip(state):  # ``inner``: a loop with a known trip count, which XLA runs without testing on the host; only
+        # with the kernel, where a batch past the fixed point is nearly free (the XLA path would relax P tiles)
+        inner = variant.get("inner", 1) if kernel else 1
         return batches(state) if inner == 1 else jax.lax.fori_loop(0, inner, lambda _, c: batches(c), state)
 
     vt, _, iters = jax.lax.while_loop(go_on, trip, (vt, pending, jnp.array(0)))
