@@ -20,15 +20,20 @@ place and min-combines the new keys with atomics. ``depth`` issues a line's own 
 steps early; ``bulk`` copies the window in with every load before the stores and prefetches the test's rows;
 ``lean`` (default) runs ``depth`` line steps per loop trip with each step's loads issued after its line, so the
 prefetch queue never rotates through register moves (a move waits for its load: that is why depth 2 alone gained
-nothing), and loads and shifts without masks: 105 -> 68 SASS instructions per line step. Measured on an H100
-(1024^2, two modes, 24 x 24 tiles, two rounds per batch, all bit-identical to the XLA path): in the last lease
-without ``lean`` 10.66 ms per solve, with it 8.76; the lease before: relax_tiles with prefetch 12.55 ms, +
-shuffle, depth 2 and bulk 11.62, relax_select 10.99, four batches per loop trip 9.87 (the XLA path: 41.0 ms).
-One batch of 172 tiles timed alone from a mid-solve state (another lease): 38 us of kernel (in the solve's profile
-73 us per batch: not yet explained), 13.7 of it the window copy, test and keys, 96 row steps ~7 us, 96 column
-steps ~12 us. Not default, not yet timed on a GPU:
-``lean_test`` (the test loop the same way: 205 -> ~134 instructions per row, no moves) and ``tau_iters``.
-``tcol`` (column sweeps' weights from a transposed copy, contiguous loads) made that batch slower (40.8 vs 38.0 us).
+nothing), and loads and shifts without masks: 105 -> 68 SASS instructions per line step; ``lean_test`` (default)
+does the same for the fixed-point test, six rows per trip (205 -> 134 per row); ``tau_iters`` (default 10) bisects
+the threshold coarser. Measured on an H100 (1024^2, two modes, 24 x 24 tiles, two rounds per batch, all
+bit-identical to the XLA path): the default 7.95 / 7.97 ms per solve in two leases; in the first, without
+``lean_test``, ``tau_iters`` and ``tiled``'s ``inner``, 8.93; a lease before, without ``lean`` 10.66 and with it
+8.76; before that: relax_tiles with prefetch 12.55 ms, + shuffle, depth 2 and bulk 11.62, relax_select 10.99,
+four batches per loop trip 9.87 (the XLA path: 41.0 ms).
+Where a batch's time goes (profile of the solve before ``lean_test``, and the same batches run one by one from
+Python): 72 us of relax kernel per batch of 172 tiles (48-88 us for the middle 80 %), but still 47-57 us for the
+first two, which relax 9 tiles each: one program's chain of 192 dependent line steps plus the copy and test sets
+the time, not the number of tiles. (An earlier figure of 38 us for one batch timed alone was wrong: its median
+mixed the host's ~6 us launch events, which carry the kernel's name, with the device's.) ``lean`` with loads 8
+steps ahead did not compile within four minutes. ``tcol`` (column sweeps' weights from a transposed copy,
+contiguous loads) is not faster (timed by that flawed measure only).
 
 Tried on the H100 and dropped (each slower; the code is in the history at 03efa57): the 3-point stencil as
 a banded (min, +) product over the previous line in registers, no barrier per step (29.5 ms vs 14.3 then); the

@@ -259,8 +259,8 @@ GPU_TILES_MIN_CELLS = 1024 * 1024
 unrolled; H100 figures: 55 vs 164 ms ``"scan"`` at 1024^2, 133 vs 1214 ms at 2048^2). On GPUs ``"tiles"`` (with
 the Pallas kernel of :mod:`._tile_kernel`) is the default at every size: H100, one run of ``m4jax bench planner``
 on the same graphs (BENCHMARKS.md, planner-gpu), 2.2 vs 10.1 ms ``"scan"`` at 256^2, 4.2 vs 34.4 at 512^2, 10.0 vs
-173 at 1024^2, 23.4 vs 1226 at 2048^2 and 0.8-1.9 vs 5.1-15.0 ms on the four scenarios (the kernel default
-before ``lean``, which took 1024^2 from 10.66 to 8.76 ms in a later A/B run)."""
+173 at 1024^2, 23.4 vs 1226 at 2048^2 and 0.8-1.9 vs 5.1-15.0 ms on the four scenarios (an older kernel
+default; later A/B runs at 1024^2: + ``lean`` 10.66 -> 8.76 ms, the current default 7.95 vs 8.93 ms)."""
 
 
 def default_method(shape_hw: tuple[int, int] | None = None) -> str:
