@@ -32,7 +32,8 @@ Python): 72 us of relax kernel per batch of 172 tiles (48-88 us for the middle 8
 first two, which relax 9 tiles each: one program's chain of 192 dependent line steps plus the copy and test sets
 the time, not the number of tiles. (An earlier figure of 38 us for one batch timed alone was wrong: its median
 mixed the host's ~6 us launch events, which carry the kernel's name, with the device's.) ``lean`` with loads 8
-steps ahead did not compile within four minutes. ``tcol`` (column sweeps' weights from a transposed copy,
+steps ahead did not compile within four minutes. ``round_loop`` (the rounds as a loop: half the sweep code) is
+tested in the interpreter, not yet timed on a GPU. ``tcol`` (column sweeps' weights from a transposed copy,
 contiguous loads) is not faster (timed by that flawed measure only).
 
 Tried on the H100 and dropped (each slower; the code is in the history at 03efa57): the 3-point stencil as
@@ -116,7 +117,8 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, select=False,
 
 
 def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select=False, prefetch=False,
-           shuffle=False, depth=None, bulk=False, lean=False, tcol=False, lean_test=False):
+           shuffle=False, depth=None, bulk=False, lean=False, tcol=False, lean_test=False,
+           round_loop=False):
     """Relax window ``p`` (tile ``t``): see the module docstring; ``refs`` as :func:`_kernel`, options as
     :func:`relax_windows`."""
     r = _refs(refs, fused, select, tcol)
@@ -257,9 +259,16 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
         if shuffle:
             barrier()  # the next sweep runs across these lines: other threads' cells
 
-    for _ in range(rounds):
+    def one_round(_, c):
         for rows, reverse, dirs in _SWEEPS:
             sweep(rows, reverse, dirs)
+        return c
+
+    if round_loop:  # the rounds as a loop: half the code of two unrolled rounds, so compiling takes less time
+        jax.lax.fori_loop(0, rounds, one_round, 0)
+    else:
+        for k in range(rounds):
+            one_round(k, 0)
 
     masked = not lean_test  # lean_test: the test too loads and shifts without masks (exact as in the sweeps)
 
@@ -500,10 +509,11 @@ MAX_SELECT_TILES = 16384
 
 
 @partial(jax.jit, static_argnames=("batch", "rounds", "interpret", "warps", "prefetch", "shuffle", "depth", "bulk",
-                                   "lean", "lean_test", "tau_iters"))
+                                   "lean", "lean_test", "tau_iters", "round_loop"))
 def relax_select(vt, pending, nb, w8, sw, ring, wt=None, *, batch: int, rounds: int = 1, interpret: bool = False,
                  warps: int | None = None, prefetch: bool = False, shuffle: bool = False, depth: int | None = None,
-                 bulk: bool = False, lean: bool = False, lean_test: bool = False, tau_iters: int = 30):
+                 bulk: bool = False, lean: bool = False, lean_test: bool = False, tau_iters: int = 30,
+                 round_loop: bool = False):
     """One batch without a sort or a scatter: relax the ``batch`` tiles with the least pending keys, in place.
 
     A one-program kernel bisects for the least key ``tau`` with at least ``batch`` keys <= it; then one program
@@ -521,6 +531,7 @@ def relax_select(vt, pending, nb, w8, sw, ring, wt=None, *, batch: int, rounds: 
         lean_test: the fixed-point test with :func:`relax_windows`' ``lean`` treatment: unmasked loads and shifts,
             rows loaded after the row they free, six rows per loop trip (no register moves).
         tau_iters: bisection steps for the threshold (fewer: a coarser threshold, possibly a larger batch).
+        round_loop: run the ``rounds`` of sweeps as a loop instead of unrolled (less code to compile).
     Returns:
         ``(vt, pending)`` after the batch.
     """
@@ -530,7 +541,7 @@ def relax_select(vt, pending, nb, w8, sw, ring, wt=None, *, batch: int, rounds: 
         raise ValueError(f"relax_select handles at most {MAX_SELECT_TILES} tiles, got {nt}")
     s = t + 2
     tune = dict(prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk, lean=lean, lean_test=lean_test,
-                tcol=wt is not None)
+                tcol=wt is not None, round_loop=round_loop)
     sw = _switch_weights(w8, sw)
     tau = batch_threshold(pending, batch, n=nt, interpret=interpret, iters=tau_iters)
     lanes, tune = _lanes(s, interpret, tune)

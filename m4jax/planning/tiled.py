@@ -248,8 +248,9 @@ batches), batch 256 11.15, XLA's command buffers for the while loop (``--xla_gpu
 # Kernel variants for GPU A/B runs, set before calling solve_tiles (it passes a copy as a static argument):
 # ``fused`` (relax_tiles: windows and neighbour keys on chip), ``select`` (relax_select, with fused), ``prefetch``
 # / ``depth`` (loads issued 1 / depth line steps early), ``shuffle``, ``bulk``, ``lean``, ``tcol`` (the column
-# sweeps' weights from a transposed copy), ``lean_test``, ``tau_iters``, ``warps``, ``steps`` (batches per loop
-# trip), ``inner`` (trips per loop test: a loop of known trip count, which XLA runs without a device-to-host test).
+# sweeps' weights from a transposed copy), ``lean_test``, ``tau_iters``, ``round_loop``, ``warps``, ``steps``
+# (batches per loop trip), ``inner`` (trips per loop test: a loop of known trip count, which XLA runs without a
+# device-to-host test).
 _KERNEL_OPTS: dict = dict(KERNEL_DEFAULT)
 
 
