@@ -21,9 +21,10 @@ def diagonal_corridors(n: int = 16, seed: int = 7):
 
 
 def mixed_terrain(seed: int, shape):
-    """Heights and a drive traversability in [0, 1] where driving is open on about half the map: gentle random
-    slopes, two walls 1 m high (drive must go round or morph and fly over), small patches the ground mode can't
-    enter, and per-cell traversability above the gate elsewhere (varied drive costs). Returns (h, trav)."""
+    """Heights and a drive traversability in [0, 1] where driving is open on part of the map (10-55 % of the
+    drive moves finite on the tests' maps, against none with per-cell clutter): gentle random slopes, two walls
+    1 m high (drive must go round or morph and fly over), small patches the ground mode can't enter, and per-cell
+    traversability above the gate elsewhere (varied drive costs). Returns (h, trav)."""
     rng = np.random.default_rng(seed)
     h, w = shape
     height = np.cumsum(rng.normal(0, 0.008, shape), axis=1).astype(np.float32)

@@ -30,7 +30,7 @@ def _check(graph, goal_rc, goal_modes, method, **kw):
 
 
 def _random_graph(seed, shape=(24, 30)):
-    h, trav = mixed_terrain(seed, shape)  # driving open on about half the map, walls to fly over
+    h, trav = mixed_terrain(seed, shape)  # driving open on part of the map, walls to fly over
     grid = GridSpec(0.1, shape)
     energy = thesis_modes(robot_radius_m=0.1)
     graph = build_graph(h, grid, energy, {"drive": np.minimum(trav, classical_traversability(h, 0.1))})
@@ -120,7 +120,7 @@ def test_third_mode_needs_no_planner_change():
 @pytest.mark.parametrize("method", ["lines", "tiles"])
 def test_vmap_over_goals_matches_single_solves(method):
     graph, (h, w) = _random_graph(4, shape=(16, 20))
-    goals = jnp.array([[2, 3], [10, 15], [15, 0]])
+    goals = jnp.array([[4, 15], [10, 15], [14, 12]])  # drive-open cells: real drive-mode fields
     mask = jnp.array([True, False])
     kw = dict(method=method, tile=8, batch=2)
     batched = jax.vmap(lambda g: solve_value(graph.move, graph.switch, goal_values((2, h, w), g, mask), **kw)[0])(goals)
@@ -133,7 +133,7 @@ def test_vmap_over_maps_matches_single_solves():
     graphs = [_random_graph(s, shape=(16, 20))[0] for s in (5, 6)]
     move = jnp.stack([g.move for g in graphs])
     switch = jnp.stack([g.switch for g in graphs])
-    gv = goal_values((2, 16, 20), jnp.array([8, 8]), jnp.array([True, False]))
+    gv = goal_values((2, 16, 20), jnp.array([4, 4]), jnp.array([True, False]))  # drive-open on both maps
     batched, _ = jax.vmap(lambda m, s: solve_value(m, s, gv))(move, switch)
     for i, g in enumerate(graphs):
         single, _ = solve_value(g.move, g.switch, gv)
@@ -178,11 +178,12 @@ def test_tiles_unrolled_sweeps_give_the_same_values():
     from m4jax.planning.tiled import solve_tiles
 
     graph, (h, w) = _random_graph(4, shape=(16, 20))
-    gv = goal_values((2, h, w), jnp.array([3, 9]), jnp.array([True, False]))
+    gv = goal_values((2, h, w), jnp.array([4, 15]), jnp.array([True, False]))
     a, _ = solve_tiles(graph.move, graph.switch, gv, tile=4, batch=3, unroll=False)
     b, _ = solve_tiles(graph.move, graph.switch, gv, tile=4, batch=3, unroll=True)
     assert np.array_equal(np.asarray(a), np.asarray(b))
-    _check(graph, (3, 9), [0], "tiles", tile=4, batch=3)
+    assert np.isfinite(np.asarray(a)[0]).sum() > 50  # a real drive-mode field, not just the goal
+    _check(graph, (4, 15), [0], "tiles", tile=4, batch=3)
 
 
 def test_tiles_batches_per_trip_change_nothing(monkeypatch):
@@ -198,4 +199,5 @@ def test_tiles_batches_per_trip_change_nothing(monkeypatch):
     b, nb = tiled.solve_tiles(graph.move, graph.switch, gv, tile=4, batch=2, kernel=False)
     assert int(na) == int(nb) > 6 and int(na) % 3  # several trips, the last one partly empty
     assert np.array_equal(np.asarray(a), np.asarray(b))
+    assert np.isfinite(np.asarray(a)[0]).sum() > 50
     _check(graph, (20, 3), [0], "tiles", tile=4, batch=2)

@@ -49,11 +49,11 @@ def variant2(request, monkeypatch):
 
 
 def _graph(seed, shape, energy=None, extra=False):
-    h, drive = mixed_terrain(seed, shape)  # driving open on about half the map, walls to fly over
+    h, drive = mixed_terrain(seed, shape)  # driving open on part of the map, walls to fly over
     trav = {"drive": np.minimum(drive, classical_traversability(h, 0.1))}
-    rng = np.random.default_rng(seed)
     if extra:
-        trav["segway"] = np.where(rng.random(shape) < 0.3, 0.0, trav["drive"]).astype(np.float32)
+        trav["segway"] = trav["drive"].copy()
+        trav["segway"][:, : shape[1] // 3] = 0.0  # segway barred from the left third: its own reachable set
     g = build_graph(h, GridSpec(0.1, shape), energy or thesis_modes(robot_radius_m=0.1), trav)
     assert np.isfinite(np.asarray(g.move[0])).mean() > 0.1  # the drive sweeps see finite weights
     return g
@@ -107,7 +107,8 @@ def test_kernel_three_modes(variant2):
     )
     g = _graph(3, (20, 18), energy=energy, extra=True)
     assert g.move.shape[0] == 3
-    _compare(g.move, g.switch, (4, 5), [0, 2], tile=8, batch=2)
+    v = _compare(g.move, g.switch, (4, 12), [0, 2], tile=8, batch=2)
+    assert (np.isfinite(v).sum(axis=(1, 2)) > 50).all()  # every mode's field is more than the goal
 
 
 def test_kernel_one_mode_diagonal_corridors(variant2):
