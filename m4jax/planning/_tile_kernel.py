@@ -33,7 +33,8 @@ first two, which relax 9 tiles each: one program's chain of 192 dependent line s
 the time, not the number of tiles. (An earlier figure of 38 us for one batch timed alone was wrong: its median
 mixed the host's ~6 us launch events, which carry the kernel's name, with the device's.) ``lean`` with loads 8
 steps ahead did not compile within four minutes. ``round_loop`` (the rounds as a loop: half the sweep code) is
-tested in the interpreter, not yet timed on a GPU. ``tcol`` (column sweeps' weights from a transposed copy,
+tested in the interpreter, not yet timed on a GPU; Triton compiles the default in 443 s on a 2-core VM, with
+``round_loop`` in 256 s, with ``round_loop`` and depth 4 in 622 s. ``tcol`` (column sweeps' weights from a transposed copy,
 contiguous loads) is not faster (timed by that flawed measure only).
 
 Tried on the H100 and dropped (each slower; the code is in the history at 03efa57): the 3-point stencil as
