@@ -32,10 +32,10 @@ Python): 72 us of relax kernel per batch of 172 tiles (48-88 us for the middle 8
 first two, which relax 9 tiles each: one program's chain of 192 dependent line steps plus the copy and test sets
 the time, not the number of tiles. (An earlier figure of 38 us for one batch timed alone was wrong: its median
 mixed the host's ~6 us launch events, which carry the kernel's name, with the device's.) ``lean`` with loads 8
-steps ahead did not compile within four minutes. ``round_loop`` (the rounds as a loop: half the sweep code) is
-tested in the interpreter, not yet timed on a GPU; Triton compiles the default in 443 s on a 2-core VM, with
-``round_loop`` in 256 s, with ``round_loop`` and depth 4 in 622 s. ``tcol`` (column sweeps' weights from a transposed copy,
-contiguous loads) is not faster (timed by that flawed measure only).
+steps ahead had not compiled when its run ended ~3.5 minutes later. ``round_loop`` (the rounds as a loop: half
+the sweep code) is tested in the interpreter, not yet timed on a GPU; Triton compiles the default in 443 s on a
+2-core VM, with ``round_loop`` in 256 s, with ``round_loop`` and depth 4 in 622 s. ``tcol`` (column sweeps'
+weights from a transposed copy, contiguous loads) is untimed: its one timing used that flawed measure.
 
 Tried on the H100 and dropped (each slower; the code is in the history at 03efa57): the 3-point stencil as
 a banded (min, +) product over the previous line in registers, no barrier per step (29.5 ms vs 14.3 then); the

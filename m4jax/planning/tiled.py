@@ -236,10 +236,10 @@ KERNEL_DEFAULT = {"fused": True, "select": True, "shuffle": True, "depth": 2, "b
 batch, every variant bit-identical to the XLA path. Last two leases (XLA path 41.30 / 41.22 ms): this 7.95 / 7.97
 ms (96 batches; first call, compile included, 48 s); in the first of them the previous default (no ``lean_test``,
 ``tau_iters`` or ``inner``) 8.93, + ``inner`` 4 8.68, + ``inner`` and ``lean_test`` 8.23, + ``inner`` and
-``tau_iters`` 10 8.41 (first call 25 s without ``lean_test``). ``lean`` with depth 8 did not compile within 4
-minutes. The lease before (XLA path 41.6 ms): ``lean`` alone 8.76, without it 10.66, without it and with 8 batches
-per trip 10.28; ``lean`` with depth 3 and 4 8.90 / 9.22 (two steps per trip then, so the queue rotated through
-moves). The lease before that (XLA path 41.0 ms): ``{"fused", "prefetch"}`` (relax_tiles) 12.55 ms; + shuffle,
+``tau_iters`` 10 8.41 (first call 25 s without ``lean_test``). ``lean`` with depth 8 had not compiled after
+~3.5 minutes. The lease before (XLA path 41.6 ms): ``lean`` alone 8.76, without it 10.66, without it and with 8
+batches per trip 10.28; ``lean`` with depth 3 and 4 8.90 / 9.22 (two steps per trip then, so the queue rotated
+through moves). The lease before that (XLA path 41.0 ms): ``{"fused", "prefetch"}`` (relax_tiles) 12.55 ms; + shuffle,
 depth 2, bulk 11.62; + select (relax_select: no sort, no scatter) 10.99; + steps 4 9.87; local_rounds 3 12.71 ms (93
 batches), batch 256 11.15, XLA's command buffers for the while loop (``--xla_gpu_enable_command_buffer=+WHILE,
 +CONDITIONAL``) 10.03. Profile of the previous default's solve (last lease): relax kernel 72.0 us per batch (median
