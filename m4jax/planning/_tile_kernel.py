@@ -119,7 +119,7 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, select=False,
 
 def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select=False, prefetch=False,
            shuffle=False, depth=None, bulk=False, lean=False, tcol=False, lean_test=False,
-           round_loop=False):
+           round_loop=False, warm=False, tprof=False):
     """Relax window ``p`` (tile ``t``): see the module docstring; ``refs`` as :func:`_kernel`, options as
     :func:`relax_windows`."""
     r = _refs(refs, fused, select, tcol)
@@ -133,6 +133,26 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
     lane = jnp.arange(lanes, dtype=jnp.int32)
     on = lane < s
     lane_c = jnp.minimum(lane, s - 1)  # loads: masked lanes still get in-window addresses
+
+    def stamp(j, dep, reg="%clock"):  # tprof: the SM's clock (or the global ns timer) once ``dep`` is computed,
+        # into slot j of this program's 16 after the windows (see relax_select)
+        if tprof:
+            [c] = plgpu.elementwise_inline_asm(f"mov.u32 $0, {reg};", args=[dep], constraints="=r,f", pack=1,
+                                               result_shape_dtypes=[jax.ShapeDtypeStruct(dep.shape, jnp.int32)])
+            x_ref[n_tiles * win + _spill(s, m, lanes) + 16 * p + j] = jax.lax.bitcast_convert_type(
+                jnp.min(c), jnp.float32)
+
+    stamp(14, lane.astype(jnp.float32), "%globaltimer_lo")
+    stamp(12, lane.astype(jnp.float32), "%smid")
+    stamp(0, lane.astype(jnp.float32))
+    if warm:  # touch every weight of the window once (one load per 128-byte line, all independent), so the
+        # sweeps' and the test's loads hit L1 instead of waiting on L2 or HBM one line step at a time
+        touched = jnp.full((lanes,), inf)
+        for ref, n in ((w8_ref, len(DIRS)), (sw_ref, max(1, m - 1))):
+            for k in range(n):
+                for j in range(-(-win // (32 * lanes))):
+                    q = jnp.minimum(32 * (lane + lanes * j), win - 1)
+                    touched = jnp.minimum(touched, plgpu.load(ref.at[k * plane + wb + q]))
 
     def barrier():
         if not interpret:  # the interpreter runs programs one after another
@@ -183,6 +203,7 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
     else:
         jax.lax.fori_loop(0, s, lambda r, _: (put(r, fetch(r)), 0)[1], 0)
     barrier()
+    stamp(1, plgpu.load(x_ref.at[xb + lane_c]) if tprof else None)
 
     per = 4 + (m - 1)  # per mode: own value, three move weights, m - 1 switch weights
     ahead_n = (1 if prefetch else 0) if depth is None else depth  # line steps a step's loads are issued early
@@ -256,13 +277,14 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
             for i in range(trips * ahead_n, s - 2):  # the steps left over, unrolled
                 carry = body(i, carry)
         else:
-            jax.lax.fori_loop(0, s - 2, body, carry)
+            carry = jax.lax.fori_loop(0, s - 2, body, carry)
         if shuffle:
             barrier()  # the next sweep runs across these lines: other threads' cells
+        return carry[0][0]  # the last line written, mode 0 (tprof stamps after it)
 
-    def one_round(_, c):
-        for rows, reverse, dirs in _SWEEPS:
-            sweep(rows, reverse, dirs)
+    def one_round(k, c):
+        for j, (rows, reverse, dirs) in enumerate(_SWEEPS):
+            stamp(2 + 4 * k + j, sweep(rows, reverse, dirs))
         return c
 
     if round_loop:  # the rounds as a loop: half the code of two unrolled rounds, so compiling takes less time
@@ -332,7 +354,8 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
             write_back(r, xq[1])
         return acc, xq[1:] + [x_row(jnp.minimum(r + 2, s - 1))], wq[1:] + [test_weights(jnp.minimum(r + 2, s - 2))]
 
-    acc = jnp.full((lanes,), inf)
+    # warm: the touched weights (never < 0) count here, so the compiler keeps their loads
+    acc = jnp.where(touched < 0, touched, inf) if warm else jnp.full((lanes,), inf)
     if lean_test and bulk and shuffle:
         carry = (acc, [x_row(0), x_row(1), x_row(2)], [test_weights(1), test_weights(2)])
         trips = (s - 2) // 6
@@ -341,6 +364,7 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
     else:
         init = (acc, [x_row(0), x_row(1), x_row(2)] if bulk else [], test_weights(1) if bulk else [])
         acc = jax.lax.fori_loop(1, s - 1, test, init)[0]
+    stamp(10, acc)
     if not fused:
         left_ref[p] = jnp.min(acc)
         return
@@ -367,6 +391,8 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
     if select:  # into the next pending keys, which other programs update at the same time
         for key, d in zip(keys, ((0, 0),) + KEY_ORDER):
             plgpu.atomic_min(new_ref, nbs[3 * (d[0] + 1) + d[1] + 1], key)
+        stamp(11, jnp.minimum(top, left))
+        stamp(15, jnp.minimum(top, left), "%globaltimer_lo")
         return
     for j, key in enumerate(keys):  # own key, then the neighbours in tiled.KEY_ORDER
         keys_ref[p * 9 + j] = key
@@ -411,13 +437,17 @@ def _lanes(s, interpret, tune):
     return lanes, {**tune, "shuffle": tune.get("shuffle", False) and (interpret or lanes == 32)}
 
 
+def _spill(s, m, lanes):
+    """How far the stores may run past the last window: they address masked lanes too, unclipped (the
+    interpreter writes every lane back, masked ones with the value it read, so clipped addresses would collide)."""
+    return (lanes - s) * m * s + lanes
+
+
 def _launch(p, s, m, w8, sw, n_keys, ins, *, fused, rounds, interpret, warps, **tune):
     """Run :func:`_kernel` over ``p`` windows; returns the (P, S, M, S) windows and (P, n_keys) keys."""
     sw = _switch_weights(w8, sw)
     lanes, tune = _lanes(s, interpret, tune)
-    # Stores address masked lanes too, unclipped: the interpreter writes every lane back (masked ones with the
-    # value it read), so clipped addresses would collide; they may run past the last window by this much.
-    spill = (lanes - s) * m * s + lanes
+    spill = _spill(s, m, lanes)
     kernel = partial(_kernel, s=s, m=m, n_tiles=w8.shape[1], lanes=lanes, rounds=rounds, interpret=interpret,
                      fused=fused, **tune)
     ins = [a.reshape(-1) for a in ins]
@@ -510,11 +540,11 @@ MAX_SELECT_TILES = 16384
 
 
 @partial(jax.jit, static_argnames=("batch", "rounds", "interpret", "warps", "prefetch", "shuffle", "depth", "bulk",
-                                   "lean", "lean_test", "tau_iters", "round_loop"))
+                                   "lean", "lean_test", "tau_iters", "round_loop", "warm", "tprof"))
 def relax_select(vt, pending, nb, w8, sw, ring, wt=None, *, batch: int, rounds: int = 1, interpret: bool = False,
                  warps: int | None = None, prefetch: bool = False, shuffle: bool = False, depth: int | None = None,
                  bulk: bool = False, lean: bool = False, lean_test: bool = False, tau_iters: int = 30,
-                 round_loop: bool = False):
+                 round_loop: bool = False, warm: bool = False, tprof: bool = False):
     """One batch without a sort or a scatter: relax the ``batch`` tiles with the least pending keys, in place.
 
     A one-program kernel bisects for the least key ``tau`` with at least ``batch`` keys <= it; then one program
@@ -533,24 +563,31 @@ def relax_select(vt, pending, nb, w8, sw, ring, wt=None, *, batch: int, rounds: 
             rows loaded after the row they free, six rows per loop trip (no register moves).
         tau_iters: bisection steps for the threshold (fewer: a coarser threshold, possibly a larger batch).
         round_loop: run the ``rounds`` of sweeps as a loop instead of unrolled (less code to compile).
+        warm: first touch every weight of the window once, all loads independent, so later loads hit L1.
+        tprof: profile (GPU only, at most two rounds): also return ``(nT, 16)`` int32 stamps per program, the
+            SM clock at its start (0), after the copy-in (1), after each sweep (2..), the test (10) and the keys
+            (11), the SM's id (12), and the global ns timer at start (14) and end (15); undefined for tiles
+            not relaxed.
     Returns:
-        ``(vt, pending)`` after the batch.
+        ``(vt, pending)`` after the batch (and the stamps with ``tprof``).
     """
     n1, t, m, _ = vt.shape
     nt = n1 - 1
     if nt > MAX_SELECT_TILES:
         raise ValueError(f"relax_select handles at most {MAX_SELECT_TILES} tiles, got {nt}")
     s = t + 2
+    if tprof and (interpret or rounds > 2):
+        raise ValueError("tprof reads the GPU's clocks and has slots for at most two rounds")
     tune = dict(prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk, lean=lean, lean_test=lean_test,
-                tcol=wt is not None, round_loop=round_loop)
+                tcol=wt is not None, round_loop=round_loop, warm=warm, tprof=tprof)
     sw = _switch_weights(w8, sw)
     tau = batch_threshold(pending, batch, n=nt, interpret=interpret, iters=tau_iters)
     lanes, tune = _lanes(s, interpret, tune)
-    spill = (lanes - s) * m * s + lanes
+    spill = _spill(s, m, lanes) + 16 * nt * tprof
     kernel = partial(_kernel, s=s, m=m, n_tiles=nt, lanes=lanes, rounds=rounds, interpret=interpret, fused=True,
                      select=True, **tune)
     fill = jnp.full((n1,), jnp.inf, jnp.float32)
-    vt_new, new, _ = pl.pallas_call(
+    vt_new, new, x = pl.pallas_call(
         kernel,
         out_shape=(jax.ShapeDtypeStruct((vt.size,), jnp.float32), jax.ShapeDtypeStruct((n1,), jnp.float32),
                    jax.ShapeDtypeStruct((nt * s * m * s + spill,), jnp.float32)),
@@ -560,4 +597,7 @@ def relax_select(vt, pending, nb, w8, sw, ring, wt=None, *, batch: int, rounds: 
         compiler_params=plgpu.CompilerParams(num_warps=warps or max(1, lanes // 32), num_stages=1),
     )(pending, tau, vt.reshape(-1), nb.astype(jnp.int32).reshape(-1), w8.reshape(-1), sw.reshape(-1),
       ring.reshape(-1), *[a.reshape(-1) for a in (wt or ())], fill)
+    if tprof:
+        stamps = jax.lax.bitcast_convert_type(x[x.size - 16 * nt :], jnp.int32).reshape(nt, 16)
+        return vt_new.reshape(vt.shape), new, stamps
     return vt_new.reshape(vt.shape), new
