@@ -52,6 +52,7 @@ import jax.numpy as jnp
 from jax.experimental import pallas as pl
 from jax.experimental.pallas import triton as plgpu
 
+from m4jax.planning._atomics import atomic_min_keys
 from m4jax.planning.costmap import DIRS
 from m4jax.planning.tiled import KEY_ORDER
 
@@ -109,7 +110,7 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, select=False,
 
     @pl.when((key > tau) & (key < inf))
     def _():
-        plgpu.atomic_min(r["new"], p, key)
+        atomic_min_keys(r["new"], p, key, tune.get("relaxed", False))
 
     @pl.when(key <= tau)
     def _():
@@ -119,7 +120,7 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, select=False,
 
 def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select=False, prefetch=False,
            shuffle=False, depth=None, bulk=False, lean=False, tcol=False, lean_test=False,
-           round_loop=False, warm=False, tprof=False):
+           round_loop=False, warm=False, tprof=False, relaxed=False):
     """Relax window ``p`` (tile ``t``): see the module docstring; ``refs`` as :func:`_kernel`, options as
     :func:`relax_windows`."""
     r = _refs(refs, fused, select, tcol)
@@ -390,7 +391,7 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
             jnp.minimum(pick(bottom, first), pick(left, last)), jnp.minimum(pick(bottom, last), pick(right, last)))
     if select:  # into the next pending keys, which other programs update at the same time
         for key, d in zip(keys, ((0, 0),) + KEY_ORDER):
-            plgpu.atomic_min(new_ref, nbs[3 * (d[0] + 1) + d[1] + 1], key)
+            atomic_min_keys(new_ref, nbs[3 * (d[0] + 1) + d[1] + 1], key, relaxed)
         stamp(11, jnp.minimum(top, left))
         stamp(15, jnp.minimum(top, left), "%globaltimer_lo")
         return
@@ -540,11 +541,12 @@ MAX_SELECT_TILES = 16384
 
 
 @partial(jax.jit, static_argnames=("batch", "rounds", "interpret", "warps", "prefetch", "shuffle", "depth", "bulk",
-                                   "lean", "lean_test", "tau_iters", "round_loop", "warm", "tprof"))
+                                   "lean", "lean_test", "tau_iters", "round_loop", "warm", "tprof",
+                                   "relaxed"))
 def relax_select(vt, pending, nb, w8, sw, ring, wt=None, *, batch: int, rounds: int = 1, interpret: bool = False,
                  warps: int | None = None, prefetch: bool = False, shuffle: bool = False, depth: int | None = None,
                  bulk: bool = False, lean: bool = False, lean_test: bool = False, tau_iters: int = 30,
-                 round_loop: bool = False, warm: bool = False, tprof: bool = False):
+                 round_loop: bool = False, warm: bool = False, tprof: bool = False, relaxed: bool = False):
     """One batch without a sort or a scatter: relax the ``batch`` tiles with the least pending keys, in place.
 
     A one-program kernel bisects for the least key ``tau`` with at least ``batch`` keys <= it; then one program
@@ -564,6 +566,8 @@ def relax_select(vt, pending, nb, w8, sw, ring, wt=None, *, batch: int, rounds: 
         tau_iters: bisection steps for the threshold (fewer: a coarser threshold, possibly a larger batch).
         round_loop: run the ``rounds`` of sweeps as a loop instead of unrolled (less code to compile).
         warm: first touch every weight of the window once, all loads independent, so later loads hit L1.
+        relaxed: min-combine the keys with one relaxed integer atomic each (:mod:`._atomics`), not two
+            acquire-release ones that each invalidate the SM's L1.
         tprof: profile (GPU only, at most two rounds): also return ``(nT, 16)`` int32 stamps per program, the
             SM clock at its start (0), after the copy-in (1), after each sweep (2..), the test (10) and the keys
             (11), the SM's id (12), and the global ns timer at start (14) and end (15); undefined for tiles
@@ -579,7 +583,7 @@ def relax_select(vt, pending, nb, w8, sw, ring, wt=None, *, batch: int, rounds: 
     if tprof and (interpret or rounds > 2):
         raise ValueError("tprof reads the GPU's clocks and has slots for at most two rounds")
     tune = dict(prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk, lean=lean, lean_test=lean_test,
-                tcol=wt is not None, round_loop=round_loop, warm=warm, tprof=tprof)
+                tcol=wt is not None, round_loop=round_loop, warm=warm, tprof=tprof, relaxed=relaxed)
     sw = _switch_weights(w8, sw)
     tau = batch_threshold(pending, batch, n=nt, interpret=interpret, iters=tau_iters)
     lanes, tune = _lanes(s, interpret, tune)
