@@ -230,11 +230,17 @@ def _window(vt, idx, nb):
     return jnp.concatenate([top[:, None], mid, bot[:, None]], axis=1)
 
 
-KERNEL_DEFAULT = {"fused": True, "select": True, "shuffle": True, "depth": 2, "bulk": True, "steps": 4, "lean": True,
-                  "lean_test": True, "tau_iters": 10, "inner": 4}
+KERNEL_DEFAULT = {"fused": True, "select": True, "shuffle": True, "depth": 4, "bulk": True, "steps": 4, "lean": True,
+                  "lean_test": True, "tau_iters": 10, "inner": 4, "relaxed": True}
 """The kernel variant used on GPUs (see _tile_kernel). H100, 1024^2, two modes, 24 x 24 tiles, two rounds per
-batch, every variant bit-identical to the XLA path. Last two leases (XLA path 41.30 / 41.22 ms): this 7.95 / 7.97
-ms (96 batches; first call, compile included, 48 s); in the first of them the previous default (no ``lean_test``,
+batch, every variant bit-identical to the XLA path. Last lease (XLA path 41.60 ms): this 6.85 ms (96 batches; its
+first compile took 137 s with ten others compiling beside it); the default before it 7.91, + ``relaxed`` 7.25, +
+``relaxed`` and depth 3 7.01, + ``relaxed``, depth 4 and ``warm`` 6.91, + ``relaxed`` and ``warm`` 7.65, +
+``relaxed``, depth 4 and ``round_loop`` 7.19. In-kernel clock stamps (``tprof``) of the default before: the keys'
+atomics took 11.5k of a program's 101k cycles, 1.8k with ``relaxed``; line steps 343 cycles (rows) and 480
+(columns), 274 / 422 with depth 4 and ``warm``. An H200 lease: the default before 7.73 ms, + ``warm`` 7.69, +
+``tcol`` 8.20, + ``round_loop`` 7.88. The two leases before (XLA path 41.30 / 41.22 ms): the default before 7.95 /
+7.97 ms (first call 48 s); in the first of them the previous default (no ``lean_test``,
 ``tau_iters`` or ``inner``) 8.93, + ``inner`` 4 8.68, + ``inner`` and ``lean_test`` 8.23, + ``inner`` and
 ``tau_iters`` 10 8.41 (first call 25 s without ``lean_test``). ``lean`` with depth 8 had not compiled after
 ~3.5 minutes. The lease before (XLA path 41.6 ms): ``lean`` alone 8.76, without it 10.66, without it and with 8
