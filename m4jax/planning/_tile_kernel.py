@@ -120,7 +120,7 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, select=False,
 
 def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select=False, prefetch=False,
            shuffle=False, depth=None, bulk=False, lean=False, tcol=False, lean_test=False,
-           round_loop=False, warm=False, tprof=False, relaxed=False):
+           round_loop=False, warm=False, tprof=False, relaxed=False, regs=False):
     """Relax window ``p`` (tile ``t``): see the module docstring; ``refs`` as :func:`_kernel`, options as
     :func:`relax_windows`."""
     r = _refs(refs, fused, select, tcol)
@@ -198,8 +198,13 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
         for a in range(m):
             plgpu.store(x_ref.at[xb + cell(True, r, a, lane)], vs[a], mask=on)
 
+    if regs and not shuffle:
+        raise ValueError("regs needs shuffle (windows of 17 to 32 cells on a GPU): the previous line's neighbours "
+                         "come from the other lanes")
+    rows0 = None  # regs: the window's rows as fetched, the first sweeps' registers
     if bulk:  # every load first, then every store, unrolled: the loads' latencies overlap
-        for r, vs in [(r, fetch(r)) for r in range(s)]:
+        rows0 = [fetch(r) for r in range(s)]
+        for r, vs in enumerate(rows0):
             put(r, vs)
     else:
         jax.lax.fori_loop(0, s, lambda r, _: (put(r, fetch(r)), 0)[1], 0)
@@ -288,7 +293,48 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
             stamp(2 + 4 * k + j, sweep(rows, reverse, dirs))
         return c
 
-    if round_loop:  # the rounds as a loop: half the code of two unrolled rounds, so compiling takes less time
+    def weights(rows, line, a, ks):  # regs: a line's three move weights, then its m - 1 switch weights, mode a
+        if tcol and not rows:
+            return ([load_w(w8t_ref, _TCOL.index(DIRS[k]), True, line, a, masked=False) for k in ks]
+                    + [load_w(swt_ref, d - 1, True, line, a, masked=False) for d in range(1, m)])
+        return ([load_w(w8_ref, k, rows, line, a, masked=False) for k in ks]
+                + [load_w(sw_ref, d - 1, rows, line, a, masked=False) for d in range(1, m)])
+
+    def reg_phase(rows, win):  # regs: both sweeps of one orientation with the window in registers, ``win[line]
+        # [mode]`` (lines along ``rows``), unrolled so every line is a fixed register: no loads of the values a
+        # step reads and no store per line, only the weights' loads, which the compiler issues far ahead
+        for rows_k, reverse, dirs in _SWEEPS:
+            if rows_k != rows:
+                continue
+            ks, step = [_IDX[d] for d in dirs], -1 if reverse else 1
+            for line in range(s - 2, 0, -1) if reverse else range(1, s - 1):
+                prev, got = win[line - step], [weights(rows, line, a, ks) for a in range(m)]
+                ys = []
+                for a in range(m):  # as relax_line, lean
+                    w_lo, w_mid, w_hi = got[a][:3]
+                    lo, hi = _shift_lanes(prev[a], -1, interpret), _shift_lanes(prev[a], 1, interpret)
+                    ys.append(jnp.minimum(jnp.minimum(win[line][a], w_mid + prev[a]), jnp.minimum(w_lo + lo, w_hi + hi)))
+                for d in range(1, m):  # morphs
+                    ys = [jnp.minimum(ys[a], got[a][3 + d - 1] + ys[(a + d) % m]) for a in range(m)]
+                win[line] = ys
+        for line in range(1, s - 1):  # halo lines never change
+            for a in range(m):
+                plgpu.store(x_ref.at[xb + cell(rows, line, a, lane)], win[line][a], mask=on)
+        barrier()  # the other orientation reads these lines across: other threads' cells
+        return win[s - 2][0]
+
+    def load_window(rows):  # lanes past the window hold its last (halo) position, as lean's loads
+        return [[load_x(rows, line, a, masked=False) for a in range(m)] for line in range(s)]
+
+    if regs:
+        for k in range(rounds):  # stamps: rows after both row sweeps (slots 2, 3), columns after both (4, 5)
+            done = reg_phase(True, rows0 if k == 0 and rows0 is not None else load_window(True))
+            stamp(2 + 4 * k, done)
+            stamp(3 + 4 * k, done)
+            done = reg_phase(False, load_window(False))
+            stamp(4 + 4 * k, done)
+            stamp(5 + 4 * k, done)
+    elif round_loop:  # the rounds as a loop: half the code of two unrolled rounds, so compiling takes less time
         jax.lax.fori_loop(0, rounds, one_round, 0)
     else:
         for k in range(rounds):
@@ -542,11 +588,12 @@ MAX_SELECT_TILES = 16384
 
 @partial(jax.jit, static_argnames=("batch", "rounds", "interpret", "warps", "prefetch", "shuffle", "depth", "bulk",
                                    "lean", "lean_test", "tau_iters", "round_loop", "warm", "tprof",
-                                   "relaxed"))
+                                   "relaxed", "regs"))
 def relax_select(vt, pending, nb, w8, sw, ring, wt=None, *, batch: int, rounds: int = 1, interpret: bool = False,
                  warps: int | None = None, prefetch: bool = False, shuffle: bool = False, depth: int | None = None,
                  bulk: bool = False, lean: bool = False, lean_test: bool = False, tau_iters: int = 30,
-                 round_loop: bool = False, warm: bool = False, tprof: bool = False, relaxed: bool = False):
+                 round_loop: bool = False, warm: bool = False, tprof: bool = False, relaxed: bool = False,
+                 regs: bool = False):
     """One batch without a sort or a scatter: relax the ``batch`` tiles with the least pending keys, in place.
 
     A one-program kernel bisects for the least key ``tau`` with at least ``batch`` keys <= it; then one program
@@ -568,6 +615,8 @@ def relax_select(vt, pending, nb, w8, sw, ring, wt=None, *, batch: int, rounds: 
         warm: first touch every weight of the window once, all loads independent, so later loads hit L1.
         relaxed: min-combine the keys with one relaxed integer atomic each (:mod:`._atomics`), not two
             acquire-release ones that each invalidate the SM's L1.
+        regs: the sweeps with the window in registers, one orientation at a time (needs ``shuffle``): each
+            orientation's two sweeps unrolled, its lines loaded at once and stored at once.
         tprof: profile (GPU only, at most two rounds): also return ``(nT, 16)`` int32 stamps per program, the
             SM clock at its start (0), after the copy-in (1), after each sweep (2..), the test (10) and the keys
             (11), the SM's id (12), and the global ns timer at start (14) and end (15); undefined for tiles
@@ -583,7 +632,8 @@ def relax_select(vt, pending, nb, w8, sw, ring, wt=None, *, batch: int, rounds: 
     if tprof and (interpret or rounds > 2):
         raise ValueError("tprof reads the GPU's clocks and has slots for at most two rounds")
     tune = dict(prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk, lean=lean, lean_test=lean_test,
-                tcol=wt is not None, round_loop=round_loop, warm=warm, tprof=tprof, relaxed=relaxed)
+                tcol=wt is not None, round_loop=round_loop, warm=warm, tprof=tprof, relaxed=relaxed, regs=regs)
+
     sw = _switch_weights(w8, sw)
     tau = batch_threshold(pending, batch, n=nt, interpret=interpret, iters=tau_iters)
     lanes, tune = _lanes(s, interpret, tune)
