@@ -326,14 +326,20 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
     def load_window(rows):  # lanes past the window hold its last (halo) position, as lean's loads
         return [[load_x(rows, line, a, masked=False) for a in range(m)] for line in range(s)]
 
-    if regs:
-        for k in range(rounds):  # stamps: rows after both row sweeps (slots 2, 3), columns after both (4, 5)
-            done = reg_phase(True, rows0 if k == 0 and rows0 is not None else load_window(True))
-            stamp(2 + 4 * k, done)
-            stamp(3 + 4 * k, done)
-            done = reg_phase(False, load_window(False))
-            stamp(4 + 4 * k, done)
-            stamp(5 + 4 * k, done)
+    def reg_round(k, first=None):  # stamps: rows after both row sweeps (slots 2, 3), columns after both (4, 5)
+        done = reg_phase(True, first if first is not None else load_window(True))
+        stamp(2 + 4 * k, done)
+        stamp(3 + 4 * k, done)
+        done = reg_phase(False, load_window(False))
+        stamp(4 + 4 * k, done)
+        stamp(5 + 4 * k, done)
+        return 0
+
+    if regs and round_loop:  # one round's code in a loop: each round loads its rows from the window
+        jax.lax.fori_loop(0, rounds, lambda k, c: reg_round(k), 0)
+    elif regs:
+        for k in range(rounds):
+            reg_round(k, rows0 if k == 0 else None)
     elif round_loop:  # the rounds as a loop: half the code of two unrolled rounds, so compiling takes less time
         jax.lax.fori_loop(0, rounds, one_round, 0)
     else:
