@@ -17,25 +17,28 @@ from the tile array itself and computes the neighbours' keys on chip (a batch is
 two scatters); :func:`relax_select` (the GPU default, ``tiled.KERNEL_DEFAULT``) drops the sort and the scatters:
 a one-program kernel bisects for the batch's key threshold, one program per tile relaxes the tiles under it in
 place and min-combines the new keys with atomics. ``depth`` issues a line's own values and weights that many
-steps early; ``bulk`` copies the window in with every load before the stores and prefetches the test's rows;
-``lean`` (default) runs ``depth`` line steps per loop trip with each step's loads issued after its line, so the
-prefetch queue never rotates through register moves (a move waits for its load: that is why depth 2 alone gained
-nothing), and loads and shifts without masks: 105 -> 68 SASS instructions per line step; ``lean_test`` (default)
-does the same for the fixed-point test, six rows per trip (205 -> 134 per row); ``tau_iters`` (default 10) bisects
-the threshold coarser. Measured on an H100 (1024^2, two modes, 24 x 24 tiles, two rounds per batch, all
-bit-identical to the XLA path): the default 7.95 / 7.97 ms per solve in two leases; in the first, without
-``lean_test``, ``tau_iters`` and ``tiled``'s ``inner``, 8.93; a lease before, without ``lean`` 10.66 and with it
-8.76; before that: relax_tiles with prefetch 12.55 ms, + shuffle, depth 2 and bulk 11.62, relax_select 10.99,
-four batches per loop trip 9.87 (the XLA path: 41.0 ms).
-Where a batch's time goes (profile of the solve before ``lean_test``, and the same batches run one by one from
-Python): 72 us of relax kernel per batch of 172 tiles (48-88 us for the middle 80 %), but still 47-57 us for the
-first two, which relax 9 tiles each: one program's chain of 192 dependent line steps plus the copy and test sets
-the time, not the number of tiles. (An earlier figure of 38 us for one batch timed alone was wrong: its median
-mixed the host's ~6 us launch events, which carry the kernel's name, with the device's.) ``lean`` with loads 8
-steps ahead had not compiled when its run ended ~3.5 minutes later. ``round_loop`` (the rounds as a loop: half
-the sweep code) is tested in the interpreter, not yet timed on a GPU; Triton compiles the default in 443 s on a
-2-core VM, with ``round_loop`` in 256 s, with ``round_loop`` and depth 4 in 622 s. ``tcol`` (column sweeps'
-weights from a transposed copy, contiguous loads) is untimed: its one timing used that flawed measure.
+steps early (default 4); ``bulk`` copies the window in with every load before the stores and prefetches the
+test's rows; ``lean`` (default) runs ``depth`` line steps per loop trip with each step's loads issued after its
+line, so the prefetch queue never rotates through register moves (a move waits for its load: that is why depth 2
+alone gained nothing), and loads and shifts without masks: 105 -> 68 SASS instructions per line step;
+``lean_test`` (default) does the same for the fixed-point test, six rows per trip (205 -> 134 per row);
+``tau_iters`` (default 10) bisects the threshold coarser; ``relaxed`` (default) min-combines the keys with one
+relaxed integer atomic each (:mod:`._atomics`) instead of Pallas' two acquire-release ones, whose SASS
+(``MEMBAR`` + ``ATOMG`` + ``CCTL.IVALL``) waits on each and invalidates the SM's L1 every time.
+Measured on an H100 (1024^2, two modes, 24 x 24 tiles, two rounds per batch, all bit-identical to the XLA path):
+the default 6.85 ms per solve; the default before it (depth 2, no ``relaxed``) 7.91, and 7.95 / 7.97 in two
+earlier leases; the history is in ``tiled.KERNEL_DEFAULT``'s docstring.
+Where the time goes: ``tprof`` (profiling only) reads the SM's clock inside each program at every phase. With the
+default before: 101k cycles per program (51 us): copy-in 1.8k, row sweeps 343 cycles per line step, column sweeps
+480, test 7.3k, keys 11.5k. ``relaxed`` cut the keys to 1.8k; depth 4 (with ``warm``) the line steps to 274 /
+422 cycles. A line step is a handful of dependent instructions; the rest is waiting on loads (the values a step
+reads were stored by the sweep before, and column lines are strided). ``regs`` (tested in the interpreter, not
+yet timed) therefore keeps the window in registers, one orientation at a time: each orientation's two sweeps
+unrolled, its lines loaded at once and stored at once, so a step waits only on its weights, loaded far ahead.
+Timed and not kept: ``round_loop`` (the rounds as a loop: less code, 7.19 vs 6.85 ms), ``warm`` (touch the
+window's weights into L1 first: 6.91), ``tcol`` (column sweeps' weights from a transposed copy, contiguous:
+8.20 vs 7.73 on an H200). Triton compiles the default before in 443 s on a 2-core VM (48 s on the GPU host);
+``lean`` with loads 8 steps ahead had not compiled after ~3.5 minutes there.
 
 Tried on the H100 and dropped (each slower; the code is in the history at 03efa57): the 3-point stencil as
 a banded (min, +) product over the previous line in registers, no barrier per step (29.5 ms vs 14.3 then); the
