@@ -26,7 +26,7 @@ alone gained nothing), and loads and shifts without masks: 105 -> 68 SASS instru
 relaxed integer atomic each (:mod:`._atomics`) instead of Pallas' two acquire-release ones, whose SASS
 (``MEMBAR`` + ``ATOMG`` + ``CCTL.IVALL``) waits on each and invalidates the SM's L1 every time.
 Measured on an H100 (1024^2, two modes, 24 x 24 tiles, two rounds per batch, all bit-identical to the XLA path):
-the default 6.85 ms per solve; the default before it (depth 2, no ``relaxed``) 7.91, and 7.95 / 7.97 in two
+the default 6.85 ms per solve (6.74 on an H200, first compile 100 s there); the default before it (depth 2, no ``relaxed``) 7.91, and 7.95 / 7.97 in two
 earlier leases; the history is in ``tiled.KERNEL_DEFAULT``'s docstring.
 Where the time goes: ``tprof`` (profiling only) reads the SM's clock inside each program at every phase. With the
 default before: 101k cycles per program (51 us): copy-in 1.8k, row sweeps 343 cycles per line step, column sweeps
@@ -34,7 +34,13 @@ default before: 101k cycles per program (51 us): copy-in 1.8k, row sweeps 343 cy
 422 cycles. A line step is a handful of dependent instructions; the rest is waiting on loads (the values a step
 reads were stored by the sweep before, and column lines are strided). ``regs`` (tested in the interpreter, not
 yet timed) therefore keeps the window in registers, one orientation at a time: each orientation's two sweeps
-unrolled, its lines loaded at once and stored at once, so a step waits only on its weights, loaded far ahead.
+unrolled, its lines loaded at once and stored at once, so a step waits only on its weights, loaded far ahead. Its
+compile had not finished after 250 s on the GPU host (with ``round_loop``), nor after 38 minutes on the 2-core VM.
+Why the default compiles slowly: Triton's coalesce pass takes, for every memory op, the whole connected def-use
+slice of the function, so its time grows as memory ops x function size (the default at 16 x 16 tiles, one round:
+54 s in that pass, every other TTGIR pass under 0.1 s). That does not explain ``regs``: with ``round_loop`` it has
+only 1.24x the default's memory ops (1467 vs 1187) and 1.14x its ops, yet compiled > 2.5x longer; unrolled, 2.1x
+and 1.9x. Where its time goes (later passes, LLVM or ptxas on the long unrolled chains) is not measured.
 Timed and not kept: ``round_loop`` (the rounds as a loop: less code, 7.19 vs 6.85 ms), ``warm`` (touch the
 window's weights into L1 first: 6.91), ``tcol`` (column sweeps' weights from a transposed copy, contiguous:
 8.20 vs 7.73 on an H200). Triton compiles the default before in 443 s on a 2-core VM (48 s on the GPU host);

@@ -233,8 +233,9 @@ def _window(vt, idx, nb):
 KERNEL_DEFAULT = {"fused": True, "select": True, "shuffle": True, "depth": 4, "bulk": True, "steps": 4, "lean": True,
                   "lean_test": True, "tau_iters": 10, "inner": 4, "relaxed": True}
 """The kernel variant used on GPUs (see _tile_kernel). H100, 1024^2, two modes, 24 x 24 tiles, two rounds per
-batch, every variant bit-identical to the XLA path. Last lease (XLA path 41.60 ms): this 6.85 ms (96 batches; its
-first compile took 137 s with ten others compiling beside it); the default before it 7.91, + ``relaxed`` 7.25, +
+batch, every variant bit-identical to the XLA path. Last H100 lease (XLA path 41.60 ms): this 6.85 ms (96
+batches; its first compile took 137 s with ten others compiling beside it; 6.74 ms on an H200, XLA path 38.33,
+compiled alone in 100 s); the default before it 7.91, + ``relaxed`` 7.25, +
 ``relaxed`` and depth 3 7.01, + ``relaxed``, depth 4 and ``warm`` 6.91, + ``relaxed`` and ``warm`` 7.65, +
 ``relaxed``, depth 4 and ``round_loop`` 7.19. In-kernel clock stamps (``tprof``) of the default before: the keys'
 atomics took 11.5k of a program's 101k cycles, 1.8k with ``relaxed``; line steps 343 cycles (rows) and 480
