@@ -31,7 +31,8 @@ VARIANTS = [
     {"fused": True, "shuffle": True, "depth": 3, "bulk": True},
     {"fused": True, "select": True},
     _NOT_LEAN,
-    {**tiled.KERNEL_DEFAULT, "tcol": True, "tau_iters": 12, "round_loop": True, "depth": 4, "warm": True, "relaxed": True},
+    {**tiled.KERNEL_DEFAULT, "tcol": True, "tau_iters": 12, "round_loop": True, "depth": 4, "warm": True,
+     "relaxed": False},  # Pallas' own atomics
     {**tiled.KERNEL_DEFAULT, "regs": True, "tcol": True},  # the window in registers, column weights transposed
     {**tiled.KERNEL_DEFAULT, "lean_test": False},
 ]

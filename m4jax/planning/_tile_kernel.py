@@ -26,8 +26,8 @@ alone gained nothing), and loads and shifts without masks: 105 -> 68 SASS instru
 relaxed integer atomic each (:mod:`._atomics`) instead of Pallas' two acquire-release ones, whose SASS
 (``MEMBAR`` + ``ATOMG`` + ``CCTL.IVALL``) waits on each and invalidates the SM's L1 every time.
 Measured on an H100 (1024^2, two modes, 24 x 24 tiles, two rounds per batch, all bit-identical to the XLA path):
-the default 6.85 ms per solve (6.74 on an H200, first compile 100 s there); the default before it (depth 2, no ``relaxed``) 7.91, and 7.95 / 7.97 in two
-earlier leases; the history is in ``tiled.KERNEL_DEFAULT``'s docstring.
+the default 6.85 ms per solve (6.74 on an H200, first compile 100 s there); the default before it (depth 2, no
+``relaxed``) 7.91, and 7.95 / 7.97 in two earlier leases; the history is in ``tiled.KERNEL_DEFAULT``'s docstring.
 Where the time goes: ``tprof`` (profiling only) reads the SM's clock inside each program at every phase. With the
 default before: 101k cycles per program (51 us): copy-in 1.8k, row sweeps 343 cycles per line step, column sweeps
 480, test 7.3k, keys 11.5k. ``relaxed`` cut the keys to 1.8k; depth 4 (with ``warm``) the line steps to 274 /
@@ -322,7 +322,8 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
                 for a in range(m):  # as relax_line, lean
                     w_lo, w_mid, w_hi = got[a][:3]
                     lo, hi = _shift_lanes(prev[a], -1, interpret), _shift_lanes(prev[a], 1, interpret)
-                    ys.append(jnp.minimum(jnp.minimum(win[line][a], w_mid + prev[a]), jnp.minimum(w_lo + lo, w_hi + hi)))
+                    ys.append(jnp.minimum(jnp.minimum(win[line][a], w_mid + prev[a]),
+                                          jnp.minimum(w_lo + lo, w_hi + hi)))
                 for d in range(1, m):  # morphs
                     ys = [jnp.minimum(ys[a], got[a][3 + d - 1] + ys[(a + d) % m]) for a in range(m)]
                 win[line] = ys
