@@ -237,9 +237,9 @@ batch, every variant bit-identical to the XLA path. Last H100 lease (XLA path 41
 batches; its first compile took 137 s with ten others compiling beside it; 6.74 ms on an H200, XLA path 38.33,
 compiled alone in 100 s); the default before it 7.91, + ``relaxed`` 7.25, +
 ``relaxed`` and depth 3 7.01, + ``relaxed``, depth 4 and ``warm`` 6.91, + ``relaxed`` and ``warm`` 7.65, +
-``relaxed``, depth 4 and ``round_loop`` 7.19. In-kernel clock stamps (``tprof``) of the default before: the keys'
-atomics took 11.5k of a program's 101k cycles, 1.8k with ``relaxed``; line steps 343 cycles (rows) and 480
-(columns), 274 / 422 with depth 4 and ``warm``. An H200 lease: the default before 7.73 ms, + ``warm`` 7.69, +
+``relaxed``, depth 4 and ``round_loop`` 7.19. In-kernel clock stamps (``tprof``) of the default before (H200): the keys'
+atomics took 11.5k of a program's 101k cycles; line steps 343 cycles (rows) and 480 (columns); on the H100, 1.8k
+with ``relaxed``, line steps 274 / 422 with depth 4 and ``warm``. An H200 lease: the default before 7.73 ms, + ``warm`` 7.69, +
 ``tcol`` 8.20, + ``round_loop`` 7.88. The two leases before (XLA path 41.30 / 41.22 ms): the default before 7.95 /
 7.97 ms (first call 48 s); in the first of them the previous default (no ``lean_test``,
 ``tau_iters`` or ``inner``) 8.93, + ``inner`` 4 8.68, + ``inner`` and ``lean_test`` 8.23, + ``inner`` and
