@@ -29,13 +29,14 @@ Measured on an H100 (1024^2, two modes, 24 x 24 tiles, two rounds per batch, all
 the default 6.85 ms per solve (6.74 on an H200, first compile 100 s there); the default before it (depth 2, no
 ``relaxed``) 7.91, and 7.95 / 7.97 in two earlier leases; the history is in ``tiled.KERNEL_DEFAULT``'s docstring.
 Where the time goes: ``tprof`` (profiling only) reads the SM's clock inside each program at every phase. With the
-default before (H200, 1.98 GHz): 101k cycles per program (51 us): copy-in 1.8k, row sweeps 343 cycles per line
-step, column sweeps 480, test 7.3k, keys 11.5k. On an H100 (1.98 GHz): ``relaxed`` cut the keys to 1.8k; depth 4
-(with ``warm``) the line steps to 274 / 422 cycles. A line step is a handful of dependent instructions; the rest is waiting on loads (the values a step
-reads were stored by the sweep before, and column lines are strided). ``regs`` (tested in the interpreter, not
-yet timed) therefore keeps the window in registers, one orientation at a time: each orientation's two sweeps
-unrolled, its lines loaded at once and stored at once, so a step waits only on its weights, loaded far ahead. Its
-compile had not finished after 250 s on the GPU host (with ``round_loop``), nor after 38 minutes on the 2-core VM.
+default before (H200, 1.98 GHz): 101k cycles per program (51 us): copy-in 1.8k, row sweeps 343 cycles per line step,
+column sweeps 480, test 7.3k, keys 11.5k. On an H100 (1.98 GHz): ``relaxed`` cut the keys to 1.8k; depth 4 (with
+``warm``) the line steps to 274 / 422 cycles. A line step is a handful of dependent instructions; the rest is
+waiting on loads (the values a step reads were stored by the sweep before, and column lines are strided). ``regs``
+(tested in the interpreter, not yet timed) therefore keeps the window in registers, one orientation at a time: each
+orientation's two sweeps unrolled, its lines loaded at once and stored at once, so a step waits only on its weights,
+loaded far ahead. Its compile had not finished after 250 s on the GPU host (with ``round_loop``), nor after 38
+minutes on the 2-core VM.
 Why the default compiles slowly: Triton's coalesce pass takes, for every memory op, the whole connected def-use
 slice of the function, so its time grows as memory ops x function size (the default at 16 x 16 tiles, one round:
 54 s in that pass, every other TTGIR pass under 0.1 s). That does not explain ``regs``: with ``round_loop`` it has

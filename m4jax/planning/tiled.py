@@ -232,25 +232,25 @@ def _window(vt, idx, nb):
 
 KERNEL_DEFAULT = {"fused": True, "select": True, "shuffle": True, "depth": 4, "bulk": True, "steps": 4, "lean": True,
                   "lean_test": True, "tau_iters": 10, "inner": 4, "relaxed": True}
-"""The kernel variant used on GPUs (see _tile_kernel). H100, 1024^2, two modes, 24 x 24 tiles, two rounds per
-batch, every variant bit-identical to the XLA path. Last H100 lease (XLA path 41.60 ms): this 6.85 ms (96
-batches; its first compile took 137 s with ten others compiling beside it; 6.74 ms on an H200, XLA path 38.33,
-compiled alone in 100 s); the default before it 7.91, + ``relaxed`` 7.25, +
-``relaxed`` and depth 3 7.01, + ``relaxed``, depth 4 and ``warm`` 6.91, + ``relaxed`` and ``warm`` 7.65, +
-``relaxed``, depth 4 and ``round_loop`` 7.19. In-kernel clock stamps (``tprof``) of the default before (H200): the keys'
-atomics took 11.5k of a program's 101k cycles; line steps 343 cycles (rows) and 480 (columns); on the H100, 1.8k
-with ``relaxed``, line steps 274 / 422 with depth 4 and ``warm``. An H200 lease: the default before 7.73 ms, + ``warm`` 7.69, +
-``tcol`` 8.20, + ``round_loop`` 7.88. The two leases before (XLA path 41.30 / 41.22 ms): the default before 7.95 /
-7.97 ms (first call 48 s); in the first of them the previous default (no ``lean_test``,
-``tau_iters`` or ``inner``) 8.93, + ``inner`` 4 8.68, + ``inner`` and ``lean_test`` 8.23, + ``inner`` and
-``tau_iters`` 10 8.41 (first call 25 s without ``lean_test``). ``lean`` with depth 8 had not compiled after
-~3.5 minutes. The lease before (XLA path 41.6 ms): ``lean`` alone 8.76, without it 10.66, without it and with 8
-batches per trip 10.28; ``lean`` with depth 3 and 4 8.90 / 9.22 (two steps per trip then, so the queue rotated
-through moves). The lease before that (XLA path 41.0 ms): ``{"fused", "prefetch"}`` (relax_tiles) 12.55 ms; + shuffle,
-depth 2, bulk 11.62; + select (relax_select: no sort, no scatter) 10.99; + steps 4 9.87; local_rounds 3 12.71 ms (93
-batches), batch 256 11.15, XLA's command buffers for the while loop (``--xla_gpu_enable_command_buffer=+WHILE,
-+CONDITIONAL``) 10.03. Profile of the previous default's solve (last lease): relax kernel 72.0 us per batch (median
-72.7, 48-88 for the middle 80 %), threshold kernel 5.6 us, idle gaps 1.08 ms of the 9.02 ms span."""
+"""The kernel variant used on GPUs (see _tile_kernel). H100, 1024^2, two modes, 24 x 24 tiles, two rounds per batch,
+every variant bit-identical to the XLA path. Last H100 lease (XLA path 41.60 ms): this 6.85 ms (96 batches; its first
+compile took 137 s with ten others compiling beside it; 6.74 ms on an H200, XLA path 38.33, compiled alone in 100 s);
+the default before it 7.91, + ``relaxed`` 7.25, + ``relaxed`` and depth 3 7.01, + ``relaxed``, depth 4 and ``warm``
+6.91, + ``relaxed`` and ``warm`` 7.65, + ``relaxed``, depth 4 and ``round_loop`` 7.19. In-kernel clock stamps
+(``tprof``) of the default before (H200): the keys' atomics took 11.5k of a program's 101k cycles; line steps 343
+cycles (rows) and 480 (columns); on the H100, 1.8k with ``relaxed``, line steps 274 / 422 with depth 4 and ``warm``.
+An H200 lease: the default before 7.73 ms, + ``warm`` 7.69, + ``tcol`` 8.20, + ``round_loop`` 7.88. The two leases
+before (XLA path 41.30 / 41.22 ms): the default before 7.95 / 7.97 ms (first call 48 s); in the first of them the
+previous default (no ``lean_test``, ``tau_iters`` or ``inner``) 8.93, + ``inner`` 4 8.68, + ``inner`` and
+``lean_test`` 8.23, + ``inner`` and ``tau_iters`` 10 8.41 (first call 25 s without ``lean_test``). ``lean`` with depth
+8 had not compiled after ~3.5 minutes. The lease before (XLA path 41.6 ms): ``lean`` alone 8.76, without it 10.66,
+without it and with 8 batches per trip 10.28; ``lean`` with depth 3 and 4 8.90 / 9.22 (two steps per trip then, so the
+queue rotated through moves). The lease before that (XLA path 41.0 ms): ``{"fused", "prefetch"}`` (relax_tiles) 12.55
+ms; + shuffle, depth 2, bulk 11.62; + select (relax_select: no sort, no scatter) 10.99; + steps 4 9.87; local_rounds 3
+12.71 ms (93 batches), batch 256 11.15, XLA's command buffers for the while loop
+(``--xla_gpu_enable_command_buffer=+WHILE, +CONDITIONAL``) 10.03. Profile of the previous default's solve (last
+lease): relax kernel 72.0 us per batch (median 72.7, 48-88 for the middle 80 %), threshold kernel 5.6 us, idle gaps
+1.08 ms of the 9.02 ms span."""
 
 # Kernel variants for GPU A/B runs, set before calling solve_tiles (it passes a copy as a static argument):
 # ``fused`` (relax_tiles: windows and neighbour keys on chip), ``select`` (relax_select, with fused), ``prefetch``
