@@ -39,9 +39,11 @@ loaded far ahead. Its compile had not finished after 250 s on the GPU host (with
 minutes on the 2-core VM.
 Why the default compiles slowly: Triton's coalesce pass takes, for every memory op, the whole connected def-use
 slice of the function, so its time grows as memory ops x function size (the default at 16 x 16 tiles, one round:
-54 s in that pass, every other TTGIR pass under 0.1 s). That does not explain ``regs``: with ``round_loop`` it has
-only 1.24x the default's memory ops (1467 vs 1187) and 1.14x its ops, yet compiled > 2.5x longer; unrolled, 2.1x
-and 1.9x. Where its time goes (later passes, LLVM or ptxas on the long unrolled chains) is not measured.
+54 s in that pass, every other TTGIR pass under 0.1 s). ``regs`` unrolled, same size: 187 s in that pass, 2 s for
+everything else (LLVM, PTX, cubin); at 24 x 24 and two rounds it has 2.1x the default's memory ops (2479 vs 1187)
+and 1.9x its ops (with ``round_loop`` 1.24x and 1.14x, yet > 2.5x the compile time on the GPU host: not
+explained). Fewer, wider memory ops (a step's eight weights in one load, split in registers) would cut every
+variant's compile.
 Timed and not kept: ``round_loop`` (the rounds as a loop: less code, 7.19 vs 6.85 ms), ``warm`` (touch the
 window's weights into L1 first: 6.91), ``tcol`` (column sweeps' weights from a transposed copy, contiguous:
 8.20 vs 7.73 on an H200). Triton compiles the default before in 443 s on a 2-core VM (48 s on the GPU host);
