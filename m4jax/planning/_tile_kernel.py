@@ -97,10 +97,11 @@ def _repeat(step, first, n: int, carry):
     return carry
 
 
-def _refs(refs, fused: bool, select: bool, tcol: bool = False) -> dict:
+def _refs(refs, fused: bool, select: bool, tcol: bool = False, compact: bool = False) -> dict:
     """The kernel's refs by name: its inputs, then its outputs, as the entry points pass them."""
     if select:  # "vt" and "new" alias the inputs "vt_in" and "fill": the kernel updates them in place
-        names = ("pend", "tau", "vt_in", "nb", "w8", "sw", "ring") + (("w8t", "swt") if tcol else ())
+        names = ("sel",) if compact else ("pend", "tau")
+        names += ("vt_in", "nb", "w8", "sw", "ring") + (("w8t", "swt") if tcol else ())
         names += ("fill", "vt", "new", "x")
     elif fused:
         names = ("idx", "vt", "nb", "w8", "sw", "ring", "x", "keys")
@@ -110,12 +111,21 @@ def _refs(refs, fused: bool, select: bool, tcol: bool = False) -> dict:
 
 
 def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, select=False, **tune):
-    r = _refs(refs, fused, select, tune.get("tcol", False))
+    r = _refs(refs, fused, select, tune.get("tcol", False), tune.get("compact", False))
     inf = jnp.float32(jnp.inf)
     p = pl.program_id(0)
     if not select:
         _relax(refs, p, r["idx"][p], s=s, m=m, n_tiles=n_tiles, lanes=lanes, rounds=rounds, interpret=interpret,
                fused=fused, **tune)
+        return
+    if tune.get("compact", False):  # program p relaxes the p-th chosen tile; the threshold kernel carried the
+        # other keys over
+
+        @pl.when(p < r["sel"][0])
+        def _():
+            _relax(refs, p, r["sel"][1 + p], s=s, m=m, n_tiles=n_tiles, lanes=lanes, rounds=rounds,
+                   interpret=interpret, fused=True, select=True, **tune)
+
         return
     # One program per tile; only those keyed at most tau work, the others carry their key over.
     key, tau = r["pend"][p], r["tau"][0]
@@ -132,10 +142,10 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, select=False,
 
 def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select=False, prefetch=False,
            shuffle=False, depth=None, bulk=False, lean=False, tcol=False, lean_test=False,
-           round_loop=False, warm=False, tprof=False, relaxed=False, regs=False):
+           round_loop=False, warm=False, tprof=False, relaxed=False, regs=False, compact=False):
     """Relax window ``p`` (tile ``t``): see the module docstring; ``refs`` as :func:`_kernel`, options as
     :func:`relax_windows`."""
-    r = _refs(refs, fused, select, tcol)
+    r = _refs(refs, fused, select, tcol, compact)
     x_ref, w8_ref, sw_ref = r["x"], r["w8"], r["sw"]
     vt_ref, nb_ref, ring_ref, x0_ref = r.get("vt"), r.get("nb"), r.get("ring"), r.get("x0")
     keys_ref, left_ref, new_ref = r.get("keys"), r.get("left"), r.get("new")
@@ -152,7 +162,7 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
         if tprof:
             [c] = plgpu.elementwise_inline_asm(f"mov.u32 $0, {reg};", args=[dep], constraints="=r,f", pack=1,
                                                result_shape_dtypes=[jax.ShapeDtypeStruct(dep.shape, jnp.int32)])
-            x_ref[n_tiles * win + _spill(s, m, lanes) + 16 * p + j] = jax.lax.bitcast_convert_type(
+            x_ref[n_tiles * win + _spill(s, m, lanes) + 16 * t + j] = jax.lax.bitcast_convert_type(
                 jnp.min(c), jnp.float32)
 
     stamp(14, lane.astype(jnp.float32), "%globaltimer_lo")
@@ -466,9 +476,14 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
 
 def _tau_kernel(pend_ref, tau_ref, *, n, lanes, p, iters):
     """tau_ref[0] = the least key t with at least min(P, pending) keys <= t (bisection; -1 if none pending)."""
-    inf = jnp.float32(jnp.inf)
     i = jnp.arange(lanes, dtype=jnp.int32)
-    v = plgpu.load(pend_ref.at[jnp.minimum(i, n - 1)], mask=i < n, other=inf)
+    v = plgpu.load(pend_ref.at[jnp.minimum(i, n - 1)], mask=i < n, other=jnp.inf)
+    tau_ref[0] = _bisect(v, p, iters)
+
+
+def _bisect(v, p, iters):
+    """The least key t with at least min(p, finite keys) of ``v`` <= t, by ``iters`` halvings (-1 if none)."""
+    inf = jnp.float32(jnp.inf)
     count = lambda t: jnp.sum((v <= t).astype(jnp.int32))  # noqa: E731
     n_open = jnp.sum((v < inf).astype(jnp.int32))
     target = jnp.minimum(n_open, p)
@@ -481,7 +496,28 @@ def _tau_kernel(pend_ref, tau_ref, *, n, lanes, p, iters):
         return jnp.where(ok, lo, mid), jnp.where(ok, mid, hi)
 
     lo, hi = jax.lax.fori_loop(0, iters, halve, (lo, hi))
-    tau_ref[0] = jnp.where(n_open > 0, hi, -1.0)
+    return jnp.where(n_open > 0, hi, -1.0)
+
+
+def _tau_compact_kernel(pend_ref, sel_ref, new_ref, *, n, lanes, p, iters):
+    """``compact``: the threshold as :func:`_tau_kernel`, then ``sel_ref[0]`` = how many tiles are chosen (key <=
+    tau) and ``sel_ref[1:]`` every lane's tile, chosen first (a stable partition: a permutation of the lanes, so
+    no two stores meet, masked or not), and ``new_ref`` = the keys carried over (inf where chosen; the relax
+    programs min their new keys into it)."""
+    inf = jnp.float32(jnp.inf)
+    i = jnp.arange(lanes, dtype=jnp.int32)
+    valid = i < n
+    v = plgpu.load(pend_ref.at[jnp.minimum(i, n - 1)], mask=valid, other=inf)
+    tau = _bisect(v, p, iters)
+    chosen = (v <= tau) & valid
+    c = jnp.cumsum(chosen.astype(jnp.int32))  # chosen lanes up to and including this one
+    count = jnp.sum(chosen.astype(jnp.int32))
+    pos = jnp.where(chosen, c - 1, count + i - c)
+    plgpu.store(sel_ref.at[1 + pos], i)
+    sel_ref[0] = count
+    # Lanes past the tiles address the dummy, written last (the interpreter writes masked lanes back too).
+    plgpu.store(new_ref.at[jnp.where(valid, i, n)], jnp.where(chosen, inf, v), mask=valid)
+    new_ref[n] = inf
 
 
 # The directions of the column sweeps, in the order of relax_select's ``w8t``.
@@ -594,6 +630,21 @@ def batch_threshold(keys, batch: int, *, n: int | None = None, interpret: bool =
     )(keys)
 
 
+def select_tiles(keys, batch: int, *, n: int, interpret: bool = False, iters: int = 30):
+    """relax_select's ``compact`` head: ``((sel,), new)``, where ``sel[0]`` counts the keys of ``keys[:n]`` at or
+    under :func:`batch_threshold`'s threshold, ``sel[1:1 + sel[0]]`` are their indices in order, the rest the
+    other indices in order, and ``new`` is ``keys`` with the chosen ones (and ``keys[n]``) set to inf."""
+    lanes = max(16, 1 << (n - 1).bit_length())
+    sel, new = pl.pallas_call(
+        partial(_tau_compact_kernel, n=n, lanes=lanes, p=batch, iters=iters),
+        out_shape=(jax.ShapeDtypeStruct((1 + lanes,), jnp.int32), jax.ShapeDtypeStruct((n + 1,), jnp.float32)),
+        grid=(1,),
+        interpret=interpret,
+        compiler_params=plgpu.CompilerParams(num_warps=min(8, max(1, lanes // 256)), num_stages=1),
+    )(keys)
+    return (sel,), new
+
+
 def column_weights(w8, sw):
     """relax_select's ``wt``: the column sweeps' weights ``(6, nT, S, M, S)`` and the switch weights, each
     window with lines and positions swapped."""
@@ -607,12 +658,12 @@ MAX_SELECT_TILES = 16384
 
 @partial(jax.jit, static_argnames=("batch", "rounds", "interpret", "warps", "prefetch", "shuffle", "depth", "bulk",
                                    "lean", "lean_test", "tau_iters", "round_loop", "warm", "tprof",
-                                   "relaxed", "regs"))
+                                   "relaxed", "regs", "compact"))
 def relax_select(vt, pending, nb, w8, sw, ring, wt=None, *, batch: int, rounds: int = 1, interpret: bool = False,
                  warps: int | None = None, prefetch: bool = False, shuffle: bool = False, depth: int | None = None,
                  bulk: bool = False, lean: bool = False, lean_test: bool = False, tau_iters: int = 30,
                  round_loop: bool = False, warm: bool = False, tprof: bool = False, relaxed: bool = False,
-                 regs: bool = False):
+                 regs: bool = False, compact: bool = False):
     """One batch without a sort or a scatter: relax the ``batch`` tiles with the least pending keys, in place.
 
     A one-program kernel bisects for the least key ``tau`` with at least ``batch`` keys <= it; then one program
@@ -636,6 +687,10 @@ def relax_select(vt, pending, nb, w8, sw, ring, wt=None, *, batch: int, rounds: 
             acquire-release ones that each invalidate the SM's L1.
         regs: the sweeps with the window in registers, one orientation at a time (needs ``shuffle``): each
             orientation's two sweeps unrolled, its lines loaded at once and stored at once.
+        compact: the threshold kernel also lists the chosen tiles first and carries the other keys over, and
+            program p relaxes the p-th chosen tile, so the chosen ones are the first programs the GPU places,
+            one an SM, instead of wherever their tile's program lands (up to 4-5 an SM, the slowest of which
+            sets the batch's time).
         tprof: profile (GPU only, at most two rounds): also return ``(nT, 16)`` int32 stamps per program, the
             SM clock at its start (0), after the copy-in (1), after each sweep (2..), the test (10) and the keys
             (11), the SM's id (12), and the global ns timer at start (14) and end (15); undefined for tiles
@@ -651,24 +706,28 @@ def relax_select(vt, pending, nb, w8, sw, ring, wt=None, *, batch: int, rounds: 
     if tprof and (interpret or rounds > 2):
         raise ValueError("tprof reads the GPU's clocks and has slots for at most two rounds")
     tune = dict(prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk, lean=lean, lean_test=lean_test,
-                tcol=wt is not None, round_loop=round_loop, warm=warm, tprof=tprof, relaxed=relaxed, regs=regs)
+                tcol=wt is not None, round_loop=round_loop, warm=warm, tprof=tprof, relaxed=relaxed, regs=regs,
+                compact=compact)
 
     sw = _switch_weights(w8, sw)
-    tau = batch_threshold(pending, batch, n=nt, interpret=interpret, iters=tau_iters)
+    if compact:
+        head, fill = select_tiles(pending, batch, n=nt, interpret=interpret, iters=tau_iters)
+    else:
+        head = (pending, batch_threshold(pending, batch, n=nt, interpret=interpret, iters=tau_iters))
+        fill = jnp.full((n1,), jnp.inf, jnp.float32)
     lanes, tune = _lanes(s, interpret, tune)
     spill = _spill(s, m, lanes) + 16 * nt * tprof
     kernel = partial(_kernel, s=s, m=m, n_tiles=nt, lanes=lanes, rounds=rounds, interpret=interpret, fused=True,
                      select=True, **tune)
-    fill = jnp.full((n1,), jnp.inf, jnp.float32)
     vt_new, new, x = pl.pallas_call(
         kernel,
         out_shape=(jax.ShapeDtypeStruct((vt.size,), jnp.float32), jax.ShapeDtypeStruct((n1,), jnp.float32),
                    jax.ShapeDtypeStruct((nt * s * m * s + spill,), jnp.float32)),
         grid=(nt,),
-        input_output_aliases={2: 0, 7 + 2 * (wt is not None): 1},
+        input_output_aliases={len(head): 0, len(head) + 5 + 2 * (wt is not None): 1},
         interpret=interpret,
         compiler_params=plgpu.CompilerParams(num_warps=warps or max(1, lanes // 32), num_stages=1),
-    )(pending, tau, vt.reshape(-1), nb.astype(jnp.int32).reshape(-1), w8.reshape(-1), sw.reshape(-1),
+    )(*head, vt.reshape(-1), nb.astype(jnp.int32).reshape(-1), w8.reshape(-1), sw.reshape(-1),
       ring.reshape(-1), *[a.reshape(-1) for a in (wt or ())], fill)
     if tprof:
         stamps = jax.lax.bitcast_convert_type(x[x.size - 16 * nt :], jnp.int32).reshape(nt, 16)
