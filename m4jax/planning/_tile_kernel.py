@@ -517,7 +517,7 @@ def _tau_compact_kernel(pend_ref, sel_ref, new_ref, *, n, lanes, p, iters):
     sel_ref[0] = count
     # Lanes past the tiles address the dummy, written last (the interpreter writes masked lanes back too).
     plgpu.store(new_ref.at[jnp.where(valid, i, n)], jnp.where(chosen, inf, v), mask=valid)
-    new_ref[n] = inf
+    new_ref[n] = jnp.maximum(jnp.max(v), inf)  # inf, but traced: Triton's lowering takes a numpy float32 for an int
 
 
 # The directions of the column sweeps, in the order of relax_select's ``w8t``.
