@@ -35,6 +35,7 @@ VARIANTS = [
      "relaxed": False},  # Pallas' own atomics
     {**tiled.KERNEL_DEFAULT, "regs": True, "tcol": True},  # the window in registers, column weights transposed
     {**tiled.KERNEL_DEFAULT, "compact": True},  # the chosen tiles listed first, one program each
+    {**tiled.KERNEL_DEFAULT, "compact": True, "chain": True},  # the last program selects the next batch
     {**tiled.KERNEL_DEFAULT, "lean_test": False},
 ]
 

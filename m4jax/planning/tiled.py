@@ -341,6 +341,7 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
         from m4jax.planning._tile_kernel import (
             _NB_ORDER,
             MAX_SELECT_TILES,
+            chain_start,
             column_weights,
             relax_select,
             relax_tiles,
@@ -351,10 +352,26 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
         sw_all = jnp.stack(swr) if swr else jnp.zeros((0,) + w8_all.shape[1:], jnp.float32)
         nb_all = jnp.stack([nb[d][:nt] for d in _NB_ORDER])
     variant = dict(variant)  # a static copy of _KERNEL_OPTS: part of the jit cache key
-    opts = {k: v for k, v in variant.items() if k not in ("steps", "inner", "fused", "select", "tcol")}
+    opts = {k: v for k, v in variant.items() if k not in ("steps", "inner", "fused", "select", "tcol", "chain")}
     select = kernel and variant.get("select", False) and nt <= MAX_SELECT_TILES
     if select and variant.get("tcol", False):  # built once per solve, outside the loop
         opts["wt"] = column_weights(w8_all, sw_all)
+    if select and variant.get("chain", False):  # one launch a batch: the last program selects the next batch
+        interpret = jax.default_backend() != "gpu"
+        keys, chain = chain_start(pending, p, n=nt, interpret=interpret, iters=variant.get("tau_iters", 30))
+
+        def chained(_, state):
+            for _ in range(variant.get("steps", 1)):
+                vt, keys, chain = state
+                state = relax_select(vt, keys, nb_all, w8_all, sw_all, ring, chain=chain, batch=p,
+                                     rounds=local_rounds, interpret=interpret, **opts)
+            return state
+
+        vt, _, (_, _, it) = jax.lax.while_loop(
+            lambda st: (st[2][0][0] > 0) & (st[2][2][0] < max_iters),
+            lambda st: jax.lax.fori_loop(0, variant.get("inner", 1), chained, st), (vt, keys, chain))
+        vp = jnp.transpose(vt[:nt].reshape(ny, nx, t, m, t), (3, 0, 2, 1, 4)).reshape(m, ny * t, nx * t)
+        return vp[:, :h, :w], it[0]
 
     def relax(state):
         vt, pending, it = state
