@@ -34,8 +34,7 @@ VARIANTS = [
     {**tiled.KERNEL_DEFAULT, "tcol": True, "tau_iters": 12, "round_loop": True, "depth": 4, "warm": True,
      "relaxed": False},  # Pallas' own atomics
     {**tiled.KERNEL_DEFAULT, "regs": True, "tcol": True},  # the window in registers, column weights transposed
-    {**tiled.KERNEL_DEFAULT, "compact": True},  # the chosen tiles listed first, one program each
-    {**tiled.KERNEL_DEFAULT, "compact": True, "chain": True},  # the last program selects the next batch
+    {**tiled.KERNEL_DEFAULT, "compact": False},  # every tile's program tests its own key against the threshold
     {**tiled.KERNEL_DEFAULT, "lean_test": False},
 ]
 

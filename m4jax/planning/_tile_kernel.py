@@ -97,13 +97,12 @@ def _repeat(step, first, n: int, carry):
     return carry
 
 
-def _refs(refs, fused: bool, select: bool, tcol: bool = False, compact: bool = False, chain=None) -> dict:
+def _refs(refs, fused: bool, select: bool, tcol: bool = False, compact: bool = False) -> dict:
     """The kernel's refs by name: its inputs, then its outputs, as the entry points pass them."""
     if select:  # "vt" and "new" alias the inputs "vt_in" and "fill": the kernel updates them in place
         names = ("sel",) if compact else ("pend", "tau")
         names += ("vt_in", "nb", "w8", "sw", "ring") + (("w8t", "swt") if tcol else ())
-        names += ("fill",) + (("cnt_in", "it_in") if chain else ()) + ("vt", "new", "x")
-        names += ("cnt", "it", "sel_out") if chain else ()  # "cnt", "it" alias "cnt_in", "it_in"
+        names += ("fill", "vt", "new", "x")
     elif fused:
         names = ("idx", "vt", "nb", "w8", "sw", "ring", "x", "keys")
     else:
@@ -111,8 +110,8 @@ def _refs(refs, fused: bool, select: bool, tcol: bool = False, compact: bool = F
     return dict(zip(names, refs, strict=True))
 
 
-def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, select=False, chain=None, **tune):
-    r = _refs(refs, fused, select, tune.get("tcol", False), tune.get("compact", False), chain)
+def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, select=False, **tune):
+    r = _refs(refs, fused, select, tune.get("tcol", False), tune.get("compact", False))
     inf = jnp.float32(jnp.inf)
     p = pl.program_id(0)
     if not select:
@@ -121,32 +120,11 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, select=False,
         return
     if tune.get("compact", False):  # program p relaxes the p-th chosen tile; the threshold kernel carried the
         # other keys over
-        count = r["sel"][0]
 
-        @pl.when(p < count)
+        @pl.when(p < r["sel"][0])
         def _():
             _relax(refs, p, r["sel"][1 + p], s=s, m=m, n_tiles=n_tiles, lanes=lanes, rounds=rounds,
-                   interpret=interpret, fused=True, select=True, chain=chain, **tune)
-            if chain is None:
-                return
-            # relax_chain: the last program to finish selects the next batch. The counter's atomic is
-            # acquire-release: every program's keys are in memory before it counts, and the last one reads them
-            # after (its L1 invalidated).
-            arrived = plgpu.atomic_add(r["cnt"], p - p, p - p + 1)  # (traced index: the interpreter's rule)
-
-            @pl.when(arrived == count - 1)
-            def _():
-                r["cnt"][0] = arrived - arrived  # 0 (traced: see _tau_compact_kernel)
-                r["it"][0] = r["it"][0] + 1
-                batch, iters = chain
-                _select(r["new"], r["sel_out"], r["new"], n=n_tiles, lanes=max(16, 1 << (n_tiles - 1).bit_length()),
-                        p=batch, iters=iters)
-
-        if chain is not None:
-
-            @pl.when((p == 0) & (count == 0))  # at the fixed point: nothing to select
-            def _():
-                r["sel_out"][0] = count
+                   interpret=interpret, fused=True, select=True, **tune)
 
         return
     # One program per tile; only those keyed at most tau work, the others carry their key over.
@@ -164,10 +142,10 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, select=False,
 
 def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select=False, prefetch=False,
            shuffle=False, depth=None, bulk=False, lean=False, tcol=False, lean_test=False,
-           round_loop=False, warm=False, tprof=False, relaxed=False, regs=False, compact=False, chain=None):
+           round_loop=False, warm=False, tprof=False, relaxed=False, regs=False, compact=False):
     """Relax window ``p`` (tile ``t``): see the module docstring; ``refs`` as :func:`_kernel`, options as
     :func:`relax_windows`."""
-    r = _refs(refs, fused, select, tcol, compact, chain)
+    r = _refs(refs, fused, select, tcol, compact)
     x_ref, w8_ref, sw_ref = r["x"], r["w8"], r["sw"]
     vt_ref, nb_ref, ring_ref, x0_ref = r.get("vt"), r.get("nb"), r.get("ring"), r.get("x0")
     keys_ref, left_ref, new_ref = r.get("keys"), r.get("left"), r.get("new")
@@ -521,15 +499,12 @@ def _bisect(v, p, iters):
     return jnp.where(n_open > 0, hi, -1.0)
 
 
-def _tau_compact_kernel(pend_ref, sel_ref, new_ref, *, n, lanes, p, iters):
-    _select(pend_ref, sel_ref, new_ref, n=n, lanes=lanes, p=p, iters=iters)
-
-
-def _select(pend_ref, sel_ref, new_ref, *, n, lanes, p, iters):
+def _tau_compact_kernel(pend_ref, it_in_ref, sel_ref, new_ref, it_ref, *, n, lanes, p, iters):
     """``compact``: the threshold as :func:`_tau_kernel`, then ``sel_ref[0]`` = how many tiles are chosen (key <=
     tau) and ``sel_ref[1:]`` every lane's tile, chosen first (a stable partition: a permutation of the lanes, so
     no two stores meet, masked or not), and ``new_ref`` = the keys carried over (inf where chosen; the relax
-    programs min their new keys into it). ``new_ref`` may be ``pend_ref``: every key is read before any store."""
+    programs min their new keys into it), and ``it_ref`` (aliasing ``it_in_ref``) counts the batches that relax
+    any tile: no XLA op between the launches."""
     inf = jnp.float32(jnp.inf)
     i = jnp.arange(lanes, dtype=jnp.int32)
     valid = i < n
@@ -541,6 +516,7 @@ def _select(pend_ref, sel_ref, new_ref, *, n, lanes, p, iters):
     pos = jnp.where(chosen, c - 1, count + i - c)
     plgpu.store(sel_ref.at[1 + pos], i)
     sel_ref[0] = count
+    it_ref[0] = it_ref[0] + (count > 0).astype(jnp.int32)
     # Lanes past the tiles address the dummy, written last (the interpreter writes masked lanes back too).
     plgpu.store(new_ref.at[jnp.where(valid, i, n)], jnp.where(chosen, inf, v), mask=valid)
     new_ref[n] = jnp.maximum(jnp.max(v), inf)  # inf, but traced: Triton's lowering takes a numpy float32 for an int
@@ -656,26 +632,23 @@ def batch_threshold(keys, batch: int, *, n: int | None = None, interpret: bool =
     )(keys)
 
 
-def select_tiles(keys, batch: int, *, n: int, interpret: bool = False, iters: int = 30):
-    """relax_select's ``compact`` head: ``((sel,), new)``, where ``sel[0]`` counts the keys of ``keys[:n]`` at or
-    under :func:`batch_threshold`'s threshold, ``sel[1:1 + sel[0]]`` are their indices in order, the rest the
-    other indices in order, and ``new`` is ``keys`` with the chosen ones (and ``keys[n]``) set to inf."""
+def select_tiles(keys, batch: int, *, n: int, it=None, interpret: bool = False, iters: int = 30):
+    """relax_select's ``compact`` head: ``((sel,), new, it)``, where ``sel[0]`` counts the keys of ``keys[:n]`` at
+    or under :func:`batch_threshold`'s threshold, ``sel[1:1 + sel[0]]`` are their indices in order, the rest the
+    other indices in order, ``new`` is ``keys`` with the chosen ones (and ``keys[n]``) set to inf, and ``it`` the
+    ``(1,)`` int32 batch count ``it`` (default 0) plus one if any key was chosen."""
     lanes = max(16, 1 << (n - 1).bit_length())
-    sel, new = pl.pallas_call(
+    it = jnp.zeros((1,), jnp.int32) if it is None else it
+    sel, new, it = pl.pallas_call(
         partial(_tau_compact_kernel, n=n, lanes=lanes, p=batch, iters=iters),
-        out_shape=(jax.ShapeDtypeStruct((1 + lanes,), jnp.int32), jax.ShapeDtypeStruct((n + 1,), jnp.float32)),
+        out_shape=(jax.ShapeDtypeStruct((1 + lanes,), jnp.int32), jax.ShapeDtypeStruct((n + 1,), jnp.float32),
+                   jax.ShapeDtypeStruct((1,), jnp.int32)),
         grid=(1,),
+        input_output_aliases={1: 2},
         interpret=interpret,
         compiler_params=plgpu.CompilerParams(num_warps=min(8, max(1, lanes // 256)), num_stages=1),
-    )(keys)
-    return (sel,), new
-
-
-def chain_start(pending, batch: int, *, n: int, interpret: bool = False, iters: int = 30):
-    """``(keys, (sel, cnt, it))``: the first batch's selection (:func:`select_tiles`) and zero counters, the state
-    that :func:`relax_select`'s ``chain`` carries from batch to batch."""
-    (sel,), keys = select_tiles(pending, batch, n=n, interpret=interpret, iters=iters)
-    return keys, (sel, jnp.zeros((1,), jnp.int32), jnp.zeros((1,), jnp.int32))
+    )(keys, it)
+    return (sel,), new, it
 
 
 def column_weights(w8, sw):
@@ -692,7 +665,7 @@ MAX_SELECT_TILES = 16384
 @partial(jax.jit, static_argnames=("batch", "rounds", "interpret", "warps", "prefetch", "shuffle", "depth", "bulk",
                                    "lean", "lean_test", "tau_iters", "round_loop", "warm", "tprof",
                                    "relaxed", "regs", "compact"))
-def relax_select(vt, pending, nb, w8, sw, ring, wt=None, chain=None, *, batch: int, rounds: int = 1,
+def relax_select(vt, pending, nb, w8, sw, ring, wt=None, it=None, *, batch: int, rounds: int = 1,
                  interpret: bool = False,
                  warps: int | None = None, prefetch: bool = False, shuffle: bool = False, depth: int | None = None,
                  bulk: bool = False, lean: bool = False, lean_test: bool = False, tau_iters: int = 30,
@@ -725,10 +698,8 @@ def relax_select(vt, pending, nb, w8, sw, ring, wt=None, chain=None, *, batch: i
             program p relaxes the p-th chosen tile, so the chosen ones are the first programs the GPU places,
             one an SM, instead of wherever their tile's program lands (up to 4-5 an SM, the slowest of which
             sets the batch's time).
-        chain: ``(sel, cnt, it)`` from :func:`chain_start` (with ``compact``): no threshold kernel; ``pending``
-            are the keys carried over and ``sel`` the chosen tiles, both from the batch before, whose last program
-            to finish selected them (one launch a batch instead of two); ``cnt`` counts the programs done (0
-            between launches), ``it`` the batches relaxed. Returns ``(vt, pending, (sel, cnt, it))``.
+        it: with ``compact``, a ``(1,)`` int32 batch count, returned after ``pending`` plus one if the batch
+            relaxed any tile (counted on the GPU: no XLA op between the launches).
         tprof: profile (GPU only, at most two rounds): also return ``(nT, 16)`` int32 stamps per program, the
             SM clock at its start (0), after the copy-in (1), after each sweep (2..), the test (10) and the keys
             (11), the SM's id (12), and the global ns timer at start (14) and end (15); undefined for tiles
@@ -748,39 +719,29 @@ def relax_select(vt, pending, nb, w8, sw, ring, wt=None, chain=None, *, batch: i
                 compact=compact)
 
     sw = _switch_weights(w8, sw)
-    if chain is not None:
-        if not compact:
-            raise ValueError("chain needs compact")
-        head, fill = chain[:1], pending
-    elif compact:
-        head, fill = select_tiles(pending, batch, n=nt, interpret=interpret, iters=tau_iters)
+    counted = it is not None
+    if counted and not compact:
+        raise ValueError("the batch count ``it`` needs compact")
+    if compact:
+        head, fill, it = select_tiles(pending, batch, n=nt, it=it, interpret=interpret, iters=tau_iters)
     else:
         head = (pending, batch_threshold(pending, batch, n=nt, interpret=interpret, iters=tau_iters))
         fill = jnp.full((n1,), jnp.inf, jnp.float32)
     lanes, tune = _lanes(s, interpret, tune)
     spill = _spill(s, m, lanes) + 16 * nt * tprof
     kernel = partial(_kernel, s=s, m=m, n_tiles=nt, lanes=lanes, rounds=rounds, interpret=interpret, fused=True,
-                     select=True, chain=None if chain is None else (batch, tau_iters), **tune)
-    at_fill = len(head) + 5 + 2 * (wt is not None)
-    out_shape = (jax.ShapeDtypeStruct((vt.size,), jnp.float32), jax.ShapeDtypeStruct((n1,), jnp.float32),
-                 jax.ShapeDtypeStruct((nt * s * m * s + spill,), jnp.float32))
-    aliases = {len(head): 0, at_fill: 1}
-    if chain is not None:
-        out_shape += (chain[1], chain[2], chain[0])  # cnt and it in place; sel into a new buffer (see _kernel)
-        aliases.update({at_fill + 1: 3, at_fill + 2: 4})
-    outs = pl.pallas_call(
+                     select=True, **tune)
+    vt_new, new, x = pl.pallas_call(
         kernel,
-        out_shape=tuple(jax.ShapeDtypeStruct(a.shape, a.dtype) for a in out_shape),
+        out_shape=(jax.ShapeDtypeStruct((vt.size,), jnp.float32), jax.ShapeDtypeStruct((n1,), jnp.float32),
+                   jax.ShapeDtypeStruct((nt * s * m * s + spill,), jnp.float32)),
         grid=(nt,),
-        input_output_aliases=aliases,
+        input_output_aliases={len(head): 0, len(head) + 5 + 2 * (wt is not None): 1},
         interpret=interpret,
         compiler_params=plgpu.CompilerParams(num_warps=warps or max(1, lanes // 32), num_stages=1),
     )(*head, vt.reshape(-1), nb.astype(jnp.int32).reshape(-1), w8.reshape(-1), sw.reshape(-1),
-      ring.reshape(-1), *[a.reshape(-1) for a in (wt or ())], fill, *(chain[1:] if chain is not None else ()))
-    vt_new, new, x = outs[:3]
-    if chain is not None:
-        return vt_new.reshape(vt.shape), new, (outs[5], outs[3], outs[4])
+      ring.reshape(-1), *[a.reshape(-1) for a in (wt or ())], fill)
     if tprof:
         stamps = jax.lax.bitcast_convert_type(x[x.size - 16 * nt :], jnp.int32).reshape(nt, 16)
-        return vt_new.reshape(vt.shape), new, stamps
-    return vt_new.reshape(vt.shape), new
+        return (vt_new.reshape(vt.shape), new) + ((it,) if counted else ()) + (stamps,)
+    return (vt_new.reshape(vt.shape), new) + ((it,) if counted else ())

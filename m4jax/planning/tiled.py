@@ -231,7 +231,7 @@ def _window(vt, idx, nb):
 
 
 KERNEL_DEFAULT = {"fused": True, "select": True, "shuffle": True, "depth": 4, "bulk": True, "steps": 4, "lean": True,
-                  "lean_test": True, "tau_iters": 10, "inner": 4, "relaxed": True}
+                  "lean_test": True, "tau_iters": 10, "inner": 4, "relaxed": True, "compact": True}
 """The kernel variant used on GPUs (see _tile_kernel). H100, 1024^2, two modes, 24 x 24 tiles, two rounds per batch,
 every variant bit-identical to the XLA path. Last H100 lease (XLA path 41.60 ms): this 6.85 ms (96 batches; its first
 compile took 137 s with ten others compiling beside it; 6.74 ms on an H200, XLA path 38.33, compiled alone in 100 s);
@@ -341,7 +341,6 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
         from m4jax.planning._tile_kernel import (
             _NB_ORDER,
             MAX_SELECT_TILES,
-            chain_start,
             column_weights,
             relax_select,
             relax_tiles,
@@ -352,29 +351,19 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
         sw_all = jnp.stack(swr) if swr else jnp.zeros((0,) + w8_all.shape[1:], jnp.float32)
         nb_all = jnp.stack([nb[d][:nt] for d in _NB_ORDER])
     variant = dict(variant)  # a static copy of _KERNEL_OPTS: part of the jit cache key
-    opts = {k: v for k, v in variant.items() if k not in ("steps", "inner", "fused", "select", "tcol", "chain")}
+    opts = {k: v for k, v in variant.items() if k not in ("steps", "inner", "fused", "select", "tcol", "gpu_count")}
     select = kernel and variant.get("select", False) and nt <= MAX_SELECT_TILES
     if select and variant.get("tcol", False):  # built once per solve, outside the loop
         opts["wt"] = column_weights(w8_all, sw_all)
-    if select and variant.get("chain", False):  # one launch a batch: the last program selects the next batch
-        interpret = jax.default_backend() != "gpu"
-        keys, chain = chain_start(pending, p, n=nt, interpret=interpret, iters=variant.get("tau_iters", 30))
 
-        def chained(_, state):
-            for _ in range(variant.get("steps", 1)):
-                vt, keys, chain = state
-                state = relax_select(vt, keys, nb_all, w8_all, sw_all, ring, chain=chain, batch=p,
-                                     rounds=local_rounds, interpret=interpret, **opts)
-            return state
-
-        vt, _, (_, _, it) = jax.lax.while_loop(
-            lambda st: (st[2][0][0] > 0) & (st[2][2][0] < max_iters),
-            lambda st: jax.lax.fori_loop(0, variant.get("inner", 1), chained, st), (vt, keys, chain))
-        vp = jnp.transpose(vt[:nt].reshape(ny, nx, t, m, t), (3, 0, 2, 1, 4)).reshape(m, ny * t, nx * t)
-        return vp[:, :h, :w], it[0]
+    # The threshold kernel counts the batches (no XLA op between the launches) unless ``gpu_count`` is False.
+    counted = select and variant.get("compact", False) and variant.get("gpu_count", True)
 
     def relax(state):
         vt, pending, it = state
+        if counted:
+            return relax_select(vt, pending, nb_all, w8_all, sw_all, ring, it=it, batch=p, rounds=local_rounds,
+                                interpret=jax.default_backend() != "gpu", **opts)
         if select:
             vt, pending = relax_select(vt, pending, nb_all, w8_all, sw_all, ring, batch=p, rounds=local_rounds,
                                        interpret=jax.default_backend() != "gpu", **opts)
@@ -407,12 +396,15 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
         return vt, pending.at[nt].set(INF), it + 1
 
     def go_on(state):
-        return jnp.any(state[1] < INF) & (state[2] < max_iters)
+        return jnp.any(state[1] < INF) & jnp.all(state[2] < max_iters)
 
     def batches(state):
         # Several batches per loop trip: on a GPU each trip pays a device-to-host copy of the loop test. A batch
         # taken when nothing is pending relaxes tiles at their fixed point (no change) and is not counted.
         for _ in range(variant.get("steps", 1)):
+            if counted:
+                state = relax(state)
+                continue
             more = jnp.any(state[1] < INF)
             vt, pending, it = relax(state)
             state = vt, pending, it - 1 + more
@@ -423,6 +415,7 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
         inner = variant.get("inner", 1) if kernel else 1
         return batches(state) if inner == 1 else jax.lax.fori_loop(0, inner, lambda _, c: batches(c), state)
 
-    vt, _, iters = jax.lax.while_loop(go_on, trip, (vt, pending, jnp.array(0)))
+    it0 = jnp.zeros((1,), jnp.int32) if counted else jnp.array(0)
+    vt, _, iters = jax.lax.while_loop(go_on, trip, (vt, pending, it0))
     vp = jnp.transpose(vt[:nt].reshape(ny, nx, t, m, t), (3, 0, 2, 1, 4)).reshape(m, ny * t, nx * t)
-    return vp[:, :h, :w], iters
+    return vp[:, :h, :w], iters.reshape(())
