@@ -32,7 +32,7 @@ VARIANTS = [
     {"fused": True, "select": True},
     _NOT_LEAN,
     {**tiled.KERNEL_DEFAULT, "tcol": True, "tau_iters": 12, "round_loop": True, "depth": 4, "warm": True,
-     "relaxed": False},  # Pallas' own atomics
+     "relaxed": False, "gpu_count": True},  # Pallas' own atomics; the threshold kernel counts the batches
     {**tiled.KERNEL_DEFAULT, "regs": True, "tcol": True},  # the window in registers, column weights transposed
     {**tiled.KERNEL_DEFAULT, "compact": False},  # every tile's program tests its own key against the threshold
     {**tiled.KERNEL_DEFAULT, "lean_test": False},
@@ -141,3 +141,27 @@ def test_batch_threshold_selects_the_least_keys():
         coarse = float(batch_threshold(jnp.asarray(keys), batch, n=299, interpret=True, iters=6)[0])
         assert coarse >= tau and (keys[:299] <= coarse).sum() >= k, (batch, coarse)
     assert float(batch_threshold(jnp.full((50,), jnp.inf), 8, interpret=True)[0]) == -1.0
+
+
+def test_select_tiles_lists_the_chosen_tiles_first():
+    """relax_select's ``compact`` head (interpreter) against numpy: it chooses exactly the keys at or under
+    batch_threshold's threshold, lists them first in order and then every other lane (a permutation), carries the
+    other keys over (inf where chosen, and for the dummy) and adds one to the batch count iff it chose any."""
+    from m4jax.planning._tile_kernel import batch_threshold, select_tiles
+
+    rng = np.random.default_rng(8)
+    for n in (299, 256, 17):
+        keys = rng.random(n + 1).astype(np.float32) * 500
+        keys[rng.random(n + 1) < 0.4] = np.inf
+        for batch in (1, 7, 64, 1000):
+            (sel,), new, it = select_tiles(jnp.asarray(keys), batch, n=n, it=jnp.array([5], jnp.int32),
+                                           interpret=True, iters=10)
+            tau = float(batch_threshold(jnp.asarray(keys), batch, n=n, interpret=True, iters=10)[0])
+            sel, new = np.asarray(sel), np.asarray(new)
+            chosen = np.flatnonzero(keys[:n] <= tau)
+            assert sel[0] == chosen.size > 0 and np.array_equal(sel[1 : 1 + sel[0]], chosen)
+            assert np.array_equal(np.sort(sel[1:]), np.arange(sel.size - 1))
+            assert np.array_equal(new[:n], np.where(keys[:n] <= tau, np.inf, keys[:n])) and np.isinf(new[n])
+            assert int(it[0]) == 6
+    (sel,), new, it = select_tiles(jnp.full((18,), jnp.inf), 4, n=17, interpret=True)
+    assert int(sel[0]) == 0 and np.isinf(np.asarray(new)).all() and int(it[0]) == 0

@@ -25,9 +25,11 @@ alone gained nothing), and loads and shifts without masks: 105 -> 68 SASS instru
 ``tau_iters`` (default 10) bisects the threshold coarser; ``relaxed`` (default) min-combines the keys with one
 relaxed integer atomic each (:mod:`._atomics`) instead of Pallas' two acquire-release ones, whose SASS
 (``MEMBAR`` + ``ATOMG`` + ``CCTL.IVALL``) waits on each and invalidates the SM's L1 every time.
+``compact`` (default): the threshold kernel lists the chosen tiles first and carries the other keys over, and
+program p relaxes the p-th chosen tile, so the chosen ones spread over the SMs (at most 2 an SM instead of 4-5).
 Measured on an H100 (1024^2, two modes, 24 x 24 tiles, two rounds per batch, all bit-identical to the XLA path):
-the default 6.85 ms per solve (6.74 on an H200, first compile 100 s there); the default before it (depth 2, no
-``relaxed``) 7.91, and 7.95 / 7.97 in two earlier leases; the history is in ``tiled.KERNEL_DEFAULT``'s docstring.
+the default 5.63 ms per solve (5.62 on an H200), the default before it (no ``compact``) 7.06 (6.77 on the H200;
+6.85 / 6.74 in the lease before); the history is in ``tiled.KERNEL_DEFAULT``'s docstring.
 Where the time goes: ``tprof`` (profiling only) reads the SM's clock inside each program at every phase. With the
 default before (H200, 1.98 GHz): 101k cycles per program (51 us): copy-in 1.8k, row sweeps 343 cycles per line step,
 column sweeps 480, test 7.3k, keys 11.5k. On an H100 (1.98 GHz): ``relaxed`` cut the keys to 1.8k; depth 4 (with
@@ -44,10 +46,11 @@ everything else (LLVM, PTX, cubin); at 24 x 24 and two rounds it has 2.1x the de
 and 1.9x its ops (with ``round_loop`` 1.24x and 1.14x, yet > 2.5x the compile time on the GPU host: not
 explained). Fewer, wider memory ops (a step's eight weights in one load, split in registers) would cut every
 variant's compile.
-Timed and not kept: ``round_loop`` (the rounds as a loop: less code, 7.19 vs 6.85 ms), ``warm`` (touch the
-window's weights into L1 first: 6.91), ``tcol`` (column sweeps' weights from a transposed copy, contiguous:
-8.20 vs 7.73 on an H200). Triton compiles the default before in 443 s on a 2-core VM (48 s on the GPU host);
-``lean`` with loads 8 steps ahead had not compiled after ~3.5 minutes there.
+Timed and not kept: the last program of a batch (told by an atomic counter) selecting the next batch, one launch a
+batch instead of two (8.57 vs 5.63 ms; in the history at 65d8404), ``round_loop`` (the rounds as a loop: less code,
+7.19 vs 6.85 ms), ``warm`` (touch the window's weights into L1 first: 6.91), ``tcol`` (column sweeps' weights from
+a transposed copy, contiguous: 8.20 vs 7.73 on an H200). Triton compiles the default before in 443 s on a 2-core VM
+(48 s on the GPU host); ``lean`` with loads 8 steps ahead had not compiled after ~3.5 minutes there.
 
 Tried on the H100 and dropped (each slower; the code is in the history at 03efa57): the 3-point stencil as
 a banded (min, +) product over the previous line in registers, no barrier per step (29.5 ms vs 14.3 then); the

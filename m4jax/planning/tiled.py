@@ -233,12 +233,18 @@ def _window(vt, idx, nb):
 KERNEL_DEFAULT = {"fused": True, "select": True, "shuffle": True, "depth": 4, "bulk": True, "steps": 4, "lean": True,
                   "lean_test": True, "tau_iters": 10, "inner": 4, "relaxed": True, "compact": True}
 """The kernel variant used on GPUs (see _tile_kernel). H100, 1024^2, two modes, 24 x 24 tiles, two rounds per batch,
-every variant bit-identical to the XLA path. Last H100 lease (XLA path 41.60 ms): this 6.85 ms (96 batches; its first
-compile took 137 s with ten others compiling beside it; 6.74 ms on an H200, XLA path 38.33, compiled alone in 100 s);
-the default before it 7.91, + ``relaxed`` 7.25, + ``relaxed`` and depth 3 7.01, + ``relaxed``, depth 4 and ``warm``
-6.91, + ``relaxed`` and ``warm`` 7.65, + ``relaxed``, depth 4 and ``round_loop`` 7.19. In-kernel clock stamps
-(``tprof``) of the default before (H200): the keys' atomics took 11.5k of a program's 101k cycles; line steps 343
-cycles (rows) and 480 (columns); on the H100, 1.8k with ``relaxed``, line steps 274 / 422 with depth 4 and ``warm``.
+every variant bit-identical to the XLA path. Last H100 lease (XLA path 41.16 ms): this **5.63 ms** (96 batches, 59 us
+each; first compile 112 s with eleven other compiles beside it); the default before it (no ``compact``) 7.06; +
+``compact`` with the next batch selected by the last program of each batch (``chain``, one launch a batch; dropped)
+8.57. An H200 lease (XLA path 39.24 ms): this 5.62, the default before 6.77, this at batch 132 5.85 (101 batches).
+Clock stamps (H200): with ``compact`` at most 2 relaxed tiles share an SM (before: 4-5), the slowest program of a
+batch takes 88k cycles instead of 117-124k, and a batch's programs span 45 us instead of 60-63.
+The lease before (XLA path 41.60 ms): the default before 6.85 ms (6.74 ms on an H200, XLA path 38.33, compiled
+alone in 100 s); the one before it 7.91, + ``relaxed`` 7.25, + ``relaxed`` and depth 3 7.01, + ``relaxed``, depth 4
+and ``warm`` 6.91, + ``relaxed`` and ``warm`` 7.65, + ``relaxed``, depth 4 and ``round_loop`` 7.19. In-kernel clock
+stamps (``tprof``) of the default before (H200): the keys' atomics took 11.5k of a program's 101k cycles; line
+steps 343 cycles (rows) and 480 (columns); on the H100, 1.8k with ``relaxed``, line steps 274 / 422 with depth 4
+and ``warm``.
 An H200 lease: the default before 7.73 ms, + ``warm`` 7.69, + ``tcol`` 8.20, + ``round_loop`` 7.88. The two leases
 before (XLA path 41.30 / 41.22 ms): the default before 7.95 / 7.97 ms (first call 48 s); in the first of them the
 previous default (no ``lean_test``, ``tau_iters`` or ``inner``) 8.93, + ``inner`` 4 8.68, + ``inner`` and
@@ -257,7 +263,8 @@ lease): relax kernel 72.0 us per batch (median 72.7, 48-88 for the middle 80 %),
 # / ``depth`` (loads issued 1 / depth line steps early), ``shuffle``, ``bulk``, ``lean``, ``tcol`` (the column
 # sweeps' weights from a transposed copy), ``lean_test``, ``tau_iters``, ``round_loop``, ``warps``, ``steps``
 # (batches per loop trip), ``inner`` (trips per loop test: a loop of known trip count, which XLA runs without a
-# device-to-host test).
+# device-to-host test), ``compact`` (the chosen tiles listed first), ``gpu_count`` (with compact: the batches counted
+# by the threshold kernel).
 _KERNEL_OPTS: dict = dict(KERNEL_DEFAULT)
 
 
@@ -356,8 +363,8 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
     if select and variant.get("tcol", False):  # built once per solve, outside the loop
         opts["wt"] = column_weights(w8_all, sw_all)
 
-    # The threshold kernel counts the batches (no XLA op between the launches) unless ``gpu_count`` is False.
-    counted = select and variant.get("compact", False) and variant.get("gpu_count", True)
+    # ``gpu_count`` (not yet timed): the threshold kernel counts the batches, so no XLA op runs between launches.
+    counted = select and variant.get("compact", False) and variant.get("gpu_count", False)
 
     def relax(state):
         vt, pending, it = state
