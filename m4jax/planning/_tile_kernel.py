@@ -47,7 +47,8 @@ and 1.9x its ops (with ``round_loop`` 1.24x and 1.14x, yet > 2.5x the compile ti
 explained). Fewer, wider memory ops (a step's eight weights in one load, split in registers) would cut every
 variant's compile.
 Timed and not kept: the last program of a batch (told by an atomic counter) selecting the next batch, one launch a
-batch instead of two (8.57 vs 5.63 ms; in the history at 65d8404), ``round_loop`` (the rounds as a loop: less code,
+batch instead of two (8.57 vs 5.63 ms; in the history at 65d8404; built for sm_90 at 16 x 16 tiles, one round, it
+needs 254 registers a thread against 130, no spills), ``round_loop`` (the rounds as a loop: less code,
 7.19 vs 6.85 ms), ``warm`` (touch the window's weights into L1 first: 6.91), ``tcol`` (column sweeps' weights from
 a transposed copy, contiguous: 8.20 vs 7.73 on an H200). Triton compiles the default before in 443 s on a 2-core VM
 (48 s on the GPU host); ``lean`` with loads 8 steps ahead had not compiled after ~3.5 minutes there.
