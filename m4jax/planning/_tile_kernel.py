@@ -506,9 +506,9 @@ def _bisect(v, p, iters):
 def _tau_compact_kernel(pend_ref, it_in_ref, sel_ref, new_ref, it_ref, *, n, lanes, p, iters):
     """``compact``: the threshold as :func:`_tau_kernel`, then ``sel_ref[0]`` = how many tiles are chosen (key <=
     tau) and ``sel_ref[1:]`` every lane's tile, chosen first (a stable partition: a permutation of the lanes, so
-    no two stores meet, masked or not), and ``new_ref`` = the keys carried over (inf where chosen; the relax
-    programs min their new keys into it), and ``it_ref`` (aliasing ``it_in_ref``) counts the batches that relax
-    any tile: no XLA op between the launches."""
+    no two stores meet, masked or not), ``new_ref`` = the keys carried over (inf where chosen; the relax programs
+    min their new keys into it) and ``it_ref`` (aliasing ``it_in_ref``) + 1 if any tile is chosen: the batch count,
+    without an XLA op between the launches (``gpu_count``)."""
     inf = jnp.float32(jnp.inf)
     i = jnp.arange(lanes, dtype=jnp.int32)
     valid = i < n
@@ -700,8 +700,8 @@ def relax_select(vt, pending, nb, w8, sw, ring, wt=None, it=None, *, batch: int,
             orientation's two sweeps unrolled, its lines loaded at once and stored at once.
         compact: the threshold kernel also lists the chosen tiles first and carries the other keys over, and
             program p relaxes the p-th chosen tile, so the chosen ones are the first programs the GPU places,
-            one an SM, instead of wherever their tile's program lands (up to 4-5 an SM, the slowest of which
-            sets the batch's time).
+            spread over the SMs (at most 2 an SM, measured), instead of wherever their tile's program lands (up to
+            4-5 an SM, the slowest of which sets the batch's time).
         it: with ``compact``, a ``(1,)`` int32 batch count, returned after ``pending`` plus one if the batch
             relaxed any tile (counted on the GPU: no XLA op between the launches).
         tprof: profile (GPU only, at most two rounds): also return ``(nT, 16)`` int32 stamps per program, the
