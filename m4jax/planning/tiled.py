@@ -236,7 +236,8 @@ KERNEL_DEFAULT = {"fused": True, "select": True, "shuffle": True, "depth": 4, "b
 every variant bit-identical to the XLA path. Last H100 lease (XLA path 41.16 ms): this **5.63 ms** (96 batches, 59 us
 each; first compile 112 s with eleven other compiles beside it); the default before it (no ``compact``) 7.06; +
 ``compact`` with the next batch selected by the last program of each batch (one launch a batch; dropped, in the
-history at 65d8404) 8.57. An H200 lease (XLA path 39.24 ms): this 5.62, the default before 6.77, this at batch 132 5.85 (101 batches).
+history at 65d8404) 8.57. An H200 lease (XLA path 39.24 ms): this 5.62, the default before 6.77, this at batch 132
+5.85 (101 batches).
 Clock stamps (H200): with ``compact`` at most 2 relaxed tiles share an SM (before: 4-5), the slowest program of a
 batch takes 88k cycles instead of 117-124k, and a batch's programs span 45 us instead of 60-63.
 The lease before (XLA path 41.60 ms): the default before 6.85 ms (6.74 ms on an H200, XLA path 38.33, compiled
