@@ -269,6 +269,11 @@ lease): relax kernel 72.0 us per batch (median 72.7, 48-88 for the middle 80 %),
 _KERNEL_OPTS: dict = dict(KERNEL_DEFAULT)
 
 
+FUSE_MAX_TILES = 2048
+"""Most tiles for the ``fuse`` variant: each of its one-warp programs holds every key in registers (64 a thread
+at 2048 tiles); above it the two-launch ``compact`` path runs."""
+
+
 GPU_TILE = 24
 """Tile side with the GPU kernel. H100, 1024^2, default batches, relax_tiles with shuffle, depth 2 and bulk, two
 rounds, one lease: 24 -> 11.41 ms (96 batches), 20 -> 11.88 (102), 16 -> 13.55 (133). Earlier, relax_tiles with
@@ -359,16 +364,28 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
         sw_all = jnp.stack(swr) if swr else jnp.zeros((0,) + w8_all.shape[1:], jnp.float32)
         nb_all = jnp.stack([nb[d][:nt] for d in _NB_ORDER])
     variant = dict(variant)  # a static copy of _KERNEL_OPTS: part of the jit cache key
-    opts = {k: v for k, v in variant.items() if k not in ("steps", "inner", "fused", "select", "tcol", "gpu_count")}
+    opts = {k: v for k, v in variant.items()
+            if k not in ("steps", "inner", "fused", "select", "tcol", "gpu_count", "cap")}
     select = kernel and variant.get("select", False) and nt <= MAX_SELECT_TILES
     if select and variant.get("tcol", False):  # built once per solve, outside the loop
         opts["wt"] = column_weights(w8_all, sw_all)
 
     # ``gpu_count`` (not yet timed): the threshold kernel counts the batches, so no XLA op runs between launches.
-    counted = select and variant.get("compact", False) and variant.get("gpu_count", False)
+    counted = select and variant.get("compact", False) and (variant.get("gpu_count", False) or opts.get("fuse"))
+    fuse = counted and opts.get("fuse", False) and nt <= FUSE_MAX_TILES
+    if "fuse" in opts:
+        opts["fuse"] = fuse
+    if select and variant.get("compact", False):  # relax programs a batch, as a multiple of the batch (0: a tile each)
+        opts["cap"] = round(variant.get("cap", 0) * p)
+    if fuse and variant.get("steps", 1) % 3:
+        raise ValueError("fuse rotates three key buffers: steps must be a multiple of 3")
 
     def relax(state):
         vt, pending, it = state
+        if fuse:  # the keys read, filled and cleared by this batch: next batch they are filled, cleared and read
+            vt, new, cleared, it = relax_select(vt, pending, nb_all, w8_all, sw_all, ring, it=it, batch=p,
+                                                rounds=local_rounds, interpret=jax.default_backend() != "gpu", **opts)
+            return vt, (new, cleared, pending[0]), it
         if counted:
             return relax_select(vt, pending, nb_all, w8_all, sw_all, ring, it=it, batch=p, rounds=local_rounds,
                                 interpret=jax.default_backend() != "gpu", **opts)
@@ -404,7 +421,8 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
         return vt, pending.at[nt].set(INF), it + 1
 
     def go_on(state):
-        return jnp.any(state[1] < INF) & jnp.all(state[2] < max_iters)
+        keys = state[1][0][:nt] if fuse else state[1]
+        return jnp.any(keys < INF) & jnp.all(state[2] < max_iters)
 
     def batches(state):
         # Several batches per loop trip: on a GPU each trip pays a device-to-host copy of the loop test. A batch
@@ -424,6 +442,8 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
         return batches(state) if inner == 1 else jax.lax.fori_loop(0, inner, lambda _, c: batches(c), state)
 
     it0 = jnp.zeros((1,), jnp.int32) if counted else jnp.array(0)
+    if fuse:
+        pending = (pending, jnp.full_like(pending, INF), jnp.full_like(pending, INF))
     vt, _, iters = jax.lax.while_loop(go_on, trip, (vt, pending, it0))
     vp = jnp.transpose(vt[:nt].reshape(ny, nx, t, m, t), (3, 0, 2, 1, 4)).reshape(m, ny * t, nx * t)
     return vp[:, :h, :w], iters.reshape(())
