@@ -27,6 +27,9 @@ relaxed integer atomic each (:mod:`._atomics`) instead of Pallas' two acquire-re
 (``MEMBAR`` + ``ATOMG`` + ``CCTL.IVALL``) waits on each and invalidates the SM's L1 every time.
 ``compact`` (default): the threshold kernel lists the chosen tiles first and carries the other keys over, and
 program p relaxes the p-th chosen tile, so the chosen ones spread over the SMs (at most 2 an SM instead of 4-5).
+``cap`` lists at most that many chosen tiles (one relax program each, instead of one per tile; the others stay
+pending); ``fuse`` (with ``compact``) drops the threshold kernel: every relax program bisects and lists the batch
+itself, and one more program carries the other keys over, so a batch is one launch (three key buffers rotate).
 Measured on an H100 (1024^2, two modes, 24 x 24 tiles, two rounds per batch, all bit-identical to the XLA path):
 the default 5.63 ms per solve (5.62 on an H200), the default before it (no ``compact``) 7.06 (6.77 on the H200;
 6.85 / 6.74 in the lease before); the history is in ``tiled.KERNEL_DEFAULT``'s docstring.

@@ -265,7 +265,8 @@ lease): relax kernel 72.0 us per batch (median 72.7, 48-88 for the middle 80 %),
 # sweeps' weights from a transposed copy), ``lean_test``, ``tau_iters``, ``round_loop``, ``warps``, ``steps``
 # (batches per loop trip), ``inner`` (trips per loop test: a loop of known trip count, which XLA runs without a
 # device-to-host test), ``compact`` (the chosen tiles listed first), ``gpu_count`` (with compact: the batches counted
-# by the threshold kernel).
+# by the threshold kernel), ``cap`` (with compact: relax programs a batch, as a multiple of the batch; 0 = one per
+# tile), ``fuse`` (with compact: one launch a batch, each program selecting for itself; steps a multiple of 3).
 _KERNEL_OPTS: dict = dict(KERNEL_DEFAULT)
 
 
