@@ -136,12 +136,10 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, select=False,
         chosen = (v <= _bisect(v, batch, iters)) & valid
         c = jnp.cumsum(chosen.astype(jnp.int32))
         count = jnp.minimum(jnp.sum(chosen.astype(jnp.int32)), cap)
+        mine = jnp.sum(jnp.where(chosen & (c == p + 1), i, 0))
 
-        @pl.when(p < count)
-        def _():
-            _relax(refs, p, jnp.sum(jnp.where(chosen & (c == p + 1), i, 0)), s=s, m=m, n_tiles=n_tiles, lanes=lanes,
-                   rounds=rounds, interpret=interpret, fused=True, select=True, **tune)
-
+        # Before the relaxation, so that no key vector stays live through it (255 registers and a stack then,
+        # against 130 for compact: a static sm_90 build at 16 x 16 tiles, one round)
         @pl.when(p == cap)  # the last program keeps the books: carries the keys of the tiles not relaxed into the
         def _():  # next pending array, clears the one to be filled next batch (read last batch), counts the batch
             at = jnp.minimum(i, n)
@@ -151,6 +149,11 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, select=False,
             plgpu.store(r["clr"].at[at], jnp.full(i.shape, top))
             r["clr"][n] = top
             r["it"][0] = r["it"][0] + (count > 0).astype(jnp.int32)
+
+        @pl.when(p < count)
+        def _():
+            _relax(refs, p, mine, s=s, m=m, n_tiles=n_tiles, lanes=lanes, rounds=rounds, interpret=interpret,
+                   fused=True, select=True, **tune)
 
         return
     if tune.get("compact", False):  # program p relaxes the p-th chosen tile; the threshold kernel carried the

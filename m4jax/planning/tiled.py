@@ -231,7 +231,7 @@ def _window(vt, idx, nb):
 
 
 KERNEL_DEFAULT = {"fused": True, "select": True, "shuffle": True, "depth": 4, "bulk": True, "steps": 4, "lean": True,
-                  "lean_test": True, "tau_iters": 10, "inner": 4, "relaxed": True, "compact": True}
+                  "lean_test": True, "tau_iters": 10, "inner": 4, "relaxed": True, "compact": True, "gpu_count": True}
 """The kernel variant used on GPUs (see _tile_kernel). H100, 1024^2, two modes, 24 x 24 tiles, two rounds per batch,
 every variant bit-identical to the XLA path. Last H100 lease (XLA path 41.16 ms): this **5.63 ms** (96 batches, 59 us
 each; first compile 112 s with eleven other compiles beside it); the default before it (no ``compact``) 7.06; +
