@@ -32,11 +32,10 @@ VARIANTS = [
     {"fused": True, "select": True},
     _NOT_LEAN,
     {**tiled.KERNEL_DEFAULT, "tcol": True, "tau_iters": 12, "round_loop": True, "depth": 4, "warm": True,
-     "relaxed": False, "gpu_count": True, "cap": 0.5},  # Pallas' own atomics; the threshold kernel counts the
-    # batches and lists at most half a batch
+     "relaxed": False, "gpu_count": True},  # Pallas' own atomics; the threshold kernel counts the batches
     {**tiled.KERNEL_DEFAULT, "regs": True, "tcol": True},  # the window in registers, column weights transposed
     {**tiled.KERNEL_DEFAULT, "compact": False},  # every tile's program tests its own key against the threshold
-    {**tiled.KERNEL_DEFAULT, "lean_test": False, "fuse": True, "steps": 3},  # one launch a batch
+    {**tiled.KERNEL_DEFAULT, "lean_test": False},
 ]
 
 
@@ -164,13 +163,5 @@ def test_select_tiles_lists_the_chosen_tiles_first():
             assert np.array_equal(np.sort(sel[1:]), np.arange(sel.size - 1))
             assert np.array_equal(new[:n], np.where(keys[:n] <= tau, np.inf, keys[:n])) and np.isinf(new[n])
             assert int(it[0]) == 6
-            if sel[0] > 2:  # capped: the first ones under the threshold, the others carried over
-                (sel2,), new2, _ = select_tiles(jnp.asarray(keys), batch, n=n, interpret=True, iters=10, cap=2)
-                sel2, new2 = np.asarray(sel2), np.asarray(new2)
-                assert sel2[0] == 2 and np.array_equal(sel2[1:3], chosen[:2])
-                assert np.array_equal(np.sort(sel2[1:]), np.arange(sel2.size - 1))
-                kept = keys[:n].copy()
-                kept[chosen[:2]] = np.inf
-                assert np.array_equal(new2[:n], kept)
     (sel,), new, it = select_tiles(jnp.full((18,), jnp.inf), 4, n=17, interpret=True)
     assert int(sel[0]) == 0 and np.isinf(np.asarray(new)).all() and int(it[0]) == 0

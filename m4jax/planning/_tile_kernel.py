@@ -26,13 +26,11 @@ alone gained nothing), and loads and shifts without masks: 105 -> 68 SASS instru
 relaxed integer atomic each (:mod:`._atomics`) instead of Pallas' two acquire-release ones, whose SASS
 (``MEMBAR`` + ``ATOMG`` + ``CCTL.IVALL``) waits on each and invalidates the SM's L1 every time.
 ``compact`` (default): the threshold kernel lists the chosen tiles first and carries the other keys over, and
-program p relaxes the p-th chosen tile, so the chosen ones spread over the SMs (at most 2 an SM instead of 4-5).
-``cap`` lists at most that many chosen tiles (one relax program each, instead of one per tile; the others stay
-pending); ``fuse`` (with ``compact``) drops the threshold kernel: every relax program bisects and lists the batch
-itself, and one more program carries the other keys over, so a batch is one launch (three key buffers rotate).
+program p relaxes the p-th chosen tile, so the chosen ones spread over the SMs (at most 2 an SM instead of 4-5);
+``gpu_count`` (default): it also counts the batches, so no XLA op runs between a batch's two launches.
 Measured on an H100 (1024^2, two modes, 24 x 24 tiles, two rounds per batch, all bit-identical to the XLA path):
-the default 5.63 ms per solve (5.62 on an H200), the default before it (no ``compact``) 7.06 (6.77 on the H200;
-6.85 / 6.74 in the lease before); the history is in ``tiled.KERNEL_DEFAULT``'s docstring.
+the default 5.43 ms per solve, without ``gpu_count`` 5.54-5.70 in the same run (5.63 in the lease before, against
+7.06 without ``compact``; 5.62 against 6.77 on an H200); the history is in ``tiled.KERNEL_DEFAULT``'s docstring.
 Where the time goes: ``tprof`` (profiling only) reads the SM's clock inside each program at every phase. With the
 default before (H200, 1.98 GHz): 101k cycles per program (51 us): copy-in 1.8k, row sweeps 343 cycles per line step,
 column sweeps 480, test 7.3k, keys 11.5k. On an H100 (1.98 GHz): ``relaxed`` cut the keys to 1.8k; depth 4 (with
@@ -49,11 +47,15 @@ everything else (LLVM, PTX, cubin); at 24 x 24 and two rounds it has 2.1x the de
 and 1.9x its ops (with ``round_loop`` 1.24x and 1.14x, yet > 2.5x the compile time on the GPU host: not
 explained). Fewer, wider memory ops (a step's eight weights in one load, split in registers) would cut every
 variant's compile.
-Timed and not kept: the last program of a batch (told by an atomic counter) selecting the next batch, one launch a
-batch instead of two (8.57 vs 5.63 ms; in the history at 65d8404; built for sm_90 at 16 x 16 tiles, one round, it
-needs 254 registers a thread against 130, no spills), ``round_loop`` (the rounds as a loop: less code,
-7.19 vs 6.85 ms), ``warm`` (touch the window's weights into L1 first: 6.91), ``tcol`` (column sweeps' weights from
-a transposed copy, contiguous: 8.20 vs 7.73 on an H200). Triton compiles the default before in 443 s on a 2-core VM
+Timed and not kept: ``fuse``, one launch a batch with every relax program bisecting and listing the batch itself
+(the same list in all) and one more carrying the other keys over, three key buffers rotating (5.62-5.71 vs 5.43 ms;
+in the history at c71c10f; its static sm_90 build, 16 x 16 tiles, one round: 210 registers, 255 and a stack while
+the key vectors stayed live through the relaxation); ``cap``, one batch of relax programs instead of one per tile
+(5.44); the last program of a batch (told by an atomic counter) selecting the next batch, one launch a batch instead
+of two (8.57 vs 5.63 ms; in the history at 65d8404; built for sm_90 at 16 x 16 tiles, one round, it needs 254
+registers a thread against 130, no spills), ``round_loop`` (the rounds as a loop: less code, 7.19 vs 6.85 ms),
+``warm`` (touch the window's weights into L1 first: 6.91), ``tcol`` (column sweeps' weights from a transposed copy,
+contiguous: 8.20 vs 7.73 on an H200). Triton compiles the default before in 443 s on a 2-core VM
 (48 s on the GPU host); ``lean`` with loads 8 steps ahead had not compiled after ~3.5 minutes there.
 
 Tried on the H100 and dropped (each slower; the code is in the history at 03efa57): the 3-point stencil as
@@ -104,12 +106,9 @@ def _repeat(step, first, n: int, carry):
     return carry
 
 
-def _refs(refs, fused: bool, select: bool, tcol: bool = False, compact: bool = False, fuse: bool = False) -> dict:
+def _refs(refs, fused: bool, select: bool, tcol: bool = False, compact: bool = False) -> dict:
     """The kernel's refs by name: its inputs, then its outputs, as the entry points pass them."""
-    if select and fuse:  # outputs alias "vt_in", "fill", "clr_in", "it_in" in that order
-        names = ("old", "vt_in", "nb", "w8", "sw", "ring") + (("w8t", "swt") if tcol else ())
-        names += ("fill", "clr_in", "it_in", "vt", "new", "clr", "it", "x")
-    elif select:  # "vt" and "new" alias the inputs "vt_in" and "fill": the kernel updates them in place
+    if select:  # "vt" and "new" alias the inputs "vt_in" and "fill": the kernel updates them in place
         names = ("sel",) if compact else ("pend", "tau")
         names += ("vt_in", "nb", "w8", "sw", "ring") + (("w8t", "swt") if tcol else ())
         names += ("fill", "vt", "new", "x")
@@ -120,41 +119,13 @@ def _refs(refs, fused: bool, select: bool, tcol: bool = False, compact: bool = F
     return dict(zip(names, refs, strict=True))
 
 
-def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, select=False, batch=0, iters=30, cap=0, **tune):
-    r = _refs(refs, fused, select, tune.get("tcol", False), tune.get("compact", False), tune.get("fuse", False))
+def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, select=False, **tune):
+    r = _refs(refs, fused, select, tune.get("tcol", False), tune.get("compact", False))
     inf = jnp.float32(jnp.inf)
     p = pl.program_id(0)
     if not select:
         _relax(refs, p, r["idx"][p], s=s, m=m, n_tiles=n_tiles, lanes=lanes, rounds=rounds, interpret=interpret,
                fused=fused, **tune)
-        return
-    if tune.get("fuse", False):  # every program selects the batch itself (the same list: same keys, same code)
-        n = n_tiles
-        i = jnp.arange(max(16, 1 << (n - 1).bit_length()), dtype=jnp.int32)
-        valid = i < n
-        v = plgpu.load(r["old"].at[jnp.minimum(i, n - 1)], mask=valid, other=inf)
-        chosen = (v <= _bisect(v, batch, iters)) & valid
-        c = jnp.cumsum(chosen.astype(jnp.int32))
-        count = jnp.minimum(jnp.sum(chosen.astype(jnp.int32)), cap)
-        mine = jnp.sum(jnp.where(chosen & (c == p + 1), i, 0))
-
-        # Before the relaxation, so that no key vector stays live through it (255 registers and a stack then,
-        # against 130 for compact: a static sm_90 build at 16 x 16 tiles, one round)
-        @pl.when(p == cap)  # the last program keeps the books: carries the keys of the tiles not relaxed into the
-        def _():  # next pending array, clears the one to be filled next batch (read last batch), counts the batch
-            at = jnp.minimum(i, n)
-            atomic_min_keys(r["new"], at, jnp.where(chosen & (c <= cap) | ~valid, inf, v),
-                            tune.get("relaxed", False))
-            top = jnp.maximum(jnp.max(v), inf)  # inf, traced (see _tau_compact_kernel)
-            plgpu.store(r["clr"].at[at], jnp.full(i.shape, top))
-            r["clr"][n] = top
-            r["it"][0] = r["it"][0] + (count > 0).astype(jnp.int32)
-
-        @pl.when(p < count)
-        def _():
-            _relax(refs, p, mine, s=s, m=m, n_tiles=n_tiles, lanes=lanes, rounds=rounds, interpret=interpret,
-                   fused=True, select=True, **tune)
-
         return
     if tune.get("compact", False):  # program p relaxes the p-th chosen tile; the threshold kernel carried the
         # other keys over
@@ -180,10 +151,10 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, select=False,
 
 def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select=False, prefetch=False,
            shuffle=False, depth=None, bulk=False, lean=False, tcol=False, lean_test=False,
-           round_loop=False, warm=False, tprof=False, relaxed=False, regs=False, compact=False, fuse=False):
+           round_loop=False, warm=False, tprof=False, relaxed=False, regs=False, compact=False):
     """Relax window ``p`` (tile ``t``): see the module docstring; ``refs`` as :func:`_kernel`, options as
     :func:`relax_windows`."""
-    r = _refs(refs, fused, select, tcol, compact, fuse)
+    r = _refs(refs, fused, select, tcol, compact)
     x_ref, w8_ref, sw_ref = r["x"], r["w8"], r["sw"]
     vt_ref, nb_ref, ring_ref, x0_ref = r.get("vt"), r.get("nb"), r.get("ring"), r.get("x0")
     keys_ref, left_ref, new_ref = r.get("keys"), r.get("left"), r.get("new")
@@ -537,23 +508,20 @@ def _bisect(v, p, iters):
     return jnp.where(n_open > 0, hi, -1.0)
 
 
-def _tau_compact_kernel(pend_ref, it_in_ref, sel_ref, new_ref, it_ref, *, n, lanes, p, iters, cap):
+def _tau_compact_kernel(pend_ref, it_in_ref, sel_ref, new_ref, it_ref, *, n, lanes, p, iters):
     """``compact``: the threshold as :func:`_tau_kernel`, then ``sel_ref[0]`` = how many tiles are chosen (key <=
     tau) and ``sel_ref[1:]`` every lane's tile, chosen first (a stable partition: a permutation of the lanes, so
     no two stores meet, masked or not), ``new_ref`` = the keys carried over (inf where chosen; the relax programs
     min their new keys into it) and ``it_ref`` (aliasing ``it_in_ref``) + 1 if any tile is chosen: the batch count,
-    without an XLA op between the launches (``gpu_count``). With ``cap`` only the first ``cap`` keys under tau are
-    chosen (the others stay pending: any subset of the pending tiles may be relaxed)."""
+    without an XLA op between the launches (``gpu_count``)."""
     inf = jnp.float32(jnp.inf)
     i = jnp.arange(lanes, dtype=jnp.int32)
     valid = i < n
     v = plgpu.load(pend_ref.at[jnp.minimum(i, n - 1)], mask=valid, other=inf)
     tau = _bisect(v, p, iters)
-    under = (v <= tau) & valid
-    c = jnp.cumsum(under.astype(jnp.int32))  # lanes under tau up to and including this one
-    chosen = under & (c <= cap)
-    c = jnp.minimum(c, cap)  # chosen lanes up to and including this one
-    count = jnp.minimum(jnp.sum(under.astype(jnp.int32)), cap)
+    chosen = (v <= tau) & valid
+    c = jnp.cumsum(chosen.astype(jnp.int32))  # chosen lanes up to and including this one
+    count = jnp.sum(chosen.astype(jnp.int32))
     pos = jnp.where(chosen, c - 1, count + i - c)
     plgpu.store(sel_ref.at[1 + pos], i)
     sel_ref[0] = count
@@ -673,17 +641,15 @@ def batch_threshold(keys, batch: int, *, n: int | None = None, interpret: bool =
     )(keys)
 
 
-def select_tiles(keys, batch: int, *, n: int, it=None, interpret: bool = False, iters: int = 30,
-                 cap: int | None = None):
+def select_tiles(keys, batch: int, *, n: int, it=None, interpret: bool = False, iters: int = 30):
     """relax_select's ``compact`` head: ``((sel,), new, it)``, where ``sel[0]`` counts the keys of ``keys[:n]`` at
     or under :func:`batch_threshold`'s threshold, ``sel[1:1 + sel[0]]`` are their indices in order, the rest the
     other indices in order, ``new`` is ``keys`` with the chosen ones (and ``keys[n]``) set to inf, and ``it`` the
-    ``(1,)`` int32 batch count ``it`` (default 0) plus one if any key was chosen. ``cap``: choose at most that
-    many (the first in order)."""
+    ``(1,)`` int32 batch count ``it`` (default 0) plus one if any key was chosen."""
     lanes = max(16, 1 << (n - 1).bit_length())
     it = jnp.zeros((1,), jnp.int32) if it is None else it
     sel, new, it = pl.pallas_call(
-        partial(_tau_compact_kernel, n=n, lanes=lanes, p=batch, iters=iters, cap=n if cap is None else cap),
+        partial(_tau_compact_kernel, n=n, lanes=lanes, p=batch, iters=iters),
         out_shape=(jax.ShapeDtypeStruct((1 + lanes,), jnp.int32), jax.ShapeDtypeStruct((n + 1,), jnp.float32),
                    jax.ShapeDtypeStruct((1,), jnp.int32)),
         grid=(1,),
@@ -707,13 +673,13 @@ MAX_SELECT_TILES = 16384
 
 @partial(jax.jit, static_argnames=("batch", "rounds", "interpret", "warps", "prefetch", "shuffle", "depth", "bulk",
                                    "lean", "lean_test", "tau_iters", "round_loop", "warm", "tprof",
-                                   "relaxed", "regs", "compact", "cap", "fuse"))
+                                   "relaxed", "regs", "compact"))
 def relax_select(vt, pending, nb, w8, sw, ring, wt=None, it=None, *, batch: int, rounds: int = 1,
                  interpret: bool = False,
                  warps: int | None = None, prefetch: bool = False, shuffle: bool = False, depth: int | None = None,
                  bulk: bool = False, lean: bool = False, lean_test: bool = False, tau_iters: int = 30,
                  round_loop: bool = False, warm: bool = False, tprof: bool = False, relaxed: bool = False,
-                 regs: bool = False, compact: bool = False, cap: int = 0, fuse: bool = False):
+                 regs: bool = False, compact: bool = False):
     """One batch without a sort or a scatter: relax the ``batch`` tiles with the least pending keys, in place.
 
     A one-program kernel bisects for the least key ``tau`` with at least ``batch`` keys <= it; then one program
@@ -743,21 +709,12 @@ def relax_select(vt, pending, nb, w8, sw, ring, wt=None, it=None, *, batch: int,
             4-5 an SM, the slowest of which sets the batch's time).
         it: with ``compact``, a ``(1,)`` int32 batch count, returned after ``pending`` plus one if the batch
             relaxed any tile (counted on the GPU: no XLA op between the launches).
-        cap: with ``compact``, relax at most ``cap`` tiles (that many programs; 0: one per tile); the others under
-            the threshold stay pending.
-        fuse: one launch a batch (with ``compact`` and ``it``; ``cap`` default ``batch``): every program bisects
-            for the threshold and lists the chosen tiles itself (the same list in all: the same keys, the same
-            code), program p relaxes the p-th, and one more program carries the other keys over, clears a buffer
-            and counts the batch. ``pending`` is then three buffers ``(old, fill, clear)``: the keys, an all-inf
-            one the new keys are min-combined into, and one this batch sets to inf (the keys read last batch). The
-            caller rotates them: ``(fill, clear, old)`` is the next batch's.
         tprof: profile (GPU only, at most two rounds): also return ``(nT, 16)`` int32 stamps per program, the
             SM clock at its start (0), after the copy-in (1), after each sweep (2..), the test (10) and the keys
             (11), the SM's id (12), and the global ns timer at start (14) and end (15); undefined for tiles
             not relaxed.
     Returns:
-        ``(vt, pending)`` after the batch, then ``it`` if given (and the stamps with ``tprof``); with ``fuse``
-        ``(vt, new, cleared, it)``.
+        ``(vt, pending)`` after the batch (and the stamps with ``tprof``).
     """
     n1, t, m, _ = vt.shape
     nt = n1 - 1
@@ -768,43 +725,31 @@ def relax_select(vt, pending, nb, w8, sw, ring, wt=None, it=None, *, batch: int,
         raise ValueError("tprof reads the GPU's clocks and has slots for at most two rounds")
     tune = dict(prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk, lean=lean, lean_test=lean_test,
                 tcol=wt is not None, round_loop=round_loop, warm=warm, tprof=tprof, relaxed=relaxed, regs=regs,
-                compact=compact, fuse=fuse)
+                compact=compact)
 
     sw = _switch_weights(w8, sw)
     counted = it is not None
     if counted and not compact:
         raise ValueError("the batch count ``it`` needs compact")
-    if fuse and (tprof or not (compact and counted)):  # tprof: not with fuse (its stamps)
-        raise ValueError("fuse needs compact and the batch count ``it``")
-    cap = min(cap or (batch if fuse else nt), nt)
-    if fuse:
-        head, (fill, clear) = pending[:1], pending[1:]
-    elif compact:
-        head, fill, it = select_tiles(pending, batch, n=nt, it=it, interpret=interpret, iters=tau_iters, cap=cap)
+    if compact:
+        head, fill, it = select_tiles(pending, batch, n=nt, it=it, interpret=interpret, iters=tau_iters)
     else:
         head = (pending, batch_threshold(pending, batch, n=nt, interpret=interpret, iters=tau_iters))
         fill = jnp.full((n1,), jnp.inf, jnp.float32)
     lanes, tune = _lanes(s, interpret, tune)
     spill = _spill(s, m, lanes) + 16 * nt * tprof
     kernel = partial(_kernel, s=s, m=m, n_tiles=nt, lanes=lanes, rounds=rounds, interpret=interpret, fused=True,
-                     select=True, batch=batch, iters=tau_iters, cap=cap, **tune)
-    keys = jax.ShapeDtypeStruct((n1,), jnp.float32)
-    out_shape = (jax.ShapeDtypeStruct((vt.size,), jnp.float32), keys)
-    out_shape += (keys, jax.ShapeDtypeStruct((1,), jnp.int32)) if fuse else ()
-    fills = (fill, clear, it) if fuse else (fill,)
-    f = len(head) + 5 + 2 * (wt is not None)  # where the fills start
-    outs = pl.pallas_call(
+                     select=True, **tune)
+    vt_new, new, x = pl.pallas_call(
         kernel,
-        out_shape=out_shape + (jax.ShapeDtypeStruct((nt * s * m * s + spill,), jnp.float32),),
-        grid=(cap + fuse if compact else nt,),
-        input_output_aliases={len(head): 0, **{f + k: 1 + k for k in range(len(fills))}},
+        out_shape=(jax.ShapeDtypeStruct((vt.size,), jnp.float32), jax.ShapeDtypeStruct((n1,), jnp.float32),
+                   jax.ShapeDtypeStruct((nt * s * m * s + spill,), jnp.float32)),
+        grid=(nt,),
+        input_output_aliases={len(head): 0, len(head) + 5 + 2 * (wt is not None): 1},
         interpret=interpret,
         compiler_params=plgpu.CompilerParams(num_warps=warps or max(1, lanes // 32), num_stages=1),
     )(*head, vt.reshape(-1), nb.astype(jnp.int32).reshape(-1), w8.reshape(-1), sw.reshape(-1),
-      ring.reshape(-1), *[a.reshape(-1) for a in (wt or ())], *fills)
-    if fuse:
-        return (outs[0].reshape(vt.shape),) + tuple(outs[1:4])
-    vt_new, new, x = outs
+      ring.reshape(-1), *[a.reshape(-1) for a in (wt or ())], fill)
     if tprof:
         stamps = jax.lax.bitcast_convert_type(x[x.size - 16 * nt :], jnp.int32).reshape(nt, 16)
         return (vt_new.reshape(vt.shape), new) + ((it,) if counted else ()) + (stamps,)

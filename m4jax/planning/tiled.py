@@ -233,11 +233,15 @@ def _window(vt, idx, nb):
 KERNEL_DEFAULT = {"fused": True, "select": True, "shuffle": True, "depth": 4, "bulk": True, "steps": 4, "lean": True,
                   "lean_test": True, "tau_iters": 10, "inner": 4, "relaxed": True, "compact": True, "gpu_count": True}
 """The kernel variant used on GPUs (see _tile_kernel). H100, 1024^2, two modes, 24 x 24 tiles, two rounds per batch,
-every variant bit-identical to the XLA path. Last H100 lease (XLA path 41.16 ms): this **5.63 ms** (96 batches, 59 us
-each; first compile 112 s with eleven other compiles beside it); the default before it (no ``compact``) 7.06; +
-``compact`` with the next batch selected by the last program of each batch (one launch a batch; dropped, in the
-history at 65d8404) 8.57. An H200 lease (XLA path 39.24 ms): this 5.62, the default before 6.77, this at batch 132
-5.85 (101 batches).
+every variant bit-identical to the XLA path. Last H100 lease (XLA path 41.07 ms): this **5.43 ms** (96 batches, 57 us
+each; first compile 144 s with twelve other compiles beside it); the default before it (no ``gpu_count``) 5.70 and
+5.54 (timed first and last); + at most one batch of relax programs (``cap``) 5.44; one launch a batch (``fuse``:
+every relax program bisects and lists the batch itself, one more carries the other keys over; three key buffers
+rotate, so 3 batches a trip) 5.67 (3 x 5 batches per loop test), 5.71 (6 x 2), with 1.25 batches of programs 5.62
+(``cap`` and ``fuse`` dropped, in the history at c71c10f). The lease before (XLA path 41.16 ms): the default before
+5.63; the one before it (no ``compact``) 7.06; + ``compact`` with the next batch selected by the last program of
+each batch (one launch a batch; dropped, in the history at 65d8404) 8.57. An H200 lease (XLA path 39.24 ms): the
+default before 5.62, the one before it 6.77, the default before at batch 132 5.85 (101 batches).
 Clock stamps (H200): with ``compact`` at most 2 relaxed tiles share an SM (before: 4-5), the slowest program of a
 batch takes 88k cycles instead of 117-124k, and a batch's programs span 45 us instead of 60-63.
 The lease before (XLA path 41.60 ms): the default before 6.85 ms (6.74 ms on an H200, XLA path 38.33, compiled
@@ -265,14 +269,8 @@ lease): relax kernel 72.0 us per batch (median 72.7, 48-88 for the middle 80 %),
 # sweeps' weights from a transposed copy), ``lean_test``, ``tau_iters``, ``round_loop``, ``warps``, ``steps``
 # (batches per loop trip), ``inner`` (trips per loop test: a loop of known trip count, which XLA runs without a
 # device-to-host test), ``compact`` (the chosen tiles listed first), ``gpu_count`` (with compact: the batches counted
-# by the threshold kernel), ``cap`` (with compact: relax programs a batch, as a multiple of the batch; 0 = one per
-# tile), ``fuse`` (with compact: one launch a batch, each program selecting for itself; steps a multiple of 3).
+# by the threshold kernel).
 _KERNEL_OPTS: dict = dict(KERNEL_DEFAULT)
-
-
-FUSE_MAX_TILES = 2048
-"""Most tiles for the ``fuse`` variant: each of its one-warp programs holds every key in registers (64 a thread
-at 2048 tiles); above it the two-launch ``compact`` path runs."""
 
 
 GPU_TILE = 24
@@ -365,28 +363,16 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
         sw_all = jnp.stack(swr) if swr else jnp.zeros((0,) + w8_all.shape[1:], jnp.float32)
         nb_all = jnp.stack([nb[d][:nt] for d in _NB_ORDER])
     variant = dict(variant)  # a static copy of _KERNEL_OPTS: part of the jit cache key
-    opts = {k: v for k, v in variant.items()
-            if k not in ("steps", "inner", "fused", "select", "tcol", "gpu_count", "cap")}
+    opts = {k: v for k, v in variant.items() if k not in ("steps", "inner", "fused", "select", "tcol", "gpu_count")}
     select = kernel and variant.get("select", False) and nt <= MAX_SELECT_TILES
     if select and variant.get("tcol", False):  # built once per solve, outside the loop
         opts["wt"] = column_weights(w8_all, sw_all)
 
-    # ``gpu_count`` (not yet timed): the threshold kernel counts the batches, so no XLA op runs between launches.
-    counted = select and variant.get("compact", False) and (variant.get("gpu_count", False) or opts.get("fuse"))
-    fuse = counted and opts.get("fuse", False) and nt <= FUSE_MAX_TILES
-    if "fuse" in opts:
-        opts["fuse"] = fuse
-    if select and variant.get("compact", False):  # relax programs a batch, as a multiple of the batch (0: a tile each)
-        opts["cap"] = round(variant.get("cap", 0) * p)
-    if fuse and variant.get("steps", 1) % 3:
-        raise ValueError("fuse rotates three key buffers: steps must be a multiple of 3")
+    # ``gpu_count``: the threshold kernel counts the batches, so no XLA op runs between launches.
+    counted = select and variant.get("compact", False) and variant.get("gpu_count", False)
 
     def relax(state):
         vt, pending, it = state
-        if fuse:  # the keys read, filled and cleared by this batch: next batch they are filled, cleared and read
-            vt, new, cleared, it = relax_select(vt, pending, nb_all, w8_all, sw_all, ring, it=it, batch=p,
-                                                rounds=local_rounds, interpret=jax.default_backend() != "gpu", **opts)
-            return vt, (new, cleared, pending[0]), it
         if counted:
             return relax_select(vt, pending, nb_all, w8_all, sw_all, ring, it=it, batch=p, rounds=local_rounds,
                                 interpret=jax.default_backend() != "gpu", **opts)
@@ -422,8 +408,7 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
         return vt, pending.at[nt].set(INF), it + 1
 
     def go_on(state):
-        keys = state[1][0][:nt] if fuse else state[1]
-        return jnp.any(keys < INF) & jnp.all(state[2] < max_iters)
+        return jnp.any(state[1] < INF) & jnp.all(state[2] < max_iters)
 
     def batches(state):
         # Several batches per loop trip: on a GPU each trip pays a device-to-host copy of the loop test. A batch
@@ -443,8 +428,6 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
         return batches(state) if inner == 1 else jax.lax.fori_loop(0, inner, lambda _, c: batches(c), state)
 
     it0 = jnp.zeros((1,), jnp.int32) if counted else jnp.array(0)
-    if fuse:
-        pending = (pending, jnp.full_like(pending, INF), jnp.full_like(pending, INF))
     vt, _, iters = jax.lax.while_loop(go_on, trip, (vt, pending, it0))
     vp = jnp.transpose(vt[:nt].reshape(ny, nx, t, m, t), (3, 0, 2, 1, 4)).reshape(m, ny * t, nx * t)
     return vp[:, :h, :w], iters.reshape(())
