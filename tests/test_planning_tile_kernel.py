@@ -23,7 +23,7 @@ from m4jax.traversability import classical_traversability
 # The GPU default (relax_select with lean and lean_test) first, then the other variants of tiled._KERNEL_OPTS ({} =
 # relax_windows, no prefetch). The interpreter runs programs one after another: relax_select's concurrent reads
 # and atomics are only exercised on the GPU (bit-identical to the XLA path there, see tiled.KERNEL_DEFAULT).
-_NOT_LEAN = {k: v for k, v in tiled.KERNEL_DEFAULT.items() if k not in ("lean", "lean_test")}
+_NOT_LEAN = {**{k: v for k, v in tiled.KERNEL_DEFAULT.items() if k not in ("lean", "lean_test")}, "packed": True}
 VARIANTS = [
     tiled.KERNEL_DEFAULT,
     {},
@@ -35,7 +35,7 @@ VARIANTS = [
      "relaxed": False, "gpu_count": True},  # Pallas' own atomics; the threshold kernel counts the batches
     {**tiled.KERNEL_DEFAULT, "regs": True, "tcol": True},  # the window in registers, column weights transposed
     {**tiled.KERNEL_DEFAULT, "compact": False},  # every tile's program tests its own key against the threshold
-    {**tiled.KERNEL_DEFAULT, "lean_test": False},
+    {**tiled.KERNEL_DEFAULT, "lean_test": False, "packed": True},  # a line step's weights in one load a mode
 ]
 
 
@@ -165,3 +165,21 @@ def test_select_tiles_lists_the_chosen_tiles_first():
             assert int(it[0]) == 6
     (sel,), new, it = select_tiles(jnp.full((18,), jnp.inf), 4, n=17, interpret=True)
     assert int(sel[0]) == 0 and np.isinf(np.asarray(new)).all() and int(it[0]) == 0
+
+
+def test_packed_weights_follow_the_sweeps():
+    """``packed``'s weights (numpy check): per sweep and cell the sweep's three move weights in line-step order, the
+    m - 1 switch weights, inf padding to a power of two; column sweeps with lines and positions swapped."""
+    from m4jax.planning._tile_kernel import _IDX, _SWEEPS, packed_weights
+
+    rng = np.random.default_rng(3)
+    for m, kp in ((1, 4), (2, 4), (3, 8)):
+        w8 = rng.random((8, 5, 6, m, 6)).astype(np.float32)
+        sw = rng.random((m - 1, 5, 6, m, 6)).astype(np.float32)
+        pk = np.asarray(packed_weights(jnp.asarray(w8), jnp.asarray(sw)))
+        assert pk.shape == (4, 5, 6, m, 6, kp)
+        for j, (rows, _, dirs) in enumerate(_SWEEPS):
+            want = [w8[_IDX[d]] for d in dirs] + [sw[d - 1] for d in range(1, m)]
+            for k, w in enumerate(want):
+                assert np.array_equal(pk[j, ..., k], w if rows else np.swapaxes(w, 1, 3)), (m, j, k)
+            assert np.isinf(pk[j, ..., len(want):]).all()

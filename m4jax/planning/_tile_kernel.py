@@ -106,11 +106,11 @@ def _repeat(step, first, n: int, carry):
     return carry
 
 
-def _refs(refs, fused: bool, select: bool, tcol: bool = False, compact: bool = False) -> dict:
+def _refs(refs, fused: bool, select: bool, tcol: bool = False, compact: bool = False, packed: bool = False) -> dict:
     """The kernel's refs by name: its inputs, then its outputs, as the entry points pass them."""
     if select:  # "vt" and "new" alias the inputs "vt_in" and "fill": the kernel updates them in place
         names = ("sel",) if compact else ("pend", "tau")
-        names += ("vt_in", "nb", "w8", "sw", "ring") + (("w8t", "swt") if tcol else ())
+        names += ("vt_in", "nb", "w8", "sw", "ring") + (("w8t", "swt") if tcol else ()) + (("pk",) if packed else ())
         names += ("fill", "vt", "new", "x")
     elif fused:
         names = ("idx", "vt", "nb", "w8", "sw", "ring", "x", "keys")
@@ -120,7 +120,7 @@ def _refs(refs, fused: bool, select: bool, tcol: bool = False, compact: bool = F
 
 
 def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, select=False, **tune):
-    r = _refs(refs, fused, select, tune.get("tcol", False), tune.get("compact", False))
+    r = _refs(refs, fused, select, tune.get("tcol", False), tune.get("compact", False), tune.get("packed", False))
     inf = jnp.float32(jnp.inf)
     p = pl.program_id(0)
     if not select:
@@ -151,14 +151,14 @@ def _kernel(*refs, s, m, n_tiles, lanes, rounds, interpret, fused, select=False,
 
 def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select=False, prefetch=False,
            shuffle=False, depth=None, bulk=False, lean=False, tcol=False, lean_test=False,
-           round_loop=False, warm=False, tprof=False, relaxed=False, regs=False, compact=False):
+           round_loop=False, warm=False, tprof=False, relaxed=False, regs=False, compact=False, packed=False):
     """Relax window ``p`` (tile ``t``): see the module docstring; ``refs`` as :func:`_kernel`, options as
     :func:`relax_windows`."""
-    r = _refs(refs, fused, select, tcol, compact)
+    r = _refs(refs, fused, select, tcol, compact, packed)
     x_ref, w8_ref, sw_ref = r["x"], r["w8"], r["sw"]
     vt_ref, nb_ref, ring_ref, x0_ref = r.get("vt"), r.get("nb"), r.get("ring"), r.get("x0")
     keys_ref, left_ref, new_ref = r.get("keys"), r.get("left"), r.get("new")
-    w8t_ref, swt_ref = r.get("w8t"), r.get("swt")
+    w8t_ref, swt_ref, pk_ref = r.get("w8t"), r.get("swt"), r.get("pk")
     inf = jnp.float32(jnp.inf)
     win = s * m * s
     xb, wb, plane = p * win, t * win, n_tiles * win
@@ -229,6 +229,8 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
         for a in range(m):
             plgpu.store(x_ref.at[xb + cell(True, r, a, lane)], vs[a], mask=on)
 
+    if regs and packed:
+        raise ValueError("packed weights are for the sweeps in memory, not regs")
     if regs and not shuffle:
         raise ValueError("regs needs shuffle (windows of 17 to 32 cells on a GPU): the previous line's neighbours "
                          "come from the other lanes")
@@ -245,7 +247,16 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
     per = 4 + (m - 1)  # per mode: own value, three move weights, m - 1 switch weights
     ahead_n = (1 if prefetch else 0) if depth is None else depth  # line steps a step's loads are issued early
 
-    def sweep(rows, reverse, dirs):
+    kp = max(2, 1 << (m + 1).bit_length())  # packed: weights a cell, padded to a power of two (split needs one)
+
+    def load_pk(j, line, a, masked):  # packed: a line's m + 2 weights of sweep j, mode a, in one 2-D load, then
+        # split in registers: one memory op instead of m + 2
+        k = jnp.arange(kp, dtype=jnp.int32)
+        at = pk_ref.at[((((j * n_tiles + t) * s + line) * m + a) * s + lane_c[:, None]) * kp + k[None, :]]
+        w = plgpu.load(at, mask=jnp.broadcast_to(on[:, None], (lanes, kp)), other=inf) if masked else plgpu.load(at)
+        return [part.reshape(lanes) for part in jnp.split(w, kp, axis=1)[: m + 2]]
+
+    def sweep(rows, reverse, dirs, which=0):  # which: the sweep's index in _SWEEPS (packed)
         ks = [_IDX[d] for d in dirs]
         start, step = (s - 2, -1) if reverse else (1, 1)
         # lean: loads without masks (lanes past the window read its last, halo, position, whose weights are inf,
@@ -259,6 +270,9 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
             out = []
             for a in range(m):
                 out += [load_x(rows, line, a, masked=masked)]
+                if packed:
+                    out += load_pk(which, line, a, masked)
+                    continue
                 if tcol and not rows:  # the column sweeps' weights from their transposed copy: lines contiguous
                     out += [load_w(w8t_ref, _TCOL.index(DIRS[k]), True, line, a, masked=masked) for k in ks]
                     out += [load_w(swt_ref, d - 1, True, line, a, masked=masked) for d in range(1, m)]
@@ -321,7 +335,7 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
 
     def one_round(k, c):
         for j, (rows, reverse, dirs) in enumerate(_SWEEPS):
-            stamp(2 + 4 * k + j, sweep(rows, reverse, dirs))
+            stamp(2 + 4 * k + j, sweep(rows, reverse, dirs, j))
         return c
 
     def weights(rows, line, a, ks):  # regs: a line's three move weights, then its m - 1 switch weights, mode a
@@ -667,6 +681,21 @@ def column_weights(w8, sw):
     return jnp.swapaxes(w8t, 2, 4), jnp.swapaxes(_switch_weights(w8, sw), 2, 4)
 
 
+def packed_weights(w8, sw):
+    """relax_select's ``pk``: ``(4, nT, S, M, S, K)``, for each sweep (``_SWEEPS`` order) each cell's weights
+    in the order a line step uses them, the sweep's three move weights then the m - 1 switch weights, inf-padded to
+    K = a power of two >= M + 2; column sweeps with lines and positions swapped, so a line is contiguous."""
+    m = w8.shape[3]
+    sw = _switch_weights(w8, sw)
+    kp = max(2, 1 << (m + 1).bit_length())
+    planes = []
+    for rows, _, dirs in _SWEEPS:
+        ws = [w8[_IDX[d]] for d in dirs] + [sw[d - 1] for d in range(1, m)]
+        p = jnp.stack(ws + [jnp.full_like(w8[0], jnp.inf)] * (kp - len(ws)), axis=-1)  # (nT, S, M, S, K)
+        planes.append(p if rows else jnp.swapaxes(p, 1, 3))
+    return jnp.stack(planes)
+
+
 MAX_SELECT_TILES = 16384
 """Most tiles :func:`relax_select` handles: its threshold kernel holds every key in one program's registers."""
 
@@ -674,7 +703,7 @@ MAX_SELECT_TILES = 16384
 @partial(jax.jit, static_argnames=("batch", "rounds", "interpret", "warps", "prefetch", "shuffle", "depth", "bulk",
                                    "lean", "lean_test", "tau_iters", "round_loop", "warm", "tprof",
                                    "relaxed", "regs", "compact"))
-def relax_select(vt, pending, nb, w8, sw, ring, wt=None, it=None, *, batch: int, rounds: int = 1,
+def relax_select(vt, pending, nb, w8, sw, ring, wt=None, it=None, pk=None, *, batch: int, rounds: int = 1,
                  interpret: bool = False,
                  warps: int | None = None, prefetch: bool = False, shuffle: bool = False, depth: int | None = None,
                  bulk: bool = False, lean: bool = False, lean_test: bool = False, tau_iters: int = 30,
@@ -694,6 +723,9 @@ def relax_select(vt, pending, nb, w8, sw, ring, wt=None, it=None, *, batch: int,
             (inf = at its fixed point; the dummy's inf). Others as :func:`relax_tiles`.
         wt: optional ``(w8t, swt)``: the column sweeps' move weights (``_TCOL`` order) and the switch weights
             with lines and positions swapped (:func:`column_weights`), so column sweeps load contiguous lines.
+        pk: optional :func:`packed_weights` (``packed``): a line step loads its m + 2 weights of a mode in one
+            2-D load and splits them in registers, one memory op instead of m + 2 (fewer ops for Triton's
+            coalesce pass, whose time grows as memory ops x function size).
         lean_test: the fixed-point test with :func:`relax_windows`' ``lean`` treatment: unmasked loads and shifts,
             rows loaded after the row they free, six rows per loop trip (no register moves).
         tau_iters: bisection steps for the threshold (fewer: a coarser threshold, possibly a larger batch).
@@ -724,7 +756,7 @@ def relax_select(vt, pending, nb, w8, sw, ring, wt=None, it=None, *, batch: int,
     if tprof and (interpret or rounds > 2):
         raise ValueError("tprof reads the GPU's clocks and has slots for at most two rounds")
     tune = dict(prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk, lean=lean, lean_test=lean_test,
-                tcol=wt is not None, round_loop=round_loop, warm=warm, tprof=tprof, relaxed=relaxed, regs=regs,
+                tcol=wt is not None, packed=pk is not None, round_loop=round_loop, warm=warm, tprof=tprof, relaxed=relaxed, regs=regs,
                 compact=compact)
 
     sw = _switch_weights(w8, sw)
@@ -745,11 +777,11 @@ def relax_select(vt, pending, nb, w8, sw, ring, wt=None, it=None, *, batch: int,
         out_shape=(jax.ShapeDtypeStruct((vt.size,), jnp.float32), jax.ShapeDtypeStruct((n1,), jnp.float32),
                    jax.ShapeDtypeStruct((nt * s * m * s + spill,), jnp.float32)),
         grid=(nt,),
-        input_output_aliases={len(head): 0, len(head) + 5 + 2 * (wt is not None): 1},
+        input_output_aliases={len(head): 0, len(head) + 5 + 2 * (wt is not None) + (pk is not None): 1},
         interpret=interpret,
         compiler_params=plgpu.CompilerParams(num_warps=warps or max(1, lanes // 32), num_stages=1),
     )(*head, vt.reshape(-1), nb.astype(jnp.int32).reshape(-1), w8.reshape(-1), sw.reshape(-1),
-      ring.reshape(-1), *[a.reshape(-1) for a in (wt or ())], fill)
+      ring.reshape(-1), *[a.reshape(-1) for a in (wt or ()) + ((pk,) if pk is not None else ())], fill)
     if tprof:
         stamps = jax.lax.bitcast_convert_type(x[x.size - 16 * nt :], jnp.int32).reshape(nt, 16)
         return (vt_new.reshape(vt.shape), new) + ((it,) if counted else ()) + (stamps,)

@@ -269,7 +269,7 @@ lease): relax kernel 72.0 us per batch (median 72.7, 48-88 for the middle 80 %),
 # sweeps' weights from a transposed copy), ``lean_test``, ``tau_iters``, ``round_loop``, ``warps``, ``steps``
 # (batches per loop trip), ``inner`` (trips per loop test: a loop of known trip count, which XLA runs without a
 # device-to-host test), ``compact`` (the chosen tiles listed first), ``gpu_count`` (with compact: the batches counted
-# by the threshold kernel).
+# by the threshold kernel), ``packed`` (a line step's weights in one 2-D load each mode, split in registers).
 _KERNEL_OPTS: dict = dict(KERNEL_DEFAULT)
 
 
@@ -354,6 +354,7 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
             _NB_ORDER,
             MAX_SELECT_TILES,
             column_weights,
+            packed_weights,
             relax_select,
             relax_tiles,
             relax_windows,
@@ -363,10 +364,13 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
         sw_all = jnp.stack(swr) if swr else jnp.zeros((0,) + w8_all.shape[1:], jnp.float32)
         nb_all = jnp.stack([nb[d][:nt] for d in _NB_ORDER])
     variant = dict(variant)  # a static copy of _KERNEL_OPTS: part of the jit cache key
-    opts = {k: v for k, v in variant.items() if k not in ("steps", "inner", "fused", "select", "tcol", "gpu_count")}
+    opts = {k: v for k, v in variant.items()
+            if k not in ("steps", "inner", "fused", "select", "tcol", "gpu_count", "packed")}
     select = kernel and variant.get("select", False) and nt <= MAX_SELECT_TILES
     if select and variant.get("tcol", False):  # built once per solve, outside the loop
         opts["wt"] = column_weights(w8_all, sw_all)
+    if select and variant.get("packed", False):
+        opts["pk"] = packed_weights(w8_all, sw_all)
 
     # ``gpu_count``: the threshold kernel counts the batches, so no XLA op runs between launches.
     counted = select and variant.get("compact", False) and variant.get("gpu_count", False)
