@@ -45,8 +45,11 @@ slice of the function, so its time grows as memory ops x function size (the defa
 54 s in that pass, every other TTGIR pass under 0.1 s). ``regs`` unrolled, same size: 187 s in that pass, 2 s for
 everything else (LLVM, PTX, cubin); at 24 x 24 and two rounds it has 2.1x the default's memory ops (2479 vs 1187)
 and 1.9x its ops (with ``round_loop`` 1.24x and 1.14x, yet > 2.5x the compile time on the GPU host: not
-explained). Fewer, wider memory ops (a step's eight weights in one load, split in registers) would cut every
-variant's compile.
+explained). Fewer, wider memory ops cut it: ``packed`` (tested in the interpreter, not yet timed on a GPU) loads
+a line step's m + 2 weights of a mode in one 2-D load and splits them in registers. Static sm_90 builds on the VM
+(Triton 3.9, 16 x 16 tiles, one round, both started together beside a CI run): 619 s against 872 s for the
+default's kernel; 427 global loads (64 of them 128-bit) against 619, 3384 SASS instructions against 3848, 130
+registers against 144.
 Timed and not kept: ``fuse``, one launch a batch with every relax program bisecting and listing the batch itself
 (the same list in all) and one more carrying the other keys over, three key buffers rotating (5.62-5.71 vs 5.43 ms;
 in the history at c71c10f; its static sm_90 build, 16 x 16 tiles, one round: 210 registers, 255 and a stack while
@@ -756,8 +759,8 @@ def relax_select(vt, pending, nb, w8, sw, ring, wt=None, it=None, pk=None, *, ba
     if tprof and (interpret or rounds > 2):
         raise ValueError("tprof reads the GPU's clocks and has slots for at most two rounds")
     tune = dict(prefetch=prefetch, shuffle=shuffle, depth=depth, bulk=bulk, lean=lean, lean_test=lean_test,
-                tcol=wt is not None, packed=pk is not None, round_loop=round_loop, warm=warm, tprof=tprof, relaxed=relaxed, regs=regs,
-                compact=compact)
+                tcol=wt is not None, packed=pk is not None, round_loop=round_loop, warm=warm, tprof=tprof,
+                relaxed=relaxed, regs=regs, compact=compact)
 
     sw = _switch_weights(w8, sw)
     counted = it is not None
@@ -781,7 +784,7 @@ def relax_select(vt, pending, nb, w8, sw, ring, wt=None, it=None, pk=None, *, ba
         interpret=interpret,
         compiler_params=plgpu.CompilerParams(num_warps=warps or max(1, lanes // 32), num_stages=1),
     )(*head, vt.reshape(-1), nb.astype(jnp.int32).reshape(-1), w8.reshape(-1), sw.reshape(-1),
-      ring.reshape(-1), *[a.reshape(-1) for a in (wt or ()) + ((pk,) if pk is not None else ())], fill)
+      ring.reshape(-1), *[a.reshape(-1) for a in (wt or ()) + (() if pk is None else (pk,))], fill)
     if tprof:
         stamps = jax.lax.bitcast_convert_type(x[x.size - 16 * nt :], jnp.int32).reshape(nt, 16)
         return (vt_new.reshape(vt.shape), new) + ((it,) if counted else ()) + (stamps,)
