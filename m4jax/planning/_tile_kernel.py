@@ -250,7 +250,7 @@ def _relax(refs, p, t, *, s, m, n_tiles, lanes, rounds, interpret, fused, select
     per = 4 + (m - 1)  # per mode: own value, three move weights, m - 1 switch weights
     ahead_n = (1 if prefetch else 0) if depth is None else depth  # line steps a step's loads are issued early
 
-    kp = max(2, 1 << (m + 1).bit_length())  # packed: weights a cell, padded to a power of two (split needs one)
+    kp = _packed_width(m)
 
     def load_pk(j, line, a, masked):  # packed: a line's m + 2 weights of sweep j, mode a, in one 2-D load, then
         # split in registers: one memory op instead of m + 2
@@ -684,13 +684,18 @@ def column_weights(w8, sw):
     return jnp.swapaxes(w8t, 2, 4), jnp.swapaxes(_switch_weights(w8, sw), 2, 4)
 
 
+def _packed_width(m: int) -> int:
+    """``packed``: weights a cell (m + 2), padded to a power of two (Pallas' split on Triton needs one)."""
+    return 1 << (m + 1).bit_length()
+
+
 def packed_weights(w8, sw):
     """relax_select's ``pk``: ``(4, nT, S, M, S, K)``, for each sweep (``_SWEEPS`` order) each cell's weights
     in the order a line step uses them, the sweep's three move weights then the m - 1 switch weights, inf-padded to
     K = a power of two >= M + 2; column sweeps with lines and positions swapped, so a line is contiguous."""
     m = w8.shape[3]
     sw = _switch_weights(w8, sw)
-    kp = max(2, 1 << (m + 1).bit_length())
+    kp = _packed_width(m)
     planes = []
     for rows, _, dirs in _SWEEPS:
         ws = [w8[_IDX[d]] for d in dirs] + [sw[d - 1] for d in range(1, m)]
