@@ -45,11 +45,13 @@ slice of the function, so its time grows as memory ops x function size (the defa
 54 s in that pass, every other TTGIR pass under 0.1 s). ``regs`` unrolled, same size: 187 s in that pass, 2 s for
 everything else (LLVM, PTX, cubin); at 24 x 24 and two rounds it has 2.1x the default's memory ops (2479 vs 1187)
 and 1.9x its ops (with ``round_loop`` 1.24x and 1.14x, yet > 2.5x the compile time on the GPU host: not
-explained). Fewer, wider memory ops cut it: ``packed`` (tested in the interpreter, not yet timed on a GPU) loads
+explained). Fewer, wider memory ops cut it: ``packed`` (tested in the interpreter; off, since it bought nothing, below) loads
 a line step's m + 2 weights of a mode in one 2-D load and splits them in registers. Static sm_90 builds on the VM
 (Triton 3.9, 16 x 16 tiles, one round, both started together beside a CI run): 619 s against 872 s for the
 default's kernel; 427 global loads (64 of them 128-bit) against 619, 3384 SASS instructions against 3848, 130
-registers against 144.
+registers against 144. Yet on the GPU host (JAX 0.11.2, 24 x 24 tiles, two rounds, 16 compiles side by side) its
+first call took 171 s against 127 s, and its solve (H100, 1024^2, 3 x 30 solves alternating with the default)
+5.34 ms against 5.33, bit-identical.
 Timed and not kept: ``fuse``, one launch a batch with every relax program bisecting and listing the batch itself
 (the same list in all) and one more carrying the other keys over, three key buffers rotating (5.62-5.71 vs 5.43 ms;
 in the history at c71c10f; its static sm_90 build, 16 x 16 tiles, one round: 210 registers, 255 and a stack while
