@@ -289,7 +289,8 @@ def report(results: list[dict], methods, cfg: Config, backend: str, meta: dict |
              "ratio = solver solve / scipy solve (< 1 = faster than scipy). Errors: max relative error of the value "
              "field vs scipy's float64 Dijkstra over states both reach; '(k reach ≠)' = states whose reachability differs. "
              "'rounds' are whole-map rounds for `lines`/`scan` and tile batches for `tiles` "
-             + ("(32 x 32 tiles); " if backend == "cpu" else f"({tiled.GPU_TILE} x {tiled.GPU_TILE} tiles); ")
+             + ("(32 x 32 tiles); " if backend == "cpu" else
+                f"({tiled.GPU_TILE} x {tiled.GPU_TILE} tiles, {tiled.GPU_LOCAL_ROUNDS} round(s) of sweeps a batch); ")
              + ("the CPU default is `lines` below 384² cells and `tiles` from there on; the tile batch is about half "
                 "the square root of the number of tiles, 4..64." if backend == "cpu" else
                 "on a GPU `tiles` relaxes each batch of about 4 x the square root of the number of tiles (8..512) "

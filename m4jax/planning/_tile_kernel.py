@@ -31,6 +31,7 @@ program p relaxes the p-th chosen tile, so the chosen ones spread over the SMs (
 Measured on an H100 (1024^2, two modes, 24 x 24 tiles, two rounds per batch, all bit-identical to the XLA path):
 the default 5.43 ms per solve, without ``gpu_count`` 5.54-5.70 in the same run (5.63 in the lease before, against
 7.06 without ``compact``; 5.62 against 6.77 on an H200); the history is in ``tiled.KERNEL_DEFAULT``'s docstring.
+With 20 x 20 tiles and one round (now the default schedule, ``tiled.GPU_TILE``): 5.18 ms, 127 batches of 41 us.
 Where the time goes: ``tprof`` (profiling only) reads the SM's clock inside each program at every phase. With the
 default before (H200, 1.98 GHz): 101k cycles per program (51 us): copy-in 1.8k, row sweeps 343 cycles per line step,
 column sweeps 480, test 7.3k, keys 11.5k. On an H100 (1.98 GHz): ``relaxed`` cut the keys to 1.8k; depth 4 (with
@@ -45,13 +46,13 @@ slice of the function, so its time grows as memory ops x function size (the defa
 54 s in that pass, every other TTGIR pass under 0.1 s). ``regs`` unrolled, same size: 187 s in that pass, 2 s for
 everything else (LLVM, PTX, cubin); at 24 x 24 and two rounds it has 2.1x the default's memory ops (2479 vs 1187)
 and 1.9x its ops (with ``round_loop`` 1.24x and 1.14x, yet > 2.5x the compile time on the GPU host: not
-explained). Fewer, wider memory ops cut it: ``packed`` (tested in the interpreter; off, since it bought nothing, below) loads
+explained). Fewer, wider memory ops cut it: ``packed`` (tested in the interpreter; not yet timed on a GPU) loads
 a line step's m + 2 weights of a mode in one 2-D load and splits them in registers. Static sm_90 builds on the VM
 (Triton 3.9, 16 x 16 tiles, one round, both started together beside a CI run): 619 s against 872 s for the
 default's kernel; 427 global loads (64 of them 128-bit) against 619, 3384 SASS instructions against 3848, 130
 registers against 144. Yet on the GPU host (JAX 0.11.2, 24 x 24 tiles, two rounds, 16 compiles side by side) its
-first call took 171 s against 127 s, and its solve (H100, 1024^2, 3 x 30 solves alternating with the default)
-5.34 ms against 5.33, bit-identical.
+first call took 171 s against 127 s. Its solve time is not known yet: the A/B run of that lease went through
+``solve_value``, whose jit kept the first config's trace, so both of its columns timed the default.
 Timed and not kept: ``fuse``, one launch a batch with every relax program bisecting and listing the batch itself
 (the same list in all) and one more carrying the other keys over, three key buffers rotating (5.62-5.71 vs 5.43 ms;
 in the history at c71c10f; its static sm_90 build, 16 x 16 tiles, one round: 210 registers, 255 and a stack while

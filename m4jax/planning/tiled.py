@@ -232,16 +232,19 @@ def _window(vt, idx, nb):
 
 KERNEL_DEFAULT = {"fused": True, "select": True, "shuffle": True, "depth": 4, "bulk": True, "steps": 4, "lean": True,
                   "lean_test": True, "tau_iters": 10, "inner": 4, "relaxed": True, "compact": True, "gpu_count": True}
-"""The kernel variant used on GPUs (see _tile_kernel). H100, 1024^2, two modes, 24 x 24 tiles, two rounds per batch,
-every variant bit-identical to the XLA path. Last H100 lease (XLA path 41.07 ms): this **5.43 ms** (96 batches, 57 us
-each; first compile 144 s with twelve other compiles beside it); the default before it (no ``gpu_count``) 5.70 and
-5.54 (timed first and last); + at most one batch of relax programs (``cap``) 5.44; one launch a batch (``fuse``:
-every relax program bisects and lists the batch itself, one more carries the other keys over; three key buffers
-rotate, so 3 batches a trip) 5.67 (3 x 5 batches per loop test), 5.71 (6 x 2), with 1.25 batches of programs 5.62
-(``cap`` and ``fuse`` dropped, in the history at c71c10f). The lease before (XLA path 41.16 ms): the default before
-5.63; the one before it (no ``compact``) 7.06; + ``compact`` with the next batch selected by the last program of
-each batch (one launch a batch; dropped, in the history at 65d8404) 8.57. An H200 lease (XLA path 39.24 ms): the
-default before 5.62, the one before it 6.77, the default before at batch 132 5.85 (101 batches).
+"""The kernel variant used on GPUs (see _tile_kernel). H100, 1024^2, two modes, 24 x 24 tiles, two rounds per batch
+(the schedule then; now 20 x 20 and one round, see ``GPU_TILE``), every variant bit-identical to the XLA path.
+``packed``: not yet timed on a GPU; its first call took 171 s against the default's 127 s (H100 host, sixteen
+compiles side by side; an A/B run of that lease timed the default twice, see ``GPU_TILE``).
+The H100 lease before (XLA path 41.07 ms): this **5.43 ms** (96 batches, 57 us each; first compile 144 s with twelve
+other compiles beside it); the default before it (no ``gpu_count``) 5.70 and 5.54 (timed first and last); + at most
+one batch of relax programs (``cap``) 5.44; one launch a batch (``fuse``: every relax program bisects and lists the
+batch itself, one more carries the other keys over; three key buffers rotate, so 3 batches a trip) 5.67 (3 x 5 batches
+per loop test), 5.71 (6 x 2), with 1.25 batches of programs 5.62 (``cap`` and ``fuse`` dropped, in the history at
+c71c10f). The lease before (XLA path 41.16 ms): the default before 5.63; the one before it (no ``compact``) 7.06; +
+``compact`` with the next batch selected by the last program of each batch (one launch a batch; dropped, in the
+history at 65d8404) 8.57. An H200 lease (XLA path 39.24 ms): the default before 5.62, the one before it 6.77, the
+default before at batch 132 5.85 (101 batches).
 Clock stamps (H200): with ``compact`` at most 2 relaxed tiles share an SM (before: 4-5), the slowest program of a
 batch takes 88k cycles instead of 117-124k, and a batch's programs span 45 us instead of 60-63.
 The lease before (XLA path 41.60 ms): the default before 6.85 ms (6.74 ms on an H200, XLA path 38.33, compiled
@@ -273,16 +276,25 @@ lease): relax kernel 72.0 us per batch (median 72.7, 48-88 for the middle 80 %),
 _KERNEL_OPTS: dict = dict(KERNEL_DEFAULT)
 
 
-GPU_TILE = 24
-"""Tile side with the GPU kernel. H100, 1024^2, default batches, relax_tiles with shuffle, depth 2 and bulk, two
-rounds, one lease: 24 -> 11.41 ms (96 batches), 20 -> 11.88 (102), 16 -> 13.55 (133). Earlier, relax_tiles with
-prefetch, one round, one lease: 24 -> 14.3 ms (119 batches), 16 -> 16.1 ms (153), 20 -> 14.9 ms (127), 30 -> 17.2
-ms (102), 32 -> 18.0 ms (101); the other lease 12 -> 20.9 ms (196); earlier, with relax_windows, 48 -> 21.0 and
-62 -> 26.0 ms. Smaller tiles mean more batches but fewer dependent line steps per batch. The CPU keeps 32."""
+GPU_TILE = 20
+"""Tile side with the GPU kernel (with ``GPU_LOCAL_ROUNDS``). H100, 1024^2, the current kernel, BENCHMARKS.md
+planner-gpu run (median of 3 solves, fresh process): 20 x 20 tiles and one round 5.18 ms (127 batches, 41 us each);
+in the lease before, the same run with 24 x 24 and two rounds (the default then) 5.58 ms (96 batches, 58 us). In
+the 20 / one-round lease the 24 / two-round solve took 5.45-5.98 ms (medians of 30 solves, 30 times), so the gain
+is not the lease. Over the benchmark's other maps, 20 / one round against 24 / two: 2048^2 14.47 vs 14.68 ms, 512^2
+2.48 vs 2.64, 256^2 1.51 vs 1.40, scenarios 0.68-0.87 vs 0.88-1.29. Not yet an interleaved A/B run; the one
+scripted in that lease timed only the first config (it went through ``solve_value``, whose own jit keeps the first
+trace whatever the module's settings). Earlier kernels, H100, 1024^2, default batches: relax_tiles with shuffle,
+depth 2 and bulk, two rounds, one lease: 24 -> 11.41 ms (96 batches), 20 -> 11.88 (102), 16 -> 13.55 (133).
+Earlier, relax_tiles with prefetch, one round, one lease: 24 -> 14.3 ms (119 batches), 16 -> 16.1 ms (153), 20 ->
+14.9 ms (127), 30 -> 17.2 ms (102), 32 -> 18.0 ms (101); the other lease 12 -> 20.9 ms (196); earlier, with
+relax_windows, 48 -> 21.0 and 62 -> 26.0 ms. Smaller tiles mean more batches but fewer dependent line steps per
+batch. The CPU keeps 32."""
 
 
-GPU_LOCAL_ROUNDS = 2
-"""Rounds of sweeps per batch with the GPU kernel (see :func:`solve_tiles`)."""
+GPU_LOCAL_ROUNDS = 1
+"""Rounds of sweeps per batch with the GPU kernel (see :func:`solve_tiles` and ``GPU_TILE``): a batch with one
+round is shorter, so with the current kernel's small per-batch overhead more, shorter batches win."""
 
 
 def auto_batch(n_tiles: int, backend: str = "cpu") -> int:
@@ -308,8 +320,9 @@ def solve_tiles(move, switch, goal_value, *, tile: int | None = None, batch: int
 
     ``local_rounds``: rounds of the four sweeps per batch before the exact local fixed-point test (a tile not
     yet settled simply stays pending). Default 1 (fastest at 512^2 and 1024^2 on the CPU), ``GPU_LOCAL_ROUNDS``
-    = 2 with the GPU kernel (H100, 1024^2, relax_tiles: 13.40 vs 13.96 ms and 13.81 vs 14.34 ms in two leases, 96
-    instead of 119 batches; with the current default, 3 rounds: 12.71 vs 10.99 ms).
+    with the GPU kernel (1 now, with 20 x 20 tiles; earlier kernels, H100, 1024^2, 24 x 24 tiles: relax_tiles
+    two rounds 13.40 vs 13.96 ms and 13.81 vs 14.34 ms in two leases, 96 instead of 119 batches; relax_select,
+    3 rounds 12.71 vs 10.99 ms for two).
 
     ``unroll``: unroll the sweeps' line loops (default: on accelerators only). On a GPU each trip of a loop is a
     few kernel launches plus a loop test; unrolled, XLA runs the 128 line steps of a batch as straight-line code
