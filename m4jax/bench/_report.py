@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+import dataclasses
 import os
 import platform
 import time
@@ -61,3 +63,25 @@ def write_section(key: str, body: str, path: str | Path = "BENCHMARKS.md") -> Pa
     tmp.write_text(text)
     os.replace(tmp, path)
     return path
+
+
+def parse_config(cls, argv: list[str], prog: str):
+    """A benchmark's options dataclass from ``argv``: tyro where installed, else (a bare GPU image) a plain
+    argparse over the same fields (bools as ``--x/--no-x``, tuples as lists)."""
+    try:
+        import tyro
+    except ImportError:
+        ap = argparse.ArgumentParser(prog=prog, description=cls.__doc__)
+        for f in dataclasses.fields(cls):
+            flag = "--" + f.name.replace("_", "-")
+            if f.type in ("bool", bool):
+                ap.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default)
+            elif str(f.type).startswith("tuple"):
+                conv = int if "int" in str(f.type) else str
+                ap.add_argument(flag, nargs="*", type=conv, default=f.default)
+            else:
+                conv = float if "float" in str(f.type) else int if f.type in ("int", int) else str
+                ap.add_argument(flag, type=conv, default=f.default)
+        ns = ap.parse_args(argv)
+        return cls(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in vars(ns).items()})
+    return tyro.cli(cls, args=argv, prog=prog)

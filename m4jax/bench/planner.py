@@ -27,7 +27,13 @@ import time
 
 import numpy as np
 
-from m4jax.bench._report import machine, markdown_table, time_fn, write_section
+from m4jax.bench._report import (
+    machine,
+    markdown_table,
+    parse_config,
+    time_fn,
+    write_section,
+)
 
 ANCHORS = {
     # REFERENCE.md §4 (2-core CPU VM, one mode, 8-connected 1000^2 grid).
@@ -91,7 +97,7 @@ class Case:
     plan_cost: float
 
 
-def _case_from_plan(name, height, grid, start, goal, snap):
+def _case_from_plan(name, height, grid, start, goal, snap, method=None):
     import jax.numpy as jnp
 
     from m4jax.planning import goal_values, plan, thesis_modes
@@ -99,7 +105,7 @@ def _case_from_plan(name, height, grid, start, goal, snap):
 
     energy = thesis_modes()
     trav = classical_traversability(height, grid.resolution)
-    p = plan(height, grid, start, goal, energy=energy, traversability=trav, snap_tolerance_m=snap)
+    p = plan(height, grid, start, goal, energy=energy, traversability=trav, snap_tolerance_m=snap, method=method)
     move, switch = np.asarray(p.graph.move), np.asarray(p.graph.switch)
     m, _, h, w = move.shape
     ground = np.array([md.ground for md in energy.modes])
@@ -110,7 +116,8 @@ def _case_from_plan(name, height, grid, start, goal, snap):
     return Case(name, move, switch, gv, p.start_rc, starts, int(np.flatnonzero(ground)[0]), p.graph_cost_J)
 
 
-def generated_case(n: int, cfg: Config) -> Case:
+def generated_case(n: int, cfg: Config, method: str | None = None) -> Case:
+    """The size-n generated map's graph; ``method``: the solver ``plan`` uses to build it (default: the default)."""
     from m4jax.grid import GridSpec
     from m4jax.terrain.generate import generate
 
@@ -119,7 +126,7 @@ def generated_case(n: int, cfg: Config) -> Case:
     side = n * cfg.resolution
     # Start and goal near opposite corners, snapped to the nearest drivable cell.
     return _case_from_plan(f"generated {n}²", height, grid, (0.05 * side, 0.05 * side), (0.95 * side, 0.95 * side),
-                           snap=0.2 * side)
+                           snap=0.2 * side, method=method)
 
 
 def scenario_case(name: str) -> Case:
@@ -382,30 +389,8 @@ def report(results: list[dict], methods, cfg: Config, backend: str, meta: dict |
     return "\n".join(lines)
 
 
-def _parse(argv: list[str]) -> Config:
-    try:
-        import tyro
-    except ImportError:  # e.g. a bare GPU image: a plain argparse over the same fields
-        import argparse
-
-        ap = argparse.ArgumentParser(prog="m4jax bench planner", description=Config.__doc__)
-        for f in dataclasses.fields(Config):
-            flag = "--" + f.name.replace("_", "-")
-            if f.type in ("bool", bool):
-                ap.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default)
-            elif str(f.type).startswith("tuple"):
-                conv = int if "int" in str(f.type) else str
-                ap.add_argument(flag, nargs="*", type=conv, default=f.default)
-            else:
-                conv = float if "float" in str(f.type) else int if f.type in ("int", int) else str
-                ap.add_argument(flag, type=conv, default=f.default)
-        ns = ap.parse_args(argv)
-        return Config(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in vars(ns).items()})
-    return tyro.cli(Config, args=argv, prog="m4jax bench planner")
-
-
 def main(argv: list[str] | None = None) -> int:
-    cfg = _parse(list(argv or []))
+    cfg = parse_config(Config, list(argv or []), "m4jax bench planner")
     import jax
 
     from m4jax.planning.solve import default_method

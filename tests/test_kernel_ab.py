@@ -1,0 +1,63 @@
+"""``m4jax bench kernel-ab``: each config really is solved with its own settings (values against scipy's
+Dijkstra, batch counts against a direct ``solve_tiles`` call), and bad config lists get a clear error."""
+
+import json
+
+import numpy as np
+import pytest
+
+from m4jax.bench import kernel_ab as kab
+from m4jax.planning import tiled
+from m4jax.planning.baselines import scipy_graph, scipy_value
+
+CONFIGS = [["small tiles", {}, {"tile": 8, "local_rounds": 1}], ["big tiles", {}, {"tile": 16, "local_rounds": 2}]]
+
+
+@pytest.fixture(scope="module")
+def graph():
+    return kab._graph(48)
+
+
+def test_each_config_is_solved_with_its_own_schedule(graph):
+    move, switch, gv = (np.asarray(x) for x in graph)
+    ref = scipy_value(scipy_graph(move, switch), gv)
+    rows = kab.time_all(CONFIGS, kab.Config(rounds=2, reps=1), graph)
+    batches = []
+    for config in CONFIGS:
+        v, b = kab._solve(graph, config)
+        v = np.asarray(v)
+        fin = np.isfinite(ref)
+        assert np.array_equal(np.isfinite(v), fin)
+        assert np.max(np.abs(v[fin] - ref[fin]) / np.maximum(np.abs(ref[fin]), 1e-9)) <= 1e-5
+        _, direct = tiled.solve_tiles(*graph, max_iters=100_000, tile=config[2]["tile"],
+                                      local_rounds=config[2]["local_rounds"])
+        assert [r["batches"] for r in rows[config[0]]] == [int(direct)] * 2
+        assert all(r["identical"] for r in rows[config[0]])  # no GPU: the XLA path on both sides
+        batches.append(int(direct))
+    assert batches[0] != batches[1]  # the two schedules differ, so neither run reused the other's trace
+    assert tiled._KERNEL_OPTS == tiled.KERNEL_DEFAULT  # the module is left as it was
+    body = kab.report(CONFIGS, rows, {}, kab.Config(rounds=2, reps=1), "cpu")
+    assert "| small tiles | default | tile 8, 1 round(s), batch auto |" in body
+
+
+@pytest.mark.parametrize("text, message", [
+    ("[", "not valid JSON"),
+    ("[]", "non-empty JSON list"),
+    ('[["a", {}]]', "[name, kernel_overrides, schedule]"),
+    ('[["a", {}, {}], ["a", {}, {}]]', "appears twice"),
+    ('[["a", {}, {"tiles": 8}]]', "schedule keys"),
+    ('[["a", {}, {"tile": 0}]]', "schedule keys"),
+    ('[["a", {"pakced": true}, {}]]', "unknown kernel option"),
+])
+def test_bad_configs_get_a_clear_error(text, message, capsys):
+    with pytest.raises(ValueError, match=message.replace("[", r"\[")):
+        kab.load_configs(text)
+    assert kab.main(["--configs", text, "--no-write"]) == 2
+    assert message.split()[0] in capsys.readouterr().err
+
+
+def test_configs_from_a_file_and_the_defaults(tmp_path):
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps(CONFIGS))
+    assert kab.load_configs(str(path)) == CONFIGS
+    assert [c[0] for c in kab.load_configs("")] == [c[0] for c in kab.DEFAULT_CONFIGS]
