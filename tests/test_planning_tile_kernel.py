@@ -39,7 +39,8 @@ VARIANTS = [
 ]
 
 
-@pytest.fixture(params=VARIANTS, ids=lambda v: ",".join(f"{k}={x}" for k, x in v.items()) or "windows")
+# The last variant runs in the tests of variant2 below, on three modes and on one.
+@pytest.fixture(params=VARIANTS[:-1], ids=lambda v: ",".join(f"{k}={x}" for k, x in v.items()) or "windows")
 def variant(request, monkeypatch):
     monkeypatch.setattr(tiled, "_KERNEL_OPTS", dict(request.param))
     return request.param
@@ -85,18 +86,13 @@ def test_kernel_two_modes_ragged_tiles(variant):
     _compare(g.move, g.switch, (3, 20), [0, 1], tile=8, batch=3)
 
 
-def test_kernel_two_local_rounds():
-    """The GPU default: two rounds of sweeps per batch before the local test (same values as the XLA path's)."""
-    g = _graph(1, (24, 30))
-    _compare(g.move, g.switch, (20, 4), [0], tile=8, batch=3, local_rounds=2)
-
-
-def test_kernel_lean_odd_tiles(monkeypatch):
+def test_kernel_lean_odd_tiles_two_local_rounds(monkeypatch):
     """``lean`` runs ``depth`` line steps per loop trip and ``lean_test`` six rows: 7 steps at depth 3 leave one
-    for after each loop."""
+    for after each loop. Two rounds of sweeps per batch before the local test (the GPU default before 20 x 20
+    tiles and one round)."""
     monkeypatch.setattr(tiled, "_KERNEL_OPTS", {**tiled.KERNEL_DEFAULT, "depth": 3})
     g = _graph(2, (21, 21))
-    _compare(g.move, g.switch, (10, 3), [0, 1], tile=7, batch=3)
+    _compare(g.move, g.switch, (10, 3), [0, 1], tile=7, batch=3, local_rounds=2)
 
 
 def test_kernel_three_modes(variant2):

@@ -252,6 +252,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["--worker"]:
         return _worker(argv[1:])
+    # Before JAX touches the GPU: this process must not take most of its memory while the compile processes run.
+    os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
     cfg = parse_config(Config, argv, "m4jax bench kernel-ab")
     try:
         configs = load_configs(cfg.configs)
