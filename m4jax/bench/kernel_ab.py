@@ -81,7 +81,7 @@ def load_configs(text: str) -> list[list]:
         raise ValueError(f"--configs is not valid JSON: {err}") from None
     if not isinstance(configs, list) or not configs:
         raise ValueError("--configs must be a non-empty JSON list of [name, kernel_overrides, schedule]")
-    from m4jax.planning.tiled import KERNEL_DEFAULT
+    from m4jax.planning.tiled import KERNEL_OPTIONS
 
     names = set()
     for c in configs:
@@ -95,14 +95,11 @@ def load_configs(text: str) -> list[list]:
         bad += [k for k, v in c[2].items() if k in SCHEDULE_KEYS and not (isinstance(v, int) and v >= 1)]
         if bad:
             raise ValueError(f"config {c[0]!r}: schedule keys are {SCHEDULE_KEYS} with integers >= 1, got {c[2]!r}")
-        unknown = [k for k in c[1] if k not in KERNEL_DEFAULT and k not in _EXTRA_OPTIONS]
+        unknown = [k for k in c[1] if k not in KERNEL_OPTIONS]
         if unknown:
             raise ValueError(f"config {c[0]!r}: unknown kernel option(s) {unknown}")
     return configs
 
-
-# Kernel options off by default (see tiled._KERNEL_OPTS' comment); others are typos.
-_EXTRA_OPTIONS = ("packed", "prefetch", "tcol", "round_loop", "warps", "warm", "regs")
 
 
 def _schedule(cfg_schedule: dict) -> dict:

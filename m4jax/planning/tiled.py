@@ -274,6 +274,8 @@ lease): relax kernel 72.0 us per batch (median 72.7, 48-88 for the middle 80 %),
 # device-to-host test), ``compact`` (the chosen tiles listed first), ``gpu_count`` (with compact: the batches counted
 # by the threshold kernel), ``packed`` (a line step's weights in one 2-D load each mode, split in registers).
 _KERNEL_OPTS: dict = dict(KERNEL_DEFAULT)
+KERNEL_OPTIONS = (*KERNEL_DEFAULT, "packed", "prefetch", "tcol", "round_loop", "warps", "warm", "regs")
+"""Every option name ``_KERNEL_OPTS`` takes: the default's, then those off by default (above)."""
 
 
 GPU_TILE = 20
