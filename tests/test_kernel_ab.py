@@ -61,3 +61,14 @@ def test_configs_from_a_file_and_the_defaults(tmp_path):
     path.write_text(json.dumps(CONFIGS))
     assert kab.load_configs(str(path)) == CONFIGS
     assert [c[0] for c in kab.load_configs("")] == [c[0] for c in kab.DEFAULT_CONFIGS]
+
+
+def test_a_config_whose_compile_failed_is_reported_not_timed(graph):
+    ok, bad = CONFIGS
+    compiled = {bad[0]: "timed out", f"xla {kab._schedule(bad[2])}": "timed out"}
+    cfg = kab.Config(rounds=1, reps=1)
+    rows = kab.time_all(CONFIGS, cfg, graph, compiled)
+    assert rows[bad[0]] == [] and len(rows[ok[0]]) == 1 and rows[ok[0]][0]["identical"] is True
+    body = kab.report(CONFIGS, rows, compiled, cfg, "cpu")
+    assert f"| {bad[0]} | default | tile 16, 2 round(s), batch auto | not timed |" in body
+    assert body.count("timed out") == 1

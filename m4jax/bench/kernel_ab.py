@@ -193,15 +193,21 @@ def compile_all(configs, cfg: Config, cache_dir: str) -> dict:
     return out
 
 
-def time_all(configs, cfg: Config, graph) -> dict:
-    """Phase 2: configs in turn, ``rounds`` passes of ``reps`` solves; bit-compared with the XLA path."""
+def time_all(configs, cfg: Config, graph, compiled: dict | None = None) -> dict:
+    """Phase 2: configs in turn, ``rounds`` passes of ``reps`` solves; bit-compared with the XLA path.
+
+    A job whose compile process failed or timed out (a string in ``compiled``) is skipped rather than compiled
+    here: on a lent device one slow compile must not eat the call's time limit. Its row list stays empty."""
+    compiled = compiled or {}
     refs, rows = {}, {c[0]: [] for c in configs}
     for label, config, xla in _jobs(configs):
-        if xla:
+        if xla and not isinstance(compiled.get(label), str):
             v, b = _solve(graph, config, kernel=False)
             refs[json.dumps(_schedule(config[2]), sort_keys=True)] = (np.asarray(v), int(b))
     for _ in range(cfg.rounds):
         for c in configs:
+            if isinstance(compiled.get(c[0]), str):
+                continue
             t0 = time.perf_counter()
             v, b = _solve(graph, c)
             first = time.perf_counter() - t0
@@ -210,11 +216,10 @@ def time_all(configs, cfg: Config, graph) -> dict:
                 t0 = time.perf_counter()
                 _solve(graph, c)
                 ts.append(time.perf_counter() - t0)
-            ref, ref_b = refs[json.dumps(_schedule(c[2]), sort_keys=True)]
-            v = np.asarray(v)
+            ref, ref_b = refs.get(json.dumps(_schedule(c[2]), sort_keys=True), (None, None))
             rows[c[0]].append({"ms": 1e3 * float(np.median(ts)), "min_ms": 1e3 * float(np.min(ts)),
                                "first_s": first, "batches": int(b), "xla_batches": ref_b,
-                               "identical": bool(np.array_equal(v, ref))})
+                               "identical": None if ref is None else bool(np.array_equal(np.asarray(v), ref))})
     return rows
 
 
@@ -224,14 +229,18 @@ def report(configs, rows: dict, compiled: dict, cfg: Config, backend: str) -> st
     body = []
     for name, over, sched in configs:
         r = rows[name]
-        ms = float(np.median([x["ms"] for x in r]))
         s = _schedule(sched)
-        first = compiled.get(name, r[0]["first_s"])
         where = f"tile {s['tile']}, {s['local_rounds']} round(s), batch {s['batch'] or 'auto'}"
-        body.append([name, json.dumps(over) if over else "default", where, f"{ms:.3f}",
-                     ", ".join(f"{x['ms']:.3f}" for x in r),
+        opts = json.dumps(over) if over else "default"
+        if not r:  # its compile failed or timed out: not timed
+            body.append([name, opts, where, "not timed", "", "", "", "", "", compiled.get(name, "")])
+            continue
+        ms = float(np.median([x["ms"] for x in r]))
+        first = compiled.get(name, r[0]["first_s"])
+        same = [x["identical"] for x in r]
+        body.append([name, opts, where, f"{ms:.3f}", ", ".join(f"{x['ms']:.3f}" for x in r),
                      f"{min(x['min_ms'] for x in r):.3f}", r[0]["batches"], f"{1e3 * ms / max(r[0]['batches'], 1):.1f}",
-                     "yes" if all(x["identical"] for x in r) else "NO",
+                     "no reference" if None in same else "yes" if all(same) else "NO",
                      f"{first:.1f}" if isinstance(first, float) else first])
     return "\n".join([
         f"Machine: {machine()}", "",
@@ -268,7 +277,7 @@ def main(argv: list[str] | None = None) -> int:
     import jax
 
     _use_cache(cache_dir)
-    rows = time_all(configs, cfg, _graph(cfg.size))
+    rows = time_all(configs, cfg, _graph(cfg.size), compiled)
     body = report(configs, rows, compiled, cfg, jax.default_backend())
     print(body)
     if cfg.json_out:
