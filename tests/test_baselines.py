@@ -194,7 +194,8 @@ def test_bench_planner_pipeline_on_a_small_generated_map():
     """The benchmark's own measuring path: every solver's value field equals scipy's on a real graph."""
     from m4jax.bench.planner import Config, generated_case, measure, report
 
-    cfg = Config(sizes=(48,), scenarios=False, repeat=1, wavefront_limit_s=30, python_limit_s=30, write=False)
+    cfg = Config(sizes=(48,), scenarios=False, repeat=1, fill_s=0.0, wavefront_limit_s=30, python_limit_s=30,
+                 write=False)
     case = generated_case(48, cfg)
     r = measure(case, cfg, ("lines",), {})
     assert r["solver_lines_err"] <= 1e-5 and r["solver_lines_reach_diff"] == 0
@@ -204,3 +205,11 @@ def test_bench_planner_pipeline_on_a_small_generated_map():
     assert r["optimum_J"] == pytest.approx(case.plan_cost, rel=1e-5)
     assert r["pyastar2d_path_J"] >= r["optimum_J"] * (1 - 1e-6) or not np.isfinite(r["pyastar2d_path_J"])
     assert "generated 48²" in report([r], ("lines",), cfg, "cpu")
+
+
+def test_bench_planner_repeats_fill_the_time_budget():
+    from m4jax.bench.planner import Config, _repeats
+
+    cfg = Config(repeat=3, fill_s=0.5)
+    assert [_repeats(t, cfg) for t in (0.005, 0.05, 0.3, 4.0, 6.0)] == [50, 10, 3, 3, 1]
+    assert _repeats(0.001, Config(repeat=1, fill_s=0.0)) == 1

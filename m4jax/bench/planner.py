@@ -69,7 +69,10 @@ class Config:
     python_limit_s: float = 60.0
     """Stop (or, when the previous size predicts it, skip) the pure-Python Dijkstra and A* after this long."""
     repeat: int = 3
-    """Timed repeats (median) of the solver and scipy's solve; maps whose first run takes > 5 s get one."""
+    """Least timed repeats (median) of the solver and scipy's solve; maps whose first run takes > 5 s get one."""
+    fill_s: float = 0.5
+    """Fast solves repeat until about this long is timed (at most 50 repeats): a 5 ms GPU solve timed 3 times right
+    after its compile is mostly noise from the clocks ramping up."""
     seed: int = 0
     """Generator seed of the size-N map is ``seed + N``."""
     resolution: float = 0.1
@@ -147,6 +150,14 @@ def value_error(v, ref) -> tuple[float, int]:
     return (float(rel.max()) if rel.size else 0.0), int((np.isfinite(v) != np.isfinite(ref)).sum())
 
 
+def _repeats(first_s: float, cfg: Config) -> int:
+    """Timed repeats after a first run that took ``first_s``: one past 5 s, else ``repeat`` or as many as fill
+    ``fill_s`` (at most 50)."""
+    if first_s > 5:
+        return 1
+    return max(cfg.repeat, 1, min(50, int(cfg.fill_s / max(first_s, 1e-6))))
+
+
 def _timed_once(fn):
     t0 = time.perf_counter()
     out = fn()
@@ -168,17 +179,18 @@ def measure(case: Case, cfg: Config, methods, python_est: dict) -> dict:
     if "scipy" in cfg.baselines:
         g, r["scipy_build_s"] = _timed_once(lambda: bl.scipy_graph(case.move, case.switch))
         ref, first = _timed_once(lambda: bl.scipy_value(g, case.goal_value))
-        reps = 1 if first > 5 else max(cfg.repeat, 1)
-        r["scipy_solve_s"] = min(first, time_fn(lambda: bl.scipy_value(g, case.goal_value), repeat=reps, warmup=0))
+        r["scipy_solve_s"] = min(first, time_fn(lambda: bl.scipy_value(g, case.goal_value),
+                                                repeat=_repeats(first, cfg), warmup=0))
         del g
 
     for method in methods:
         key = f"solver_{method}"
         (v, rounds), compile_and_run = _timed_once(
             lambda: jax.block_until_ready(solve_value(move_j, switch_j, gv_j, method=method)))
-        reps = 1 if compile_and_run > 5 else max(cfg.repeat, 1)
-        r[key + "_s"] = time_fn(lambda: jax.block_until_ready(solve_value(move_j, switch_j, gv_j, method=method)),
-                                repeat=reps, warmup=0)
+        solve = lambda: jax.block_until_ready(solve_value(move_j, switch_j, gv_j, method=method))  # noqa: E731
+        # The compile run says nothing of a solve's length; one more run does (and warms the clocks).
+        _, second = _timed_once(solve)
+        r[key + "_s"] = time_fn(solve, repeat=_repeats(second, cfg), warmup=0)
         r[key + "_first_s"] = compile_and_run
         r[key + "_rounds"] = int(rounds)
         if ref is not None:
@@ -292,7 +304,8 @@ def report(results: list[dict], methods, cfg: Config, backend: str, meta: dict |
     lines = [f"Machine: {machine()}" + (f"; 1-min load average {load[0]:.1f} at start, {load[1]:.1f} at end "
                                         "(other jobs share this host: timings are upper bounds)" if load else ""), "",
              "Same exposed graph for every solver (thesis modes drive + fly, classical traversability, 0.1 m cells; "
-             "generated maps from `m4jax.terrain.generate`, seed = size). Times are medians after a compile run; "
+             "generated maps from `m4jax.terrain.generate`, seed = size). Times are medians after a compile run "
+             f"and one more run: at least {cfg.repeat} repeats, or as many as fill {cfg.fill_s:g} s (at most 50); "
              "ratio = solver solve / scipy solve (< 1 = faster than scipy). Errors: max relative error of the value "
              "field vs scipy's float64 Dijkstra over states both reach; '(k reach ≠)' = states whose reachability differs. "
              "'rounds' are whole-map rounds for `lines`/`scan` and tile batches for `tiles` "
@@ -398,7 +411,7 @@ def main(argv: list[str] | None = None) -> int:
     if cfg.quick:
         cfg = dataclasses.replace(cfg, sizes=tuple(s for s in cfg.sizes if s <= 512) or (256,),
                                   wavefront_limit_s=min(cfg.wavefront_limit_s, 10.0),
-                                  python_limit_s=min(cfg.python_limit_s, 10.0), repeat=1)
+                                  python_limit_s=min(cfg.python_limit_s, 10.0), repeat=1, fill_s=0.0)
     methods = tuple(cfg.methods) or (("lines", "tiles") if default_method() == "lines" else (default_method(),))
     known = ("scipy", "wavefront", "python", "astar", "pyastar2d")
     bad = [m for m in methods if m not in ("lines", "scan", "tiles")] + [b for b in cfg.baselines if b not in known]
