@@ -46,13 +46,14 @@ slice of the function, so its time grows as memory ops x function size (the defa
 54 s in that pass, every other TTGIR pass under 0.1 s). ``regs`` unrolled, same size: 187 s in that pass, 2 s for
 everything else (LLVM, PTX, cubin); at 24 x 24 and two rounds it has 2.1x the default's memory ops (2479 vs 1187)
 and 1.9x its ops (with ``round_loop`` 1.24x and 1.14x, yet > 2.5x the compile time on the GPU host: not
-explained). Fewer, wider memory ops cut it: ``packed`` (tested in the interpreter; not yet timed on a GPU) loads
+explained). Fewer, wider memory ops cut it: ``packed`` (tested in the interpreter) loads
 a line step's m + 2 weights of a mode in one 2-D load and splits them in registers. Static sm_90 builds on the VM
 (Triton 3.9, 16 x 16 tiles, one round, both started together beside a CI run): 619 s against 872 s for the
 default's kernel; 427 global loads (64 of them 128-bit) against 619, 3384 SASS instructions against 3848, 130
 registers against 144. Yet on the GPU host (JAX 0.11.2, 24 x 24 tiles, two rounds, 16 compiles side by side) its
-first call took 171 s against 127 s. Its solve time is not known yet: the A/B run of that lease went through
-``solve_value``, whose jit kept the first config's trace, so both of its columns timed the default.
+first call took 171 s against 127 s. And it solves slower: 6.35 ms against 4.71 at 1024^2 (H100, 20 x 20 tiles,
+one round, interleaved ``m4jax bench kernel-ab``; 50 us a batch against 37): the split in registers costs more than
+the loads it saves.
 Timed and not kept: ``fuse``, one launch a batch with every relax program bisecting and listing the batch itself
 (the same list in all) and one more carrying the other keys over, three key buffers rotating (5.62-5.71 vs 5.43 ms;
 in the history at c71c10f; its static sm_90 build, 16 x 16 tiles, one round: 210 registers, 255 and a stack while
