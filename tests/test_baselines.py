@@ -213,3 +213,15 @@ def test_bench_planner_repeats_fill_the_time_budget():
     cfg = Config(repeat=3, fill_s=0.5)
     assert [_repeats(t, cfg) for t in (0.005, 0.05, 0.3, 4.0, 6.0)] == [50, 10, 3, 3, 1]
     assert _repeats(0.001, Config(repeat=1, fill_s=0.0)) == 1
+
+
+def test_bench_planner_report_states_the_command_that_reruns_it():
+    from m4jax.bench._report import parse_config
+    from m4jax.bench.planner import Config, command_line
+
+    cfg = Config(sizes=(256, 1024), methods=("scan", "tiles"), python_limit_s=10.0, scenarios=False,
+                 baselines=("scipy",))
+    line = command_line(cfg, cfg.methods)
+    assert line == ("m4jax bench planner --sizes 256 1024 --methods scan tiles --no-scenarios --baselines scipy "
+                    "--python-limit-s 10")
+    assert parse_config(Config, line.split()[3:], "m4jax bench planner") == cfg  # the line really reruns it

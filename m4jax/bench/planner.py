@@ -397,9 +397,29 @@ def report(results: list[dict], methods, cfg: Config, backend: str, meta: dict |
                   markdown_table(["anchor", "anchor ms", "ours ms", "ratio"], arows), ""]
     lines.append(f"Limits: wavefront {cfg.wavefront_limit_s:g} s, Python {cfg.python_limit_s:g} s per map; "
                  "'skipped (est.)' extrapolates the previous size's Python time by cells^1.1. "
-                 f"Command: `m4jax bench planner --sizes {' '.join(map(str, cfg.sizes))}"
-                 f"{' --quick' if cfg.quick else ''}`.")
+                 f"Command: `{command_line(cfg, methods)}`.")
     return "\n".join(lines)
+
+
+def command_line(cfg: Config, methods) -> str:
+    """The ``m4jax bench planner`` line that reruns this table: the sizes and methods, and every other option that
+    differs from its default."""
+    base = Config()
+    parts = ["m4jax bench planner --sizes", *map(str, cfg.sizes), "--methods", *methods]
+    if cfg.quick:
+        parts.append("--quick")
+    for f in dataclasses.fields(Config):
+        value = getattr(cfg, f.name)
+        if f.name in ("sizes", "methods", "quick", "write", "json_out", "out") or value == getattr(base, f.name):
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        if isinstance(value, bool):
+            parts.append(flag if value else "--no-" + f.name.replace("_", "-"))
+        elif isinstance(value, tuple):
+            parts += [flag, *map(str, value)]
+        else:
+            parts += [flag, f"{value:g}" if isinstance(value, float) else str(value)]
+    return " ".join(parts)
 
 
 def main(argv: list[str] | None = None) -> int:
