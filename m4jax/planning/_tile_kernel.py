@@ -31,7 +31,8 @@ program p relaxes the p-th chosen tile, so the chosen ones spread over the SMs (
 Measured on an H100 (1024^2, two modes, 24 x 24 tiles, two rounds per batch, all bit-identical to the XLA path):
 the default 5.43 ms per solve, without ``gpu_count`` 5.54-5.70 in the same run (5.63 in the lease before, against
 7.06 without ``compact``; 5.62 against 6.77 on an H200); the history is in ``tiled.KERNEL_DEFAULT``'s docstring.
-With 20 x 20 tiles and one round (now the default schedule, ``tiled.GPU_TILE``): 5.18 ms, 127 batches of 41 us.
+With 20 x 20 tiles and one round (now the default schedule, ``tiled.GPU_TILE``): 4.71 ms, 127 batches of 37 us
+(interleaved A/B; BENCHMARKS.md planner-gpu 4.6 ms).
 Where the time goes: ``tprof`` (profiling only) reads the SM's clock inside each program at every phase. With the
 default before (H200, 1.98 GHz): 101k cycles per program (51 us): copy-in 1.8k, row sweeps 343 cycles per line step,
 column sweeps 480, test 7.3k, keys 11.5k. On an H100 (1.98 GHz): ``relaxed`` cut the keys to 1.8k; depth 4 (with

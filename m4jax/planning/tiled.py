@@ -283,8 +283,9 @@ GPU_TILE = 20
 (``m4jax bench kernel-ab``, BENCHMARKS.md kernel-ab-gpu: median of 3 passes of 30 solves, each bit-identical to the
 XLA path): 20 x 20 tiles, one round, auto batch (208) 4.71 ms (127 batches, 37 us each); tile 16 4.83 (153); tile
 18 4.84 (156); tile 22 5.36 (122); batch 160 4.88 (133); batch 272 4.76 (127); ``packed`` 6.35; 24 x 24 tiles, two
-rounds (the default before) 5.83 ms (96 batches, 61 us). Earlier, BENCHMARKS.md
-planner-gpu run (median of 3 solves, fresh process): 20 x 20 tiles and one round 5.18 ms (127 batches, 41 us each);
+rounds (the default before) 5.83 ms (96 batches, 61 us). BENCHMARKS.md planner-gpu, same lease (medians of 50
+solves after a compile run and one more): 4.6 ms. The planner-gpu run before (median of only 3 solves right after
+the compile, fresh process): 20 x 20 tiles and one round 5.18 ms (127 batches, 41 us each);
 in the lease before, the same run with 24 x 24 and two rounds (the default then) 5.58 ms (96 batches, 58 us). In
 the 20 / one-round lease the 24 / two-round solve took 5.45-5.98 ms (medians of 30 solves, 30 times), so the gain
 is not the lease. Over the benchmark's other maps, 20 / one round against 24 / two: 2048^2 14.47 vs 14.68 ms, 512^2
