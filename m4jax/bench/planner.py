@@ -185,9 +185,11 @@ def measure(case: Case, cfg: Config, methods, python_est: dict) -> dict:
 
     for method in methods:
         key = f"solver_{method}"
-        (v, rounds), compile_and_run = _timed_once(
-            lambda: jax.block_until_ready(solve_value(move_j, switch_j, gv_j, method=method)))
-        solve = lambda: jax.block_until_ready(solve_value(move_j, switch_j, gv_j, method=method))  # noqa: E731
+
+        def solve(method=method):
+            return jax.block_until_ready(solve_value(move_j, switch_j, gv_j, method=method))
+
+        (v, rounds), compile_and_run = _timed_once(solve)
         # The compile run says nothing of a solve's length; one more run does (and warms the clocks).
         _, second = _timed_once(solve)
         r[key + "_s"] = time_fn(solve, repeat=_repeats(second, cfg), warmup=0)

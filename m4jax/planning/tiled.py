@@ -290,8 +290,8 @@ in the lease before, the same run with 24 x 24 and two rounds (the default then)
 the 20 / one-round lease the 24 / two-round solve took 5.45-5.98 ms (medians of 30 solves, 30 times), so the gain
 is not the lease. Over the benchmark's other maps, 20 / one round against 24 / two: 2048^2 14.47 vs 14.68 ms, 512^2
 2.48 vs 2.64, 256^2 1.51 vs 1.40, scenarios 0.68-0.87 vs 0.88-1.29. (An A/B scripted in that lease timed only
-the first config: it went through ``solve_value``, whose own jit keeps the first trace.) Earlier kernels, H100, 1024^2, default batches: relax_tiles with shuffle,
-depth 2 and bulk, two rounds, one lease: 24 -> 11.41 ms (96 batches), 20 -> 11.88 (102), 16 -> 13.55 (133).
+the first config: it went through ``solve_value``, whose own jit keeps the first trace.) Earlier kernels, H100,
+1024^2, default batches: relax_tiles with shuffle, depth 2 and bulk, two rounds, one lease: 24 -> 11.41 ms (96 batches), 20 -> 11.88 (102), 16 -> 13.55 (133).
 Earlier, relax_tiles with prefetch, one round, one lease: 24 -> 14.3 ms (119 batches), 16 -> 16.1 ms (153), 20 ->
 14.9 ms (127), 30 -> 17.2 ms (102), 32 -> 18.0 ms (101); the other lease 12 -> 20.9 ms (196); earlier, with
 relax_windows, 48 -> 21.0 and 62 -> 26.0 ms. Smaller tiles mean more batches but fewer dependent line steps per
