@@ -58,7 +58,8 @@ class Config:
     parallel: bool = True
     """Compile every config in its own process first (off: compile in the timing process, one after another)."""
     compile_timeout_s: float = 900.0
-    """Stop waiting for the compile processes after this long (the timing phase then compiles what is missing)."""
+    """Stop waiting for the compile processes after this long (a config not compiled by then is reported, not
+    timed)."""
     cache_dir: str = ""
     """JAX's persistent compilation cache; empty = $JAX_COMPILATION_CACHE_DIR or ~/.cache/m4jax/jax."""
     json_out: str | None = None
@@ -99,7 +100,6 @@ def load_configs(text: str) -> list[list]:
         if unknown:
             raise ValueError(f"config {c[0]!r}: unknown kernel option(s) {unknown}")
     return configs
-
 
 
 def _schedule(cfg_schedule: dict) -> dict:

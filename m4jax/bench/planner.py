@@ -190,9 +190,10 @@ def measure(case: Case, cfg: Config, methods, python_est: dict) -> dict:
             return jax.block_until_ready(solve_value(move_j, switch_j, gv_j, method=method))
 
         (v, rounds), compile_and_run = _timed_once(solve)
-        # The compile run says nothing of a solve's length; one more run does (and warms the clocks).
+        # The compile run says nothing of a solve's length; one more run does (and warms the clocks). A run that
+        # long gets one timed run, and this one is it.
         _, second = _timed_once(solve)
-        r[key + "_s"] = time_fn(solve, repeat=_repeats(second, cfg), warmup=0)
+        r[key + "_s"] = second if _repeats(second, cfg) == 1 else time_fn(solve, repeat=_repeats(second, cfg), warmup=0)
         r[key + "_first_s"] = compile_and_run
         r[key + "_rounds"] = int(rounds)
         if ref is not None:

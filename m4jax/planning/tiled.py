@@ -281,19 +281,19 @@ KERNEL_OPTIONS = (*KERNEL_DEFAULT, "packed", "prefetch", "tcol", "round_loop", "
 GPU_TILE = 20
 """Tile side with the GPU kernel (with ``GPU_LOCAL_ROUNDS``). H100, 1024^2, the current kernel, interleaved A/B
 (``m4jax bench kernel-ab``, BENCHMARKS.md kernel-ab-gpu: median of 3 passes of 30 solves, each bit-identical to the
-XLA path): 20 x 20 tiles, one round, auto batch (208) 4.71 ms (127 batches, 37 us each); tile 16 4.83 (153); tile
-18 4.84 (156); tile 22 5.36 (122); batch 160 4.88 (133); batch 272 4.76 (127); ``packed`` 6.35; 24 x 24 tiles, two
-rounds (the default before) 5.83 ms (96 batches, 61 us). BENCHMARKS.md planner-gpu, same lease (medians of 50
-solves after a compile run and one more): 4.6 ms. The planner-gpu run before (median of only 3 solves right after
-the compile, fresh process): 20 x 20 tiles and one round 5.18 ms (127 batches, 41 us each);
-in the lease before, the same run with 24 x 24 and two rounds (the default then) 5.58 ms (96 batches, 58 us). In
-the 20 / one-round lease the 24 / two-round solve took 5.45-5.98 ms (medians of 30 solves, 30 times), so the gain
-is not the lease. Over the benchmark's other maps, 20 / one round against 24 / two: 2048^2 14.47 vs 14.68 ms, 512^2
-2.48 vs 2.64, 256^2 1.51 vs 1.40, scenarios 0.68-0.87 vs 0.88-1.29. (An A/B scripted in that lease timed only
-the first config: it went through ``solve_value``, whose own jit keeps the first trace.) Earlier kernels, H100,
-1024^2, default batches: relax_tiles with shuffle, depth 2 and bulk, two rounds, one lease: 24 -> 11.41 ms (96 batches), 20 -> 11.88 (102), 16 -> 13.55 (133).
-Earlier, relax_tiles with prefetch, one round, one lease: 24 -> 14.3 ms (119 batches), 16 -> 16.1 ms (153), 20 ->
-14.9 ms (127), 30 -> 17.2 ms (102), 32 -> 18.0 ms (101); the other lease 12 -> 20.9 ms (196); earlier, with
+XLA path): 20 x 20 tiles, one round, auto batch (208) 4.71 ms (127 batches, 37 us each); tile 16 4.83 (153); tile 18
+4.84 (156); tile 22 5.36 (122); batch 160 4.88 (133); batch 272 4.76 (127); ``packed`` 6.35; 24 x 24 tiles, two
+rounds (the default before) 5.83 ms (96 batches, 61 us). BENCHMARKS.md planner-gpu, same lease (medians of 50 solves
+after a compile run and one more): 4.6 ms. The planner-gpu run before (median of only 3 solves right after the
+compile, fresh process): 20 x 20 tiles and one round 5.18 ms (127 batches, 41 us each); in the lease before, the
+same run with 24 x 24 and two rounds (the default then) 5.58 ms (96 batches, 58 us). In the 20 / one-round lease the
+24 / two-round solve took 5.45-5.98 ms (medians of 30 solves, 30 times), so the gain is not the lease. Over the
+benchmark's other maps, 20 / one round against 24 / two: 2048^2 14.47 vs 14.68 ms, 512^2 2.48 vs 2.64, 256^2 1.51 vs
+1.40, scenarios 0.68-0.87 vs 0.88-1.29. (An A/B scripted in that lease timed only the first config: it went through
+``solve_value``, whose own jit keeps the first trace.) Earlier kernels, H100, 1024^2, default batches: relax_tiles
+with shuffle, depth 2 and bulk, two rounds, one lease: 24 -> 11.41 ms (96 batches), 20 -> 11.88 (102), 16 -> 13.55
+(133). Earlier, relax_tiles with prefetch, one round, one lease: 24 -> 14.3 ms (119 batches), 16 -> 16.1 ms (153),
+20 -> 14.9 ms (127), 30 -> 17.2 ms (102), 32 -> 18.0 ms (101); the other lease 12 -> 20.9 ms (196); earlier, with
 relax_windows, 48 -> 21.0 and 62 -> 26.0 ms. Smaller tiles mean more batches but fewer dependent line steps per
 batch. The CPU keeps 32."""
 
