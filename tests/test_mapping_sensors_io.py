@@ -14,7 +14,16 @@ import pytest
 from m4jax.grid import GridSpec
 from m4jax.mapping.filters import fill_holes, for_planning, smooth
 from m4jax.mapping.io import decode_pointcloud2, read_bag, read_npz_sequence
-from m4jax.sensors import DepthCamera, body_pose, down_mount, forward_mount, height_at, mount, render_depth, simulate_cloud
+from m4jax.sensors import (
+    DepthCamera,
+    body_pose,
+    down_mount,
+    forward_mount,
+    height_at,
+    mount,
+    render_depth,
+    simulate_cloud,
+)
 
 DATA = Path(__file__).parent / "data"
 CAM = DepthCamera(width=32, height=20, noise_coeff=0.0, max_depth=6.0)

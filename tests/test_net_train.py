@@ -15,8 +15,14 @@ import pytest
 
 from m4jax.traversability import net as N
 from m4jax.traversability.train import (
-    TrainConfig, load_labels, net_config_for, split_by_seed, synthetic_rule, train, write_synthetic_dataset,
+    TrainConfig,
     footprint_mask,
+    load_labels,
+    net_config_for,
+    split_by_seed,
+    synthetic_rule,
+    train,
+    write_synthetic_dataset,
 )
 
 
@@ -73,10 +79,9 @@ def test_tiny_training_lowers_loss(dataset, tmp_path):
 
 
 def _latest(ckpt_dir: Path) -> int:
-    if not ckpt_dir.is_dir():
-        return -1
-    steps = [int(p.name) for p in ckpt_dir.iterdir() if p.name.isdigit()]
-    return max(steps, default=-1)
+    from m4jax.traversability import checkpoint
+
+    return max(checkpoint.steps(ckpt_dir), default=-1)
 
 
 @pytest.mark.slow
@@ -106,6 +111,46 @@ def test_resume_after_sigkill_gives_identical_weights(dataset, tmp_path):
         assert np.array_equal(a[k], b[k]), k
     ref_lines = (ref_cfg.out / "metrics.jsonl").read_text()
     assert (run_cfg.out / "metrics.jsonl").read_text() == ref_lines
+
+
+def test_export_defaults_to_the_run_dir_and_never_replaces_shipped_weights(dataset, tmp_path):
+    from m4jax.traversability.net import weights_path
+
+    cfg = TrainConfig(data=Path(dataset), out=tmp_path / "run")
+    assert cfg.export_path() == tmp_path / "run" / "traversability_drive.safetensors"
+    shipped = weights_path("drive")
+    before = shipped.read_bytes()
+    with pytest.raises(ValueError, match="--replace-shipped"):
+        train(dataclasses.replace(cfg, export=shipped), load_labels(dataset))
+    assert shipped.read_bytes() == before and not (tmp_path / "run").exists()
+    dataclasses.replace(cfg, export=shipped, replace_shipped=True).check_export()  # allowed when asked
+
+
+def test_checkpoint_roundtrip_skips_a_corrupt_newest_file(tmp_path):
+    import warnings
+
+    import optax
+
+    from m4jax.traversability import checkpoint
+
+    params = {"w": np.arange(6, dtype=np.float32).reshape(2, 3), "b": np.float32(0.5)}
+    opt = optax.adamw(1e-2).init(params)
+    state = {"params": params, "opt_state": opt, "step": np.asarray(7, np.int64)}
+    for step in (1, 2, 3):
+        checkpoint.save(tmp_path, step, state)
+    assert checkpoint.steps(tmp_path) == [2, 3]  # keeps two
+    got, step = checkpoint.restore(tmp_path, state)
+    assert step == 3 and np.array_equal(got["params"]["w"], params["w"]) and int(got["step"]) == 7
+    assert type(got["opt_state"]) is type(opt)
+    newest = tmp_path / "step_00000003.safetensors"
+    newest.write_bytes(newest.read_bytes()[:50])
+    with warnings.catch_warnings(record=True):
+        warnings.simplefilter("always")
+        assert checkpoint.restore(tmp_path, state)[1] == 2
+    with pytest.raises(ValueError, match="structure"):
+        checkpoint.restore(tmp_path, {"other": np.zeros(2)})
+    assert checkpoint.restore(tmp_path / "none", state) is None
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
 
 
 def test_label_set_errors(dataset, tmp_path):

@@ -4,8 +4,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
 from _graphs import mixed_terrain
+
 from m4jax.grid import GridSpec
 from m4jax.planning import EnergyModel, Mode, Switch, build_graph, goal_values, solve_value, thesis_modes
 from m4jax.planning.path import extract_states

@@ -4,8 +4,8 @@ the same values as the XLA path, bit for bit, and Dijkstra's."""
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
 from _graphs import mixed_terrain
+
 from m4jax.grid import GridSpec
 from m4jax.planning import (
     EnergyModel,
@@ -14,9 +14,9 @@ from m4jax.planning import (
     build_graph,
     goal_values,
     thesis_modes,
+    tiled,
 )
 from m4jax.planning.reference import dijkstra_value
-from m4jax.planning import tiled
 from m4jax.planning.tiled import solve_tiles
 from m4jax.traversability import classical_traversability
 

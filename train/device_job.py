@@ -11,6 +11,7 @@ net trains on exactly the labels on disk here. Runs: the deep net, then (time al
 then ``m4jax bench net`` on the GPU. Copies weights, metrics and the bench table into ``$OUT``.
 """
 
+import functools
 import os
 import shutil
 import sys
@@ -19,6 +20,10 @@ from pathlib import Path
 
 BUDGET_S = float(os.environ.get("JOB_BUDGET_S", "250"))
 SMOKE = bool(os.environ.get("JOB_SMOKE"))  # tiny settings, to check the job on a CPU first
+
+
+def _print_record(name, r):
+    print(name, {k: r[k] for k in ("step", "train_loss", "val_auc", "val_acc")}, flush=True)
 
 
 def main(compact: str, data_dir: str) -> int:
@@ -50,7 +55,7 @@ def main(compact: str, data_dir: str) -> int:
         cfg = T.TrainConfig(data=Path(data_dir), out=run_dir, export=out / f"drive_{name}.safetensors",
                             progress=False, ckpt_every=2000, **kw)
         t1 = time.time()
-        res = T.train(cfg, data, log=lambda r: print(name, {k: r[k] for k in ("step", "train_loss", "val_auc", "val_acc")}, flush=True))
+        res = T.train(cfg, data, log=functools.partial(_print_record, name))
         shutil.copy(run_dir / "metrics.jsonl", out / f"metrics_{name}.jsonl")
         print(f"{name}: {res['steps']} steps in {time.time() - t1:.0f}s; val_auc {res['metrics']['val_auc']:.4f}; "
               f"classical {res['metrics'].get('classical_min_auc')}, {res['metrics'].get('classical_mean_auc')}", flush=True)

@@ -7,8 +7,8 @@ import dataclasses
 import os
 import platform
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 HEADER = "# m4jax benchmarks\n\nWritten by `m4jax bench ...`; each section is rewritten by its own benchmark.\n"
 

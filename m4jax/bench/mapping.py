@@ -97,7 +97,7 @@ def determinism_check(n: int = 300_000, side: int = 200) -> dict:
     state = init_state(params)
     pts, pose = synthetic_cloud(n, side * params.resolution / 2)
     outs = []
-    for k, seed in enumerate((None, 1, 2, None)):
+    for seed in (None, 1, 2, None):
         order = np.arange(n) if seed is None else np.random.default_rng(seed).permutation(n)
         pad = np.zeros((size, 3), np.float32)
         pad[:n] = pts[order]

@@ -12,6 +12,7 @@ Anchor: elevation_mapping_cupy's whole ``input_pointcloud`` update *including* i
 from __future__ import annotations
 
 import dataclasses
+import functools
 import sys
 
 import numpy as np
@@ -30,6 +31,20 @@ class BenchConfig:
     write: bool = True
     """Rewrite this machine's section of BENCHMARKS.md."""
     out: str = "BENCHMARKS.md"
+
+
+def _run_api(net, h, res):
+    from m4jax.traversability import net as N
+
+    return N.predict(net, h, res).block_until_ready()
+
+
+def _run_free(params, config, hj, vj, dilations, fused):
+    import jax.numpy as jnp
+
+    from m4jax.traversability import net as N
+
+    return N._predict(params, config, hj, vj, dilations, fused, jnp.float32(0), hj.shape, fill=False).block_until_ready()
 
 
 def _terrain(n: int, res: float) -> np.ndarray:
@@ -67,11 +82,10 @@ def run(cfg: BenchConfig = BenchConfig()) -> str:
         for n in cfg.sizes:
             h = _terrain(n, res)
             hj, vj = jnp.asarray(h), jnp.ones(h.shape, bool)
-            t_api = time_fn(lambda: N.predict(net, h, res).block_until_ready(), repeat=cfg.repeat)
-            t_free = time_fn(lambda: N._predict(params, net.config, hj, vj, (0, 2, 4, 6), True, jnp.float32(0),
-                                                h.shape, fill=False).block_until_ready(), repeat=cfg.repeat)
-            t_fwd = time_fn(lambda: N._predict(params, net.config, hj, vj, (0,), False, jnp.float32(0),
-                                               h.shape, fill=False).block_until_ready(), repeat=cfg.repeat)
+            t_api = time_fn(functools.partial(_run_api, net, h, res), repeat=cfg.repeat)
+            t_free = time_fn(functools.partial(_run_free, params, net.config, hj, vj, (0, 2, 4, 6), True),
+                             repeat=cfg.repeat)
+            t_fwd = time_fn(functools.partial(_run_free, params, net.config, hj, vj, (0,), False), repeat=cfg.repeat)
             mcells = n * n / 1e6
             note = f"{t_free * 1e3 / ANCHOR_MS_200:.2f}x anchor" if n == 200 else f"{mcells / t_free:.1f} Mcell/s free"
             rows.append([name, f"{n}^2", f"{t_api * 1e3:.2f}", f"{t_free * 1e3:.2f}", f"{t_fwd * 1e3:.2f}", note])

@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from m4jax.loop.world import World
-from m4jax.planning.modes import G, EnergyModel
+from m4jax.planning.modes import EnergyModel, G
 
 
 class EnergyMeter:

@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from typing import Callable, Literal
+from collections.abc import Callable
+from typing import Literal
 
 import jax.numpy as jnp
 import mujoco

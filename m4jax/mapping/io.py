@@ -18,8 +18,8 @@ is the cloud's frame, or ``tf_child``). Each cloud takes the pose nearest in tim
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import jaxlie
 import numpy as np

@@ -227,10 +227,10 @@ def solve_value(move, switch, goal_value, *, method: str = "lines", max_rounds: 
     if method == "lines":
         pre = _line_weights(move, switch)
         step = lambda x, k: _round_lines(x, pre, m, jnp.minimum(k, 0) + 1)  # noqa: E731
-        to, back = (lambda v: _to_lines(v, 1)), (lambda x: _from_lines(x, m, 1))  # noqa: E731
+        to, back = (lambda v: _to_lines(v, 1)), (lambda x: _from_lines(x, m, 1))
     elif method == "scan":
         step = lambda v, k: _round_scan(v, move, switch)  # noqa: E731
-        to = back = lambda v: v  # noqa: E731
+        to = back = lambda v: v
     else:
         raise ValueError(f"unknown method {method!r}; use 'lines', 'scan' or 'tiles'")
     v0 = to(v0)

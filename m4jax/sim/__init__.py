@@ -9,11 +9,11 @@ Public entry points:
 * :func:`write_dataset` - sharded, resumable dataset writer (see CONTRACTS "Label dataset").
 """
 
+from m4jax.sim.dataset import DatasetConfig, fill_patches, read_dataset, write_dataset
+from m4jax.sim.labels import LabelConfig, LabelResult
 from m4jax.sim.model import ModelConfig, load_model
 from m4jax.sim.modes import MODES, GroundMode, mode_ctrl
-from m4jax.sim.labels import LabelConfig, LabelResult
 from m4jax.sim.rollout import Labeler, label_batch, reference_labels
-from m4jax.sim.dataset import DatasetConfig, fill_patches, read_dataset, write_dataset
 
 __all__ = [
     "ModelConfig",

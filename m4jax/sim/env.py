@@ -9,17 +9,17 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import jax_dataclasses as jdc
 import numpy as np
-from flax import struct
-from mujoco import mjx
 
+from m4jax.sim._mjx import mjx
 from m4jax.sim.crops import HFIELD_Z_SCALE
 from m4jax.sim.labels import LabelConfig
 from m4jax.sim.model import HIP_QPOS_ADR, load_model
 from m4jax.sim.modes import mode_ctrl
 
 
-@struct.dataclass
+@jdc.pytree_dataclass
 class RolloutState:
     data: mjx.Data
     hfield: jax.Array

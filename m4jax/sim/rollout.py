@@ -13,7 +13,7 @@ how many devices share the work (padding rollouts at the end are computed and dr
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import jax
 import jax.numpy as jnp

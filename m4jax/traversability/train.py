@@ -1,4 +1,4 @@
-"""Train a traversability net on MJX label shards: optax, held-out terrain seeds, orbax checkpoints, exact resume.
+"""Train a traversability net on MJX label shards: optax, held-out terrain seeds, safetensors checkpoints, exact resume.
 
 Data: a label dataset directory as in CONTRACTS.md (``manifest.json`` + ``shard_XXXXX.npz``). Validation is
 on whole terrains (``terrain_seed``) the net never saw. The loss is the binary cross-entropy of the patch
@@ -40,7 +40,9 @@ class TrainConfig:
     out: Path | None = None
     """Run directory (checkpoints, metrics.jsonl, config.json). Default: out/train_<mode>."""
     export: Path | None = None
-    """Weights file to write at the end. Default: models/traversability_<mode>.safetensors."""
+    """Weights file to write at the end. Default: ``<out>/traversability_<mode>.safetensors``."""
+    replace_shipped: bool = False
+    """Allow ``export`` to overwrite a weights file shipped in ``models/`` (which plan, run and view load)."""
     arch: Literal["shallow", "deep"] = "shallow"
     """Net architecture: Wellhausen & Hutter "shallow" or the dilated "deep" variant."""
     channels: int = 0
@@ -76,16 +78,28 @@ class TrainConfig:
         return Path(self.out) if self.out is not None else Path("out") / f"train_{self.mode}"
 
     def export_path(self) -> Path:
+        """Where the trained weights go: ``export``, else ``traversability_<mode>.safetensors`` in the run dir."""
         if self.export is not None:
             return Path(self.export)
+        return self.run_dir() / f"traversability_{self.mode}.safetensors"
+
+    def check_export(self) -> None:
+        """Raise ``ValueError`` if the export would replace a shipped weights file without ``replace_shipped``."""
         from m4jax._paths import data_dir
 
-        return data_dir("models") / f"traversability_{self.mode}.safetensors"
+        path = self.export_path().resolve()
+        try:
+            shipped = data_dir("models").resolve()
+        except FileNotFoundError:
+            return
+        if path.parent == shipped and path.exists() and not self.replace_shipped:
+            raise ValueError(f"{path} is a shipped model (plan, run and view load it); pass --replace-shipped "
+                             "to overwrite it, or choose another --export")
 
     def identity(self) -> dict:
         """The fields that change the trained weights (must match when resuming)."""
         d = dataclasses.asdict(self)
-        for k in ("resume", "progress", "out", "export", "max_steps", "classical_baseline"):
+        for k in ("resume", "progress", "out", "export", "replace_shipped", "max_steps", "classical_baseline"):
             d.pop(k)
         d["data"] = str(Path(self.data).resolve())
         return d
@@ -294,21 +308,16 @@ def net_config_for(cfg: TrainConfig, data: LabelSet) -> netlib.NetConfig:
                             channels=channels, hidden=cfg.hidden, patch_cells=int(data.manifest["patch_cells"]))
 
 
-def _checkpointer(run_dir: Path):
-    import orbax.checkpoint as ocp
-
-    opts = ocp.CheckpointManagerOptions(max_to_keep=2, enable_async_checkpointing=False, create=True)
-    return ocp.CheckpointManager((run_dir / "checkpoints").resolve(), options=opts)
-
-
 def train(cfg: TrainConfig, data: LabelSet | None = None, log=None) -> dict:
     """Run (or resume) training; export the weights; return ``{"metrics", "export", "steps", ...}``.
 
     ``log`` (optional) is called with each metrics record (a dict) as it is written.
     """
-    import orbax.checkpoint as ocp
     from tqdm import tqdm
 
+    from m4jax.traversability import checkpoint
+
+    cfg.check_export()
     data = data if data is not None else load_labels(cfg.data, cfg.mode)
     if data.manifest.get("mode") not in (None, cfg.mode):
         raise ValueError(f"labels are for mode {data.manifest.get('mode')!r}, training {cfg.mode!r}")
@@ -316,8 +325,9 @@ def train(cfg: TrainConfig, data: LabelSet | None = None, log=None) -> dict:
     run_dir.mkdir(parents=True, exist_ok=True)
     ident = {**cfg.identity(), "data_hash": data.data_hash}
     cpath, mpath = run_dir / "config.json", run_dir / "metrics.jsonl"
-    mgr = _checkpointer(run_dir)
-    latest = mgr.latest_step()
+    ckpt_dir = run_dir / "checkpoints"
+    saved_steps = checkpoint.steps(ckpt_dir)
+    latest = saved_steps[-1] if saved_steps else None
     if latest is not None and not cfg.resume:
         raise ValueError(f"{run_dir} already holds checkpoints (step {latest}); pass --resume to continue "
                          "or choose another --out")
@@ -345,9 +355,10 @@ def train(cfg: TrainConfig, data: LabelSet | None = None, log=None) -> dict:
     if latest is not None:
         target = {"params": params, "opt_state": opt_state, "step": np.zeros((), np.int64),
                   "losses": np.zeros((2,), np.float64)}
-        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, target)
-        restored = mgr.restore(latest, args=ocp.args.StandardRestore(abstract))
-        params, opt_state, step = restored["params"], restored["opt_state"], int(restored["step"])
+        restored, _ = checkpoint.restore(ckpt_dir, target)
+        params = jax.tree.map(jnp.asarray, restored["params"])
+        opt_state = jax.tree.map(jnp.asarray, restored["opt_state"])
+        step = int(restored["step"])
         loss_sum, loss_n = (float(v) for v in restored["losses"])
         if mpath.is_file():  # drop records written after the checkpoint (they will be written again)
             keep = [ln for ln in mpath.read_text().splitlines() if ln.strip() and json.loads(ln)["step"] <= step]
@@ -371,8 +382,7 @@ def train(cfg: TrainConfig, data: LabelSet | None = None, log=None) -> dict:
     def save(step):
         state = {"params": params, "opt_state": opt_state, "step": np.asarray(step, np.int64),
                  "losses": np.asarray([loss_sum, loss_n], np.float64)}  # the running train loss, for exact logs
-        mgr.save(step, args=ocp.args.StandardSave(state), force=True)
-        mgr.wait_until_finished()
+        checkpoint.save(ckpt_dir, step, state)
 
     eval_every = max(1, spe // max(1, cfg.evals_per_epoch))
     bar = tqdm(total=stop, initial=step, disable=not cfg.progress, file=sys.stderr, desc=f"train {cfg.mode}")
@@ -416,7 +426,6 @@ def train(cfg: TrainConfig, data: LabelSet | None = None, log=None) -> dict:
         "train_wall_s": round(time.time() - t0, 1),
     }
     export = netlib.save_weights(cfg.export_path(), final, meta)
-    mgr.close()
     return {"metrics": meta["metrics"], "export": str(export), "steps": step, "model": final}
 
 

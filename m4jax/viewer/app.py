@@ -12,7 +12,7 @@ import dataclasses
 import threading
 import time
 import traceback
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -145,7 +145,7 @@ class ViewerApp:
         """Run a GUI callback; any error becomes a message in the page, never a dead server."""
         try:
             fn()
-        except Exception as err:  # noqa: BLE001 - the point is to keep serving
+        except Exception as err:
             self.message(f"{type(err).__name__}: {err}", error=True)
             traceback.print_exc()
 
