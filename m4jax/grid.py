@@ -14,6 +14,10 @@ import dataclasses
 
 import numpy as np
 
+MIN_RESOLUTION_M = 1e-4
+MAX_RESOLUTION_M = 1e4
+"""Cell sizes accepted, metres: 0.1 mm up to 10 km (a coarse DEM); outside that, float32 metres lose meaning."""
+
 
 @dataclasses.dataclass(frozen=True)
 class GridSpec:
@@ -27,8 +31,9 @@ class GridSpec:
     """World ``(x, y)`` of the outer corner of cell (0, 0), metres."""
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.resolution) and self.resolution > 0):
-            raise ValueError(f"GridSpec.resolution must be a positive finite number of metres, got {self.resolution!r}")
+        if not (np.isfinite(self.resolution) and MIN_RESOLUTION_M <= self.resolution <= MAX_RESOLUTION_M):
+            raise ValueError(f"GridSpec.resolution must be a finite number of metres in [{MIN_RESOLUTION_M:g}, "
+                             f"{MAX_RESOLUTION_M:g}], got {self.resolution!r}")
         if len(self.shape) != 2 or min(self.shape) < 1:
             raise ValueError(f"GridSpec.shape must be (H, W) with H, W >= 1, got {self.shape!r}")
         object.__setattr__(self, "shape", (int(self.shape[0]), int(self.shape[1])))

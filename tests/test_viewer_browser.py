@@ -16,7 +16,7 @@ import pytest
 
 CHROMIUM = Path("/usr/bin/chromium")
 ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts"
-# Flags from REFERENCE §5: no sandbox (root in a container), software WebGL, nothing phoning home.
+# Chromium flags: no sandbox (root in a container), software WebGL, nothing phoning home.
 FLAGS = ["--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
          "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"]
 VIEWPORT = {"width": 960, "height": 600}  # small: software WebGL renders every frame on the CPU

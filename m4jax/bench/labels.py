@@ -4,7 +4,7 @@ Times full label rollouts (``Labeler.from_crops`` on generated-terrain crops, co
 per-device batch sizes and solver settings, on 1 device and, with ``--devices all``, on all local devices
 (scaling efficiency = rate(all) / (n_devices * rate(1))). Writes ``labels-cpu`` or ``labels-gpu`` in
 BENCHMARKS.md with the anchors: MuJoCo Playground ~1-3 M env-steps/s on an H100 for legged robots; a naive
-MJX rover (default solver) 55 k env-steps/s at batch 8192 (REFERENCE section 3).
+MJX rover (default solver) 55 k env-steps/s at batch 8192 (docs/anchors.md).
 """
 
 from __future__ import annotations

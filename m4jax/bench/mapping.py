@@ -21,7 +21,7 @@ from m4jax.bench._report import machine, markdown_table, time_fn, write_section
 from m4jax.mapping.state import MapParams, init_state
 from m4jax.mapping.update import bucket_size, update_core, update_padded
 
-# elevation_mapping_cupy on an H100 (REFERENCE §1), ms, clearing on, 200² map
+# elevation_mapping_cupy on an H100 (docs/anchors.md), ms, clearing on, 200² map
 CUPY_H100_MS = {10_000: 1.64, 100_000: 1.69, 300_000: 1.68, 1_000_000: 2.70}
 TARGET_GPU_MS = {100_000: 0.34, 1_000_000: 0.9}
 TARGET_CPU_MS = {100_000: 33.0}
@@ -160,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
             "wait for its result (median); `ms streamed` = 20 dependent updates dispatched back to back, per update (host "
             "dispatch overlaps the device). Anchors: elevation_mapping_cupy "
             "on an H100 1.64/1.69/1.68/2.70 ms at 10k/100k/300k/1M (200² map, clearing on); targets H100 100k <= 0.34 ms, "
-            "1M <= 0.9 ms; CPU (2 cores) 100k <= 33 ms. `cupy/ours` > 1 means faster than the peer (only meaningful on "
+            "1M <= 0.9 ms; CPU (2 cores) 100k <= 33 ms. `cupy/ours` > 1 means faster than elevation_mapping_cupy (only meaningful on "
             "an H100); `ours/target` <= 1 meets the target.\n\n" + markdown_table(header, rows)
             + ("" if check is None else f"\n\nDeterminism: {check['runs']} updates of a {check['points']:,}-point cloud "
                f"(in order, two shuffles, repeated) gave bit-identical layers: {'yes' if check['bit_identical'] else 'NO'}."))

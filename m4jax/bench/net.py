@@ -6,7 +6,7 @@ headings) and the +x heading, for the shipped net and both architectures. Writes
 ``net-gpu`` of BENCHMARKS.md, by the JAX backend it runs on.
 
 Anchor: elevation_mapping_cupy's whole ``input_pointcloud`` update *including* its traversability net at
-200^2 cells took 1.64 ms on an H100 (REFERENCE.md section 1); its net alone is a part of that.
+200^2 cells took 1.64 ms on an H100 (docs/anchors.md); its net alone is a part of that.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import sys
 import numpy as np
 
 ANCHOR_MS_200 = 1.64
-"""elevation_mapping_cupy full update with traversability, 200^2 cells, H100 (REFERENCE.md)."""
+"""elevation_mapping_cupy full update with traversability, 200^2 cells, H100 (docs/anchors.md)."""
 
 
 @dataclasses.dataclass(frozen=True)

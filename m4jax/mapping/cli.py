@@ -61,7 +61,7 @@ class MapArgs:
     fly_height: float = 0.0
     """Simulation: fly this high above the terrain and add the down camera."""
     noise_factor: float = 0.05
-    """Recorded data: point variance = noise_factor * depth**noise_power (the peer's model)."""
+    """Recorded data: point variance = noise_factor * depth**noise_power (elevation_mapping_cupy's model)."""
     noise_power: float = 2.0
     max_cells: int = 4_000_000
     """Refuse maps larger than this many cells (fit-to-data maps of long recordings)."""

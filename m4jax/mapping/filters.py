@@ -2,7 +2,7 @@
 
 Unknown-cell policy of :func:`for_planning` (stated once, used by the CLI and the closed loop):
 
-* ``"fill"`` (default, as the peer's min-filter inpainting): an unknown cell takes the lowest height among its
+* ``"fill"`` (default, as elevation_mapping_cupy's min-filter inpainting): an unknown cell takes the lowest height among its
   known 8-neighbours, repeated until every cell is filled; where a ray proved the terrain lies lower (an upper
   bound), the fill is capped by that bound. Optimistic: unknown ground looks like the lowest ground near it.
   The ``known`` mask is returned so a planner can still penalise or forbid unknown cells.
@@ -67,7 +67,7 @@ def smooth(height: jax.Array, known: jax.Array) -> jax.Array:
 def for_planning(state: MapState, policy: str = "fill", smoothing: bool = True, wall_height: float = 2.0):
     """Export the map to the traversability / costmap stage.
 
-    ``smoothing`` (default on, as the peer's post-update filter) takes the 3x3 mean over known cells first, which
+    ``smoothing`` (default on, as elevation_mapping_cupy's post-update filter) takes the 3x3 mean over known cells first, which
     keeps per-cell sensor noise from reading as roughness in the traversability stage.
 
     Returns ``(height, known, grid)``: ``(H, W)`` float32 world heights, finite everywhere (see the module

@@ -1,6 +1,6 @@
 """Visibility clearing without marching every ray: a polar table of the lowest ray per direction.
 
-The peer marches each point's ray from the sensor in steps of ``res/sqrt(2)`` and, at every step, compares
+elevation_mapping_cupy marches each point's ray from the sensor in steps of ``res/sqrt(2)`` and, at every step, compares
 the ray height with the map (O(points x steps) scattered writes, which contend near the sensor). Here every
 ray is a straight line from the sensor, so at horizontal distance ``r`` along azimuth ``theta`` its height is
 ``z_s + s * r`` with slope ``s = (z_p - z_s) / r_p``. The lowest ray over a cell at ``(r_c, theta_c)`` is the

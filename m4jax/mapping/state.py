@@ -25,7 +25,7 @@ LAYERS = ("elevation", "variance", "is_valid", "time", "upper_bound", "is_upper_
 
 @dataclasses.dataclass(frozen=True)
 class MapParams:
-    """Mapping parameters (static under jit: changing one recompiles). Defaults follow REFERENCE §1 / the peer."""
+    """Mapping parameters (static under jit: changing one recompiles). Defaults follow elevation_mapping_cupy (docs/anchors.md)."""
 
     resolution: float = 0.04
     """Cell edge in metres."""
@@ -36,7 +36,7 @@ class MapParams:
     noise_factor: float = 0.05
     """Point variance ``v = noise_factor * d**noise_power`` (m²), ``d`` = depth (sensor z) or range."""
     noise_power: float = 2.0
-    """2 reproduces the peer; 4 matches a stereo camera whose depth sigma grows with z²."""
+    """2 reproduces elevation_mapping_cupy; 4 matches a stereo camera whose depth sigma grows with z²."""
     noise_on_range: bool = False
     """Use the Euclidean range instead of the sensor-frame z (better for z-up LiDARs)."""
     min_point_variance: float = 1e-8

@@ -1,6 +1,6 @@
 """``update(state, points, sensor_pose, params)``: fuse one point cloud into the map, jitted and deterministic.
 
-Stages (REFERENCE §1; differences from elevation_mapping_cupy are marked *ours*):
+Stages (differences from elevation_mapping_cupy's defaults are marked *ours*):
 
 1. transform ``p = R p_s + t`` (jaxlie SE(3); the quaternion is normalised inside jit; a non-finite pose
    makes the whole cloud invalid) into the window frame (x-y relative to the window centre, z relative
@@ -10,11 +10,11 @@ Stages (REFERENCE §1; differences from elevation_mapping_cupy are marked *ours*
 3. point variance ``v = noise_factor * d**noise_power``;
 4. drift: mean of ``z - h`` over points in confident cells, ``alpha`` of it added to the map when
    ``|mean| < max_drift``, enough points agree and the sensor moved;
-5. outliers: ``|z - h| > thresh*sqrt(v_cell + v)`` (*ours*: a true Mahalanobis test; the peer compares a
+5. outliers: ``|z - h| > thresh*sqrt(v_cell + v)`` (*ours*: a true Mahalanobis test; elevation_mapping_cupy compares a
    height difference with ``thresh * v_cell``, metres against m²) add ``outlier_variance`` each;
 6. edge sharpening: in a cell, points far below the scan's highest point lie on a wall face and are dropped;
 7. fusion (*ours*): the product of the cell's Gaussian and the Gaussians of **all** the cloud's points in
-   it, ``1/v' = 1/v + sum 1/v_i``, ``h' = v' (h/v + sum z_i/v_i)``; the peer fuses each point against the
+   it, ``1/v' = 1/v + sum 1/v_i``, ``h' = v' (h/v + sum z_i/v_i)``; elevation_mapping_cupy fuses each point against the
    old cell and averages, so N points shrink the variance by about one point's worth, not N-fold;
 8. visibility clearing and upper bounds from a polar table of the lowest ray (:mod:`.raycast`);
 9. time since last hit, variance growth of unobserved cells, reset of cells over ``max_variance``.

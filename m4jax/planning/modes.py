@@ -7,8 +7,24 @@ Units: watts, metres per second, seconds, joules, metres. Defaults are the thesi
 from __future__ import annotations
 
 import dataclasses
+import math
 
 G = 9.81  # m/s^2
+MAX_LENGTH_M = 1000.0
+"""Upper bound accepted for a robot radius or a flight clearance, metres."""
+
+
+def _check(name: str, value, *, low: float, high: float = float("inf"), strict: bool = False, why: str = "") -> None:
+    """Raise ``ValueError`` naming ``name`` and the accepted range unless ``value`` is a finite number in it."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    ok = math.isfinite(v) and (v > low if strict else v >= low) and v <= high
+    if not ok:
+        lo = f"> {low:g}" if strict else f">= {low:g}"
+        hi = f" and <= {high:g}" if math.isfinite(high) else ""
+        raise ValueError(f"{name} must be finite, {lo}{hi}; got {value!r}" + (f" ({why})" if why else ""))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,13 +81,19 @@ class EnergyModel:
         if len(set(names)) != len(names) or not names:
             raise ValueError(f"EnergyModel needs at least one mode and unique mode names, got {names}")
         for m in self.modes:
-            if not (m.power_W >= 0 and m.speed_mps > 0):
-                raise ValueError(f"mode {m.name!r}: power_W must be >= 0 and speed_mps > 0")
+            _check(f"mode {m.name!r}: power_W", m.power_W, low=0.0, strict=True,
+                   why="every move must cost energy (a free move makes zero-cost cycles)")
+            _check(f"mode {m.name!r}: speed_mps", m.speed_mps, low=0.0, strict=True)
+            _check(f"mode {m.name!r}: climb_J_per_m", m.climb_J_per_m, low=0.0)
         for s in self.switches:
             if s.src not in names or s.dst not in names or s.src == s.dst:
                 raise ValueError(f"switch {s.src!r}->{s.dst!r} must join two different known modes {names}")
-            if s.time_s < 0 or s.power_W < 0:
-                raise ValueError(f"switch {s.src!r}->{s.dst!r}: time_s and power_W must be >= 0")
+            _check(f"switch {s.src!r}->{s.dst!r}: time_s", s.time_s, low=0.0, strict=True,
+                   why="a morph takes time (a free morph makes zero-cost cycles)")
+            _check(f"switch {s.src!r}->{s.dst!r}: power_W", s.power_W, low=0.0, strict=True)
+        _check("robot_radius_m", self.robot_radius_m, low=0.0, high=MAX_LENGTH_M)
+        _check("clearance_m", self.clearance_m, low=0.0, high=MAX_LENGTH_M)
+        _check("traversability_threshold", self.traversability_threshold, low=0.0, high=1.0)
         if self.ground_goal and not any(m.ground for m in self.modes):
             raise ValueError("ground_goal=True needs at least one ground mode")
 
@@ -114,9 +136,13 @@ def thesis_modes(
 ) -> EnergyModel:
     """The thesis's two-mode M4: drive and fly, 1 m/s, 1 W vs 60 W, morph 30 W for 5 s each way.
 
-    The thesis ignores height; we add the work of climbing, ``m g dz / climb_efficiency`` (6 kg, 50 %), in
+    The thesis ignores height; this adds the work of climbing, ``m g dz / climb_efficiency`` (6 kg, 50 %), in
     both modes, since a plan that climbs a hill or rises to fly over a wall really pays for it.
+    ``climb_efficiency`` lies in ``[0, 1]`` (0: climbing is free). Every number is checked: a ``ValueError``
+    names the parameter and the range accepted.
     """
+    _check("mass_kg", mass_kg, low=0.0)
+    _check("climb_efficiency", climb_efficiency, low=0.0, high=1.0, why="0 makes climbing free")
     climb = mass_kg * G / climb_efficiency if climb_efficiency > 0 else 0.0
     return EnergyModel(
         modes=(

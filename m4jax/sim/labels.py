@@ -13,7 +13,7 @@ A robot is dropped at a pose with its heading along +x of the crop, the mode's f
 label = advance_m > advance_frac * v * window_s  and  min_up > cos(tip_deg)  and
         tail_m > stuck_frac * v * stuck_s.
 
-The peer (0.15 m/s, 20 s runs, a label every 0.75 s window, threshold 0.10 m) labels many windows per long
+Chavez-Garcia et al. 2018 (0.15 m/s, 20 s runs, a label every 0.75 s window, threshold 0.10 m) labels many windows per long
 run; we run one short rollout per label from a fresh drop, which vmaps over independent terrain crops and
 keeps every label's patch centred on its own start.
 """

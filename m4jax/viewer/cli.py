@@ -34,6 +34,8 @@ def build_app(cfg: ViewConfig):
     from m4jax.viewer import io
     from m4jax.viewer.app import ViewerApp
 
+    if not 0 <= cfg.port <= 65535:
+        raise SystemExit(f"m4jax view: --port must be a TCP port in 0..65535 (0 = any free port), got {cfg.port}")
     chosen = [k for k in ("scenario", "map", "plan") if getattr(cfg, k) is not None]
     if len(chosen) > 1:
         raise SystemExit(f"m4jax view: pass one of --scenario, --map, --plan (got {', '.join(chosen)})")
