@@ -6,6 +6,8 @@ Axis convention (used everywhere in m4jax):
 * A 2-D layer is an array ``layer[row, col]`` of shape ``(H, W)``: **axis 0 is y (row), axis 1 is x (col)**.
   Row 0 is the smallest y. ``origin`` is the world (x, y) of the *corner* of cell (0, 0), so the centre of
   cell (row, col) is ``(origin_x + (col + 0.5) * res, origin_y + (row + 0.5) * res)``.
+
+A layer's value between cells is :func:`bilinear`'s: bilinear between cell centres, clamped to the edge cells.
 """
 
 from __future__ import annotations
@@ -93,3 +95,45 @@ def finite_float32(arr, what: str, hint: str) -> np.ndarray:
         raise ValueError(f"{what} has {int(bad.sum())} non-finite value(s) (NaN/inf or too large for float32; "
                          f"first at {first}); {hint}")
     return out
+
+
+def bilinear(layer, origin, resolution: float, x, y, *, outside=None, xp=np):
+    """Sample a cell-centred ``(H, W)`` layer at world points: bilinear between cell centres.
+
+    Edge rule: coordinates are clamped to the centres of the edge cells, so the half cell between the last centre
+    and the map's edge, and anything beyond it, reads the edge value. With ``outside`` given, points beyond the
+    map's outer edge (more than half a cell past the edge cells' centres) read ``outside`` instead.
+
+    Along a grid edge between two cell centres the result is the straight line between their values.
+
+    Args:
+        layer: ``(H, W)`` values, rows along y. The arithmetic runs in its dtype (pass float64 for float64 results);
+            the fractional weights are computed from the coordinates and rounded to that dtype.
+        origin: world ``(x, y)`` of the outer corner of cell (0, 0) (:attr:`GridSpec.origin`).
+        resolution: cell edge length, m.
+        x, y: world coordinates, any matching shape ``S``.
+        outside: value beyond the map's edge; None clamps there too.
+        xp: the array namespace (``numpy`` or ``jax.numpy``; with ``jax.numpy`` this traces under jit).
+
+    Returns:
+        values of shape ``S``, dtype of ``layer``.
+    """
+    h, w = layer.shape
+    fx = (x - origin[0]) / resolution - 0.5  # fractional column
+    fy = (y - origin[1]) / resolution - 0.5  # fractional row
+    cx = xp.clip(fx, 0, w - 1)
+    cy = xp.clip(fy, 0, h - 1)
+    x0 = xp.minimum(xp.floor(cx).astype(xp.int32), max(w - 2, 0))
+    y0 = xp.minimum(xp.floor(cy).astype(xp.int32), max(h - 2, 0))
+    x1, y1 = xp.minimum(x0 + 1, w - 1), xp.minimum(y0 + 1, h - 1)
+    dt = layer.dtype
+    tx, ty = cx - x0, cy - y0
+    ux, uy = xp.asarray(1 - tx, dtype=dt), xp.asarray(1 - ty, dtype=dt)
+    tx, ty = xp.asarray(tx, dtype=dt), xp.asarray(ty, dtype=dt)
+    top = layer[y0, x0] * ux + layer[y0, x1] * tx
+    bot = layer[y1, x0] * ux + layer[y1, x1] * tx
+    z = top * uy + bot * ty
+    if outside is not None:
+        inside = (fx >= -0.5) & (fx <= w - 0.5) & (fy >= -0.5) & (fy <= h - 0.5)
+        z = xp.where(inside, z, xp.asarray(outside, dtype=dt))
+    return z

@@ -16,7 +16,7 @@ import dataclasses
 
 import numpy as np
 
-from m4jax.grid import GridSpec
+from m4jax.grid import GridSpec, bilinear
 from m4jax.planning.costmap import DIRS
 from m4jax.planning.modes import EnergyModel
 
@@ -79,26 +79,12 @@ def _cells_on_segment(grid: GridSpec, p0, p1):
     return rc, t, xy
 
 
-def _bilinear(z: np.ndarray, grid: GridSpec, xy: np.ndarray) -> np.ndarray:
-    """Bilinear interpolation of a cell-centred layer at world points (edge-clamped). Along a grid edge
-    between two cell centres this is the straight line the graph's move cost assumes."""
-    f = (xy - np.asarray(grid.origin)) / grid.resolution - 0.5  # fractional (col, row)
-    h, w = z.shape
-    c = np.clip(f[:, 0], 0, w - 1)
-    r = np.clip(f[:, 1], 0, h - 1)
-    c0, r0 = np.minimum(np.floor(c).astype(int), w - 2 if w > 1 else 0), np.minimum(np.floor(r).astype(int), h - 2 if h > 1 else 0)
-    c1, r1 = np.minimum(c0 + 1, w - 1), np.minimum(r0 + 1, h - 1)
-    tc, tr = c - c0, r - r0
-    top = z[r0, c0] * (1 - tc) + z[r0, c1] * tc
-    bot = z[r1, c0] * (1 - tc) + z[r1, c1] * tc
-    return (top * (1 - tr) + bot * tr).astype(np.float64)
-
-
 class _ModeGeometry:
     """Energy of straight segments and clearance checks for one mode on one map."""
 
     def __init__(self, grid, mode, z, allowed):
         self.grid, self.mode, self.z, self.allowed = grid, mode, z, allowed
+        self._z64 = np.asarray(z, np.float64)  # ground heights along a segment are sampled in float64
         self.per_m = mode.power_W / mode.speed_mps
 
     def segment(self, p0, p1):
@@ -106,7 +92,8 @@ class _ModeGeometry:
         rc, t, xy = _cells_on_segment(self.grid, p0, p1)
         ok = bool(self.allowed[rc[:, 0], rc[:, 1]].all())
         if self.mode.ground:
-            zs = _bilinear(self.z, self.grid, xy)
+            # bilinear between cell centres: along a grid edge this is the straight line the move cost assumes
+            zs = bilinear(self._z64, self.grid.origin, self.grid.resolution, xy[:, 0], xy[:, 1])
             zs[0], zs[-1] = p0[2], p1[2]
         else:
             zs = p0[2] + t * (p1[2] - p0[2])

@@ -18,7 +18,7 @@ import jaxlie
 import numpy as np
 
 from m4jax._rotate import rotate
-from m4jax.grid import GridSpec
+from m4jax.grid import GridSpec, bilinear
 
 # optical axes (x right, y down, z forward) expressed in the body frame (x forward, y left, z up)
 _OPTICAL_IN_BODY = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
@@ -97,22 +97,8 @@ def body_pose(x: float, y: float, z: float, yaw: float) -> jaxlie.SE3:
 
 
 def _bilinear(height: jax.Array, origin: jax.Array, resolution: float, x: jax.Array, y: jax.Array) -> jax.Array:
-    """Bilinear height at world (x, y) between cell centres; -inf outside the map (no ground there)."""
-    h, w = height.shape
-    fx = (x - origin[0]) / resolution - 0.5
-    fy = (y - origin[1]) / resolution - 0.5
-    inside = (fx >= -0.5) & (fx <= w - 0.5) & (fy >= -0.5) & (fy <= h - 0.5)
-    fx = jnp.clip(fx, 0.0, w - 1.0)
-    fy = jnp.clip(fy, 0.0, h - 1.0)
-    x0 = jnp.clip(jnp.floor(fx).astype(jnp.int32), 0, max(w - 2, 0))
-    y0 = jnp.clip(jnp.floor(fy).astype(jnp.int32), 0, max(h - 2, 0))
-    x1 = jnp.minimum(x0 + 1, w - 1)
-    y1 = jnp.minimum(y0 + 1, h - 1)
-    tx = fx - x0
-    ty = fy - y0
-    z = (height[y0, x0] * (1 - tx) * (1 - ty) + height[y0, x1] * tx * (1 - ty) + height[y1, x0] * (1 - tx) * ty
-         + height[y1, x1] * tx * ty)
-    return jnp.where(inside, z, -jnp.inf)
+    """Height at world (x, y) (:func:`m4jax.grid.bilinear`, float32); -inf beyond the map's edge (no ground)."""
+    return bilinear(height, origin, resolution, x, y, outside=-jnp.inf, xp=jnp)
 
 
 def height_at(height, grid: GridSpec, x, y) -> np.ndarray:
