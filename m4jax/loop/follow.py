@@ -25,12 +25,9 @@ import mujoco
 import numpy as np
 
 from m4jax.loop import control as C
-from m4jax.loop.world import HIP_SIGN, SPIN, World
+from m4jax.loop.world import World
 from m4jax.planning.modes import EnergyModel
-
-FLIGHT_HIP = np.pi / 2
-UNDERSIDE_M = 0.11
-"""Chassis origin above the lowest point of the robot in the flight posture (belly spheres)."""
+from m4jax.robot import FLIGHT_HIP, HIP_SIGN, SPIN, UNDERSIDE_M
 
 
 @dataclasses.dataclass

@@ -26,7 +26,8 @@ import mujoco
 import numpy as np
 
 from m4jax.grid import GridSpec
-from m4jax.loop.world import CAMERA_GROUP, World
+from m4jax.loop.world import World
+from m4jax.robot import CAMERA_GROUP
 
 
 @dataclasses.dataclass(frozen=True)

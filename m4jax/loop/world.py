@@ -1,18 +1,18 @@
 """The closed loop's physics: ``models/m4.xml`` on a scenario's terrain, in C MuJoCo.
 
-:func:`build_world` loads the robot MJCF through ``mujoco.MjSpec`` and changes it *in memory only*:
+:func:`build_world` takes the robot's spec from :func:`m4jax.robot.spec` and changes it *in memory only*:
 
 * the placeholder height field is resized to the terrain grid (one sample per cell centre, so hfield sample
   ``(r, c)`` sits exactly at ``GridSpec.cell_to_world((r, c))``) and filled with the terrain heights;
 * the thrust motors get a rotor drag torque about their axis (``gear[5] = +-k_yaw``, propellers fl/rr spin one
   way and fl/rl the other), without which four body-z forces cannot control yaw. ``models/m4.xml`` has pure
-  forces; see docs/loop.md;
+  forces (docs/loop.md);
 * robot geoms move to geom group 3 so the ray-cast cameras (group 0 only) see the terrain, not the robot;
 * the wheel joints' viscous damping is ``WorldConfig.wheel_damping`` (0.002 N m s/rad instead of the MJCF's 0.02,
   so that driving straight costs the energy model's ~1 W, not 10 W; docs/loop.md).
 
-Height-field convention (MuJoCo): sample ``data[r * ncol + c]`` lies at ``x = px - sx + c * 2 sx / (ncol - 1)``,
-``y = py - sy + r * 2 sy / (nrow - 1)``, height ``pz + data * sz``; data must lie in [0, 1].
+The terrain's heights map to the hfield data as ``(height - min) / scale`` with ``scale = max(max - min, 0.05)``
+m and the terrain geom at ``z = min`` (convention: :func:`m4jax.robot.terrain_hfield`).
 """
 
 from __future__ import annotations
@@ -22,21 +22,21 @@ import dataclasses
 import mujoco
 import numpy as np
 
-from m4jax._paths import data_dir
+from m4jax import robot
+from m4jax.grid import bilinear
+from m4jax.robot import (
+    FLIGHT_HIP,
+    HIP_NAMES,
+    HIP_SIGN,
+    ROBOT_GROUP,
+    ROTOR_SITES,
+    SPIN,
+    TERRAIN,
+    THRUST_NAMES,
+    UNDERSIDE_M,
+    WHEEL_NAMES,
+)
 from m4jax.terrain import Terrain
-
-# Actuator layout of models/m4.xml (checked by name in build_world).
-HIP_NAMES = ("hip_fl", "hip_rl", "hip_fr", "hip_rr")
-WHEEL_NAMES = ("wheel_fl", "wheel_rl", "wheel_fr", "wheel_rr")
-THRUST_NAMES = ("thrust_fl", "thrust_rl", "thrust_fr", "thrust_rr")
-ROTOR_SITES = ("rotor_fl", "rotor_rl", "rotor_fr", "rotor_rr")
-HIP_SIGN = np.array([1.0, 1.0, -1.0, -1.0])
-"""Left legs fold outward with +angle, right legs with -angle (fl, rl, fr, rr)."""
-LEFT = np.array([True, True, False, False])
-SPIN = np.array([1.0, -1.0, -1.0, 1.0])
-"""Rotor drag torque sign about +z per rotor (fl, rl, fr, rr): diagonal pairs spin the same way."""
-CAMERA_GROUP = 0
-ROBOT_GROUP = 3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,18 +95,11 @@ class World:
         return float(np.arctan2(r[1, 0], r[0, 0]))
 
     def ground_z(self, xy) -> float:
-        """Terrain height under world ``xy`` (bilinear between cell centres, clamped at the edges)."""
+        """Terrain height under world ``xy`` (:func:`m4jax.grid.bilinear`: between cell centres, clamped to the
+        edge cells, in the terrain's dtype)."""
         t = self.terrain
-        f = (np.asarray(xy, float) - np.asarray(t.grid.origin)) / t.grid.resolution - 0.5
-        h, w = t.height.shape
-        c = float(np.clip(f[0], 0, w - 1))
-        r = float(np.clip(f[1], 0, h - 1))
-        c0, r0 = min(int(c), w - 2), min(int(r), h - 2)
-        tc, tr = c - c0, r - r0
-        z = t.height
-        top = z[r0, c0] * (1 - tc) + z[r0, c0 + 1] * tc
-        bot = z[r0 + 1, c0] * (1 - tc) + z[r0 + 1, c0 + 1] * tc
-        return float(top * (1 - tr) + bot * tr)
+        xy = np.asarray(xy, float)
+        return float(bilinear(t.height, t.grid.origin, t.grid.resolution, xy[..., 0], xy[..., 1]))
 
     def footprint_max_z(self, xy, radius_m: float = 0.4) -> float:
         """Highest terrain within ``radius_m`` of ``xy`` (what the landing legs may touch)."""
@@ -117,20 +110,19 @@ class World:
 
 
 def _spec(terrain: Terrain, cfg: WorldConfig) -> mujoco.MjSpec:
-    spec = mujoco.MjSpec.from_file(str(data_dir("models") / "m4.xml"))
+    """The robot's spec on ``terrain`` with the in-memory changes of the module docstring."""
+    spec = robot.spec()
     h, w = terrain.height.shape
     res = terrain.grid.resolution
     lo, hi = float(terrain.height.min()), float(terrain.height.max())
-    hf = spec.hfields[0]
-    hf.nrow, hf.ncol = h, w
     scale = max(hi - lo, 0.05)
-    hf.size = [(w - 1) * res / 2, (h - 1) * res / 2, scale, 0.1]
-    hf.userdata = np.clip((terrain.height.astype(np.float64) - lo) / scale, 0.0, 1.0).reshape(-1).tolist()
-    ground = spec.geom("terrain")
+    robot.set_terrain(spec, h, w, ((w - 1) * res / 2, (h - 1) * res / 2, scale, 0.1),
+                      np.clip((terrain.height.astype(np.float64) - lo) / scale, 0.0, 1.0))
+    ground = spec.geom(TERRAIN)
     cx, cy = terrain.grid.center
     ground.pos = [cx, cy, lo]
     for g in spec.geoms:
-        if g.name != "terrain":
+        if g.name != TERRAIN:
             g.group = ROBOT_GROUP
     for name, sign in zip(THRUST_NAMES, SPIN):
         a = spec.actuator(name)
@@ -163,7 +155,7 @@ def build_world(terrain: Terrain, cfg: WorldConfig = WorldConfig()) -> World:
         hip=ids(act, HIP_NAMES), wheel=ids(act, WHEEL_NAMES), thrust=ids(act, THRUST_NAMES),
         rotor_site=ids(mujoco.mjtObj.mjOBJ_SITE, ROTOR_SITES),
         chassis=int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "chassis")),
-        terrain_geom=int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "terrain")),
+        terrain_geom=int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, TERRAIN)),
         hip_qpos=m.jnt_qposadr[ids(mujoco.mjtObj.mjOBJ_JOINT, HIP_NAMES)],
         mass_kg=0.0, wheel_radius_m=0.0, thrust_max_N=0.0, ride_height_m=0.0,
     )
@@ -191,8 +183,6 @@ def reset(world: World, start_xy=None, yaw: float | None = None, flight_posture:
         yaw = float(np.arctan2(t.goal[1] - sy, t.goal[0] - sx))
     clearance = getattr(world, "spawn_clearance_m", 0.02)
     if flight_posture:
-        from m4jax.loop.follow import FLIGHT_HIP, UNDERSIDE_M
-
         z = world.footprint_max_z((sx, sy)) + UNDERSIDE_M + clearance
         d.qpos[world.hip_qpos] = HIP_SIGN * FLIGHT_HIP
     else:

@@ -12,10 +12,11 @@ import jax.numpy as jnp
 import jax_dataclasses as jdc
 import numpy as np
 
+from m4jax.robot import HIP_QPOS_ADR
 from m4jax.sim._mjx import mjx
 from m4jax.sim.crops import HFIELD_Z_SCALE
 from m4jax.sim.labels import LabelConfig
-from m4jax.sim.model import HIP_QPOS_ADR, load_model
+from m4jax.sim.model import load_model
 from m4jax.sim.modes import mode_ctrl
 
 

@@ -1,34 +1,22 @@
-"""Loading ``models/m4.xml`` and sizing its height field for label rollouts.
+"""The M4 model for label rollouts: ``models/m4.xml`` with its height field sized by a :class:`ModelConfig`.
 
-The MJCF ships a placeholder height field; :func:`load_model` rewrites its ``nrow``/``ncol``/``size`` so that
-height samples sit exactly ``resolution`` metres apart, centred on the world origin, and applies the solver
-settings that decide MJX speed (iterations, line-search iterations, timestep).
+:func:`load_model` takes the robot's spec from :func:`m4jax.robot.spec`, sets the height field's
+``nrow``/``ncol``/``size`` so that height samples sit exactly ``resolution_m`` metres apart, centred on the world
+origin, and applies the solver settings that decide MJX speed (iterations, line-search iterations, timestep).
 
 Height-field convention (MuJoCo): sample ``data[r * ncol + c]`` sits at
 ``x = -size_x + c * 2 size_x / (ncol - 1)``, ``y = -size_y + r * 2 size_y / (nrow - 1)`` and its height is
-``data * size_z``. We use ``size_z = 1`` so ``hfield_data`` holds metres directly (values must be >= 0).
+``data * size_z``. ``size_z = 1`` here, so ``hfield_data`` holds metres directly (values must be >= 0).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import re
 
 import mujoco
 import numpy as np
 
-from m4jax._paths import data_dir
-
-# Actuator layout of models/m4.xml (ctrl vector order).
-HIPS = slice(0, 4)
-WHEELS = slice(4, 8)
-THRUST = slice(8, 12)
-# Hip sign: left legs fold outward with +angle, right legs with -angle (fl, rl, fr, rr).
-HIP_SIGN = np.array([1.0, 1.0, -1.0, -1.0])
-WHEEL_RADIUS_M = 0.09
-LEG_LENGTH_M = 0.14
-HIP_QPOS_ADR = (7, 9, 11, 13)  # free joint 7, then (hip, wheel) per leg
-WHEEL_QPOS_ADR = (8, 10, 12, 14)
+from m4jax import robot
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,25 +39,22 @@ class ModelConfig:
 
     @property
     def half_extent_m(self) -> float:
+        """Half the side of the height field, m: the outermost samples sit at +-this."""
         return 0.5 * self.resolution_m * (self.hfield_cells - 1)
 
 
-def _xml(cfg: ModelConfig) -> str:
-    text = (data_dir("models") / "m4.xml").read_text()
-    n, s = cfg.hfield_cells, cfg.half_extent_m
-    text, k = re.subn(
-        r'<hfield name="terrain"[^>]*/>', f'<hfield name="terrain" nrow="{n}" ncol="{n}" size="{s!r} {s!r} 1.0 0.1"/>', text
-    )
-    if k != 1:
-        raise RuntimeError("models/m4.xml: expected exactly one <hfield name=\"terrain\" .../> element")
-    return text
-
-
 def load_model(cfg: ModelConfig = ModelConfig()) -> mujoco.MjModel:
-    """The M4 model with the height field and solver configured by ``cfg`` (height data all zero)."""
+    """The M4 model with the height field and solver configured by ``cfg`` (height data all zero).
+
+    The height field has ``cfg.hfield_cells`` x ``cfg.hfield_cells`` samples, ``size = (e, e, 1, 0.1)`` with
+    ``e = cfg.half_extent_m``; without ``cfg.belly_spheres`` the belly spheres do not collide.
+    """
     if cfg.hfield_cells < 8 or cfg.resolution_m <= 0:
         raise ValueError(f"ModelConfig needs hfield_cells >= 8 and resolution_m > 0, got {cfg}")
-    m = mujoco.MjModel.from_xml_string(_xml(cfg))
+    spec = robot.spec()
+    n, s = cfg.hfield_cells, cfg.half_extent_m
+    robot.set_terrain(spec, n, n, (s, s, 1.0, 0.1))
+    m = spec.compile()
     m.opt.timestep = cfg.timestep_s
     m.opt.iterations = cfg.iterations
     m.opt.ls_iterations = cfg.ls_iterations

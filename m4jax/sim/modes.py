@@ -17,7 +17,7 @@ import dataclasses
 
 import numpy as np
 
-from m4jax.sim.model import HIP_SIGN, HIPS, LEG_LENGTH_M, THRUST, WHEEL_RADIUS_M, WHEELS
+from m4jax.robot import HIP_SIGN, HIPS, LEG_LENGTH_M, THRUST, WHEEL_RADIUS_M, WHEELS
 
 
 @dataclasses.dataclass(frozen=True)
