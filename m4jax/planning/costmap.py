@@ -12,9 +12,9 @@ Dijkstra, see :mod:`m4jax.planning.reference`):
 Presets:
 
 * ``"energy"`` (default): physical joules. Ground move = P/v x 3-D length + climb_J_per_m x ascent, on the
-  terrain surface, allowed where the mode's traversability >= threshold, eroded by the robot radius
-  (inflation; the map's edge erodes too: a ground footprint must lie on the map). Flight move = the same at the flight altitude (max terrain over the footprint disc +
-  clearance), allowed everywhere on the map.
+  terrain surface, allowed where :func:`ground_forbidden` is false: traversability >= threshold, eroded by the
+  robot radius (inflation; the map's edge erodes too: a ground footprint must lie on the map). Flight move = the
+  same at the flight altitude (max terrain over the footprint disc + clearance), allowed everywhere on the map.
 * ``"thesis"``: the thesis's Algorithm 1. cost = 60 + 0.01 h where traversability < 0.5 (tagged fly), else
   1 - traversability; cells above 60 spread their cost over the inflation radius (max filter). Ground moves
   are allowed where the inflated cost < 60 and weigh length x (P_d/v_d) x (1 + cost); flight moves weigh
@@ -50,6 +50,23 @@ class Graph(NamedTuple):
     """``(M, H, W)`` height of the robot's path in each mode: terrain for ground modes, flight altitude else."""
     allowed: jax.Array
     """``(M, H, W)`` bool: where each mode may be."""
+
+
+def ground_forbidden(score, threshold, radius_cells: float, *, edge: bool = True) -> jax.Array:
+    """``(H, W)`` bool: the cells a ground mode may not enter, the one definition of "forbidden" for the ground.
+
+    A cell is forbidden where a cell with ``score < threshold`` lies within ``radius_cells`` of it (inflation by
+    the robot radius) and, with ``edge``, where the map's edge does (cells beyond the map count as bad: nothing is
+    known to carry the footprint there).
+
+    Args:
+        score: ``(H, W)`` traversability in [0, 1].
+        threshold: the energy model's traversability threshold.
+        radius_cells: robot radius in cells.
+        edge: whether the map's edge inflates like a bad cell (the planner's rule).
+    """
+    bad = (score < threshold).astype(jnp.float32)
+    return disc_max(bad, radius_cells, outside=1.0 if edge else -np.inf) >= 0.5
 
 
 def shift(x: jax.Array, dr: int, dc: int, fill) -> jax.Array:
@@ -113,10 +130,7 @@ def _mode_layers(height, trav, st: _Structure, num: dict):
                 ok = cost < 60.0
                 weight.append(1.0 + cost)
             else:
-                bad = (score < num["threshold"]).astype(jnp.float32)
-                # inflation: keep the robot radius off bad cells, and off the map's edge: nothing is known to
-                # carry the footprint beyond it (the loop's M4 once drove along the edge and fell off the world)
-                ok = disc_max(bad, st.radius_cells, outside=1.0) < 0.5
+                ok = ~ground_forbidden(score, num["threshold"], st.radius_cells)
                 weight.append(jnp.ones_like(height))
             allowed.append(ok)
             z.append(height)
