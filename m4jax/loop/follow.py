@@ -14,7 +14,7 @@ Tasks (``kind``):
   ground, then the thrust is ramped out.
 
 Waypoint heights are the robot's underside (the planner's ground height or flight altitude); the chassis origin
-flies ``underside_m`` above them.
+flies :data:`m4jax.robot.UNDERSIDE_M` above them.
 """
 
 from __future__ import annotations
@@ -32,7 +32,10 @@ from m4jax.robot import FLIGHT_HIP, HIP_SIGN, SPIN, UNDERSIDE_M
 
 @dataclasses.dataclass
 class Task:
+    """One entry of the follower's queue."""
+
     kind: str
+    """``drive``, ``morph``, ``takeoff``, ``fly`` or ``land`` (the module docstring)."""
     waypoints: np.ndarray | None = None
     """``(k, 3)`` for drive / fly; ``(1, 3)`` target for takeoff / land."""
     duration_s: float = 0.0
@@ -67,10 +70,13 @@ def tasks_from_plan(plan, energy: EnergyModel, drone: bool = False) -> list[Task
 
 
 MODE_OF_TASK = {"drive": "drive", "morph": "morph", "takeoff": "fly", "fly": "fly", "land": "fly"}
+"""The energy model's mode that each task kind runs in."""
 
 
 @dataclasses.dataclass(frozen=True)
 class FollowerConfig:
+    """Gains, rates and tolerances of the task controllers."""
+
     ground: C.GroundGains = C.GroundGains()
     air: C.AirGains = C.AirGains()
     ground_every: int = 4
@@ -168,6 +174,7 @@ class Follower:
 
     @property
     def kind(self) -> str:
+        """Kind of the current task, or ``idle``."""
         return self.task.kind if self.task else "idle"
 
     # -- control -----------------------------------------------------------------------------------------------

@@ -74,9 +74,9 @@ class LoopConfig:
     """Give up after this long (default: 2.5 x (truth) or 4 x (sensed) the true-map plan's time, + 30 s)."""
     plan_drive_W: float | None = 15.0
     """Drive power the M4's loop planner uses (W at the drive speed); ``None``: the energy model's (1 W). 15 W is
-    what the wheels measurably spend per driven metre on the four true-map runs (14 J/m overall: ~5 J/m on
-    straight runs, 13-22 J/m with the maze's turns and the hills), so the planner weighs exploring on the ground
-    against flying with the costs the robot pays. The metrics and the reference plan always use the energy model."""
+    about what the simulated wheels spend per driven metre (5 J/m straight, 13-22 J/m with turns and hills), so
+    the planner weighs exploring on the ground against flying with the costs the robot pays. The metrics and the
+    reference plan always use the energy model."""
     goal_tol_m: float = 0.35
     snap_tolerance_m: float = 0.8
     """Start/goal cells the current map forbids snap to the nearest allowed cell within this (m)."""

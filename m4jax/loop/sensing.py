@@ -2,8 +2,8 @@
 
 Cameras. Two depth cameras on the chassis, ray-cast in C MuJoCo (``mj_multiRay`` against geom group 0, i.e.
 the terrain only): a front camera pitched down, and a down camera under the belly. Each returns points in its
-optical frame (z forward, x right, y down) with range noise ``sigma = a + b d^2``, seeded. If ``m4jax.sensors``
-(issue 3) is installed later it can replace :class:`RayCameras`; the map needs only ``(points, pose7)`` pairs.
+optical frame (z forward, x right, y down) with range noise ``sigma = a + b d^2``, seeded. The map needs only
+``(points, pose7)`` pairs, so any source of those (e.g. :mod:`m4jax.sensors`) can stand in for :class:`RayCameras`.
 
 Map. ``--map truth`` hands the planner the terrain itself. ``--map sensed`` fuses the clouds with
 ``m4jax.mapping.update`` into one fixed window covering the scenario grid (same cells, same origin), and the
@@ -32,6 +32,8 @@ from m4jax.robot import CAMERA_GROUP
 
 @dataclasses.dataclass(frozen=True)
 class Camera:
+    """One ray-cast depth camera: its mount on the chassis and a ``rows`` x ``cols`` grid of rays."""
+
     name: str
     pos_body: tuple[float, float, float]
     """Optical centre in the chassis frame (m)."""
@@ -53,6 +55,8 @@ DOWN = Camera("down", (0.0, 0.0, -0.08), np.pi / 2, np.deg2rad(90.0), np.deg2rad
 
 @dataclasses.dataclass(frozen=True)
 class SensorConfig:
+    """The loop's cameras, their rate, range and range noise."""
+
     cameras: tuple[Camera, ...] = (FRONT, LEFT, RIGHT, DOWN)
     """A wide front camera, two side cameras (together ~270 deg of view) and a belly camera for landing."""
     rate_hz: float = 4.0

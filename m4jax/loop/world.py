@@ -77,6 +77,8 @@ class World:
     thrust_max_N: float
     ride_height_m: float
     """Chassis origin above flat ground with the legs down."""
+    spawn_clearance_m: float = 0.02
+    """Wheels (or the belly, in the flight posture) start this far above the terrain under the footprint."""
 
     # --- state readers (world frame) -------------------------------------------------------------------------
     def pose7(self) -> np.ndarray:
@@ -84,6 +86,7 @@ class World:
         return np.array(self.data.qpos[:7], dtype=np.float64)
 
     def rotation(self) -> np.ndarray:
+        """``(3, 3)`` world-from-chassis rotation."""
         return self.data.xmat[self.chassis].reshape(3, 3).copy()
 
     def velocity(self) -> tuple[np.ndarray, np.ndarray]:
@@ -91,6 +94,7 @@ class World:
         return self.data.qvel[:3].copy(), self.data.qvel[3:6].copy()
 
     def yaw(self) -> float:
+        """Heading of the chassis x axis about world z, rad."""
         r = self.rotation()
         return float(np.arctan2(r[1, 0], r[0, 0]))
 
@@ -157,7 +161,7 @@ def build_world(terrain: Terrain, cfg: WorldConfig = WorldConfig()) -> World:
         chassis=int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "chassis")),
         terrain_geom=int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, TERRAIN)),
         hip_qpos=m.jnt_qposadr[ids(mujoco.mjtObj.mjOBJ_JOINT, HIP_NAMES)],
-        mass_kg=0.0, wheel_radius_m=0.0, thrust_max_N=0.0, ride_height_m=0.0,
+        mass_kg=0.0, wheel_radius_m=0.0, thrust_max_N=0.0, ride_height_m=0.0, spawn_clearance_m=cfg.spawn_clearance_m,
     )
     world.mass_kg = float(m.body_subtreemass[world.chassis])
     wheel_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "wheel_fl")
@@ -167,7 +171,6 @@ def build_world(terrain: Terrain, cfg: WorldConfig = WorldConfig()) -> World:
     # Ride height: chassis origin minus the lowest wheel point, legs straight down (qpos = 0 hips).
     wz = d.geom_xpos[wheel_geom, 2]
     world.ride_height_m = float(d.qpos[2] - wz + world.wheel_radius_m)
-    world.spawn_clearance_m = cfg.spawn_clearance_m
     reset(world)
     return world
 
@@ -181,7 +184,7 @@ def reset(world: World, start_xy=None, yaw: float | None = None, flight_posture:
     sx, sy = t.start if start_xy is None else start_xy
     if yaw is None:
         yaw = float(np.arctan2(t.goal[1] - sy, t.goal[0] - sx))
-    clearance = getattr(world, "spawn_clearance_m", 0.02)
+    clearance = world.spawn_clearance_m
     if flight_posture:
         z = world.footprint_max_z((sx, sy)) + UNDERSIDE_M + clearance
         d.qpos[world.hip_qpos] = HIP_SIGN * FLIGHT_HIP

@@ -96,14 +96,14 @@ def body_pose(x: float, y: float, z: float, yaw: float) -> jaxlie.SE3:
     return jaxlie.SE3.from_rotation_and_translation(jaxlie.SO3.from_z_radians(yaw), jnp.asarray([x, y, z], jnp.float32))
 
 
-def _bilinear(height: jax.Array, origin: jax.Array, resolution: float, x: jax.Array, y: jax.Array) -> jax.Array:
+def _surface_z(height: jax.Array, origin: jax.Array, resolution: float, x: jax.Array, y: jax.Array) -> jax.Array:
     """Height at world (x, y) (:func:`m4jax.grid.bilinear`, float32); -inf beyond the map's edge (no ground)."""
     return bilinear(height, origin, resolution, x, y, outside=-jnp.inf, xp=jnp)
 
 
 def height_at(height, grid: GridSpec, x, y) -> np.ndarray:
     """The renderer's surface (bilinear between cell centres) at world ``(x, y)``; NaN outside the map."""
-    z = _bilinear(jnp.asarray(height, jnp.float32), jnp.asarray(grid.origin, jnp.float32), grid.resolution,
+    z = _surface_z(jnp.asarray(height, jnp.float32), jnp.asarray(grid.origin, jnp.float32), grid.resolution,
                   jnp.asarray(x, jnp.float32), jnp.asarray(y, jnp.float32))
     z = np.asarray(z)
     return np.where(np.isfinite(z), z, np.nan)
@@ -118,7 +118,7 @@ def _render(cam: DepthCamera, resolution: float, height, origin, pose7, key):
 
     def above(t):
         p = o + dirs * t[:, None]
-        return p[:, 2] > _bilinear(height, origin, resolution, p[:, 0], p[:, 1])
+        return p[:, 2] > _surface_z(height, origin, resolution, p[:, 0], p[:, 1])
 
     p_count = rays.shape[0]
     chunk = 16  # steps evaluated together: (P, chunk) samples per scan iteration
@@ -129,7 +129,7 @@ def _render(cam: DepthCamera, resolution: float, height, origin, pose7, key):
         hit_t, found = carry
         t = jnp.minimum(cam.min_depth + i * chunk * cam.march_step + offsets, cam.max_depth)  # (chunk,)
         pts = o + dirs[:, None, :] * t[None, :, None]  # (P, chunk, 3)
-        below = pts[..., 2] <= _bilinear(height, origin, resolution, pts[..., 0], pts[..., 1])
+        below = pts[..., 2] <= _surface_z(height, origin, resolution, pts[..., 0], pts[..., 1])
         first = jnp.argmax(below, axis=1)
         any_below = jnp.any(below, axis=1)
         newly = ~found & any_below

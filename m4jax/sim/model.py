@@ -28,10 +28,10 @@ class ModelConfig:
     resolution_m: float = 0.05
     """Spacing of height samples, metres."""
     timestep_s: float = 0.01
-    """Physics step. 0.01 s is stable with implicitfast + wheel armature (checked against 0.002 s)."""
+    """Physics step, s; 0.01 s is stable with implicitfast and the wheel armature."""
     iterations: int = 4
-    """Constraint solver iterations. Playground uses 1, but this model blows up below 3 (C MuJoCo and MJX
-    alike); 4 agrees with the converged solver (100/50) on 99.7 % of generated-terrain labels."""
+    """Constraint solver iterations. The model is unstable below 3 (C MuJoCo and MJX alike); with 4, labels agree
+    with the converged solver's (100/50 iterations) on 99.7 % of generated terrains."""
     ls_iterations: int = 4
     """Line-search iterations."""
     belly_spheres: bool = True

@@ -7,8 +7,8 @@ servos plus equal wheel-speed commands on both sides (the forward command of the
 * ``crouch`` - legs splayed 45 deg outward: lower body, wider track, less ground clearance. The sphere wheels
   then spin about an axis tilted 45 deg, so the wheel speed is raised by 1/cos(45 deg) for the same ground speed.
 
-Not here: segway/balance (needs a balancing feedback controller on pitch; not attempted) and flight (the
-thrust actuators exist in the model, but flight ignores the ground, so it needs no traversability labels).
+Not modes here: segway/balance (it needs a balancing feedback controller on pitch) and flight (the thrust
+actuators exist in the model, but flight ignores the ground, so it needs no traversability labels).
 """
 
 from __future__ import annotations

@@ -39,20 +39,17 @@ def _default_planner():
 
 
 def _default_traversability(m: MapData, energy: EnergyModel) -> dict[str, np.ndarray]:
-    """What the planner would use by default (shipped net where there is one, else classical), computed
-    once per map so that replanning does not redo it and the page shows exactly what the planner sees."""
+    """``{layer: (H, W) score}`` for the energy model's ground layers: the planner's default
+    (:func:`m4jax.traversability.default_traversability`), computed once per map so that replanning does not redo
+    it and the page shows exactly what the planner sees. Cells outside ``m.valid`` score 0 (unobserved ground is
+    not driven on: the planner flies over it)."""
+    from m4jax.traversability import default_traversability
+
     names = sorted({md.traversability for md in energy.modes if md.ground and md.traversability is not None})
     if not names:
         return {}
-    try:
-        from m4jax.traversability import default_traversability
-    except ImportError:
-        from m4jax.traversability import classical_traversability
-
-        score = np.asarray(classical_traversability(m.height, m.grid.resolution))
-        return {n: score if m.valid is None else np.where(m.valid, score, 0.0) for n in names}
     scores = {k: np.asarray(v) for k, v in default_traversability(m.height, m.grid, names).items()}
-    if m.valid is not None:  # unobserved ground is not driven on: the planner flies over it
+    if m.valid is not None:
         scores = {k: np.where(m.valid, v, 0.0).astype(np.float32) for k, v in scores.items()}
     return scores
 
