@@ -7,7 +7,7 @@
     hip = +-1.571  flight posture: legs outboard, wheel axes vertical, wheels act as rotors.
   Left legs fold with +angle, right legs with -angle (both fold outward).
 
-  MJX rules this model follows (REFERENCE section 3):
+  MJX rules this model follows:
     * wheels are spheres (MJX cannot collide cylinders with height fields);
     * the chassis box is visual/inertial only (contype=conaffinity=0); two small belly spheres catch
       high-centring on obstacles;
@@ -16,7 +16,8 @@
       belly-ground pairs exist;
     * implicitfast integrator plus wheel armature keeps light velocity-controlled wheels stable.
 
-  The height field "terrain" is a placeholder: m4jax.sim.model sets nrow/ncol/size and the data per rollout.
+  The height field "terrain" is a placeholder. m4jax.robot.spec loads this file; m4jax.sim.model (label
+  rollouts) and m4jax.loop.world (the closed loop) set nrow/ncol/size and the data in memory.
 -->
 <mujoco model="m4">
   <compiler angle="radian" autolimits="true"/>
