@@ -122,8 +122,8 @@ class ViewerApp:
             drive = next((m for m in e.modes if m.name == "drive"), None)
             morph = e.switches[0].energy_J if e.switches else 150.0
             self.gui_fly = gui.add_slider("fly power (W)", 1.0, 300.0, 1.0, fly.power_W if fly else 60.0, disabled=fly is None)
-            self.gui_drive = gui.add_slider("drive power (W)", 0.0, 60.0, 0.5, drive.power_W if drive else 1.0, disabled=drive is None)
-            self.gui_morph = gui.add_slider("morph cost (J)", 0.0, 1000.0, 10.0, morph)
+            self.gui_drive = gui.add_slider("drive power (W)", 0.5, 60.0, 0.5, drive.power_W if drive else 1.0, disabled=drive is None)
+            self.gui_morph = gui.add_slider("morph cost (J)", 10.0, 1000.0, 10.0, max(morph, 10.0))
             self.gui_clear = gui.add_slider("clearance (m)", 0.1, 3.0, 0.05, e.clearance_m)
             self.gui_live = gui.add_checkbox("replan live", True)
         with gui.add_folder("Plan"):
