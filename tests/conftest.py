@@ -1,6 +1,5 @@
 """Settings shared by every test, applied before JAX or matplotlib are imported.
 
-- matplotlib draws off-screen (``MPLBACKEND=Agg``): CI has no display.
 - JAX keeps to the CPU unless ``JAX_PLATFORMS`` says otherwise, and does not grab all host memory.
 - One persistent compilation cache for the whole run, shared with the subprocesses that tests start (the CLI,
   the notebook kernel, the kill-and-resume runs), so a computation compiled once is not compiled again in
@@ -10,7 +9,6 @@
 import os
 import tempfile
 
-os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
