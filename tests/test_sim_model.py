@@ -4,9 +4,9 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from m4jax.sim import crops as C
 from m4jax.sim.model import ModelConfig, hfield_xy, load_model
 from m4jax.sim.modes import MODES, mode_ctrl
+from m4jax.terrain import patches as C
 
 
 def _posed(hip):

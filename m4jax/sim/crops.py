@@ -1,18 +1,12 @@
-"""Height-field crops: a rotated square of terrain around a start pose, sampled so heading = +x.
+"""Crops as MuJoCo height fields: the height-field scaling and the spawn height of a rollout.
 
-A crop is what one rollout drives on and, cut to its centre, the dataset patch. Crop sample ``[i, j]`` sits at
-local ``(u, v) = (xs[j], xs[i])`` (u forward along the heading, v to the left; :func:`m4jax.sim.model.hfield_xy`),
-i.e. world ``p + R(yaw) (u, v)``; heights come from the terrain by bilinear interpolation (edge cells clamp).
-Terrain arrays follow :mod:`m4jax.grid`: ``height[row=y, col=x]``, cell centres at ``(col + 0.5) * res``.
-
-Both a jax version (runs on the device inside the batched rollout) and a float64 numpy version (the reference,
-used by C MuJoCo rollouts and for rebuilding patches) are here; they agree to float32 rounding.
+A crop is an ``(n, n)`` square of terrain heights (metres) around a start pose with the heading along +x, cut
+by :mod:`m4jax.terrain.patches` (``crop_np``, ``crop_jax``; sample offsets ``xs`` from
+:func:`m4jax.sim.model.hfield_xy`). Here it becomes the data of the scene's height field.
 """
 
 from __future__ import annotations
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 HFIELD_Z_SCALE = 2.0
@@ -23,66 +17,17 @@ SPAWN_CLEARANCE_M = 0.02
 """Wheels start this far above the highest terrain under the footprint."""
 
 
-def _bilinear(height, res, px, py, xp):
-    h, w = height.shape
-    cf = px / res - 0.5
-    rf = py / res - 0.5
-    c0 = xp.clip(xp.floor(cf), 0, w - 2)
-    r0 = xp.clip(xp.floor(rf), 0, h - 2)
-    tc = xp.clip(cf - c0, 0.0, 1.0)
-    tr = xp.clip(rf - r0, 0.0, 1.0)
-    c0 = c0.astype(np.int32)
-    r0 = r0.astype(np.int32)
-    h00 = height[r0, c0]
-    h01 = height[r0, c0 + 1]
-    h10 = height[r0 + 1, c0]
-    h11 = height[r0 + 1, c0 + 1]
-    return (h00 * (1 - tc) + h01 * tc) * (1 - tr) + (h10 * (1 - tc) + h11 * tc) * tr
-
-
-def crop_np(height: np.ndarray, res: float, x: float, y: float, yaw: float, xs: np.ndarray) -> np.ndarray:
-    """``(n, n)`` float64 crop of ``height`` (metres) around world ``(x, y)`` with heading ``yaw``."""
-    u, v = np.meshgrid(xs, xs)  # u varies along axis 1 (forward), v along axis 0 (left)
-    c, s = np.cos(yaw), np.sin(yaw)
-    px = x + c * u - s * v
-    py = y + s * u + c * v
-    return _bilinear(np.asarray(height, np.float64), res, px, py, np)
-
-
-def crop_jax(height: jax.Array, res: float, x, y, yaw, xs: np.ndarray) -> jax.Array:
-    """jax twin of :func:`crop_np` (float32, jit/vmap-able)."""
-    u, v = np.meshgrid(xs, xs)
-    c, s = jnp.cos(yaw), jnp.sin(yaw)
-    px = x + c * u - s * v
-    py = y + s * u + c * v
-    return _bilinear(height, res, px, py, jnp)
-
-
 def spawn_mask(xs: np.ndarray) -> np.ndarray:
-    """``(n, n)`` bool: crop samples within :data:`SPAWN_RADIUS_M` of the start."""
+    """``(n, n)`` bool: crop samples within :data:`SPAWN_RADIUS_M` of the start (``xs``: ``(n,)`` offsets, metres)."""
     u, v = np.meshgrid(xs, xs)
     return u**2 + v**2 <= SPAWN_RADIUS_M**2
 
 
 def crop_to_hfield(crop, xs, xp=np):
-    """Crop (metres) -> (hfield data in [0, 1], spawn height of the ground under the footprint above the crop min)."""
+    """Crop ``(n, n)`` metres -> (hfield data ``(n*n,)`` in [0, 1], spawn height of the ground under the footprint
+    above the crop min); ``xp`` is ``np`` or ``jnp``."""
     lo = crop.min()
     rel = crop - lo
     data = xp.clip(rel / HFIELD_Z_SCALE, 0.0, 1.0)
     ground = xp.max(xp.where(spawn_mask(xs), rel, -1e9))
     return data.reshape(-1), ground
-
-
-def patch_from_crop(crop, patch_cells: int, xp=np):
-    """The centre ``(P, P)`` of a crop minus the height at its centre (mean of the 4 (or 1) central samples)."""
-    n = crop.shape[-1]
-    if patch_cells > n or (n - patch_cells) % 2:
-        raise ValueError(f"patch_cells={patch_cells} must be <= crop size {n} with the same parity")
-    a = (n - patch_cells) // 2
-    patch = crop[..., a : a + patch_cells, a : a + patch_cells]
-    m = n // 2
-    if n % 2:
-        centre = crop[..., m, m]
-    else:
-        centre = crop[..., m - 1 : m + 1, m - 1 : m + 1].mean(axis=(-1, -2))
-    return patch - centre[..., None, None]

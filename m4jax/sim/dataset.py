@@ -1,4 +1,4 @@
-"""The label dataset: shards of labelled terrain patches plus a manifest (format in notes/CONTRACTS.md).
+"""The label dataset: shards of labelled terrain patches plus a manifest.
 
 Layout of ``DIR``::
 
@@ -10,11 +10,11 @@ Layout of ``DIR``::
 Determinism: shard ``i`` depends only on (seed, i, config). Its terrains are ``generate(terrain_seed, ...)`` with
 ``terrain_seed = SeedSequence([seed, global terrain index])``; its start poses come from
 ``default_rng([seed, i])``. So a run can stop anywhere and ``resume=True`` recomputes exactly the missing
-shards: each shard file is written to a temporary name and ``os.replace``d into place, then the manifest is
+shards: each shard file is written atomically (:func:`m4jax._atomic.atomic_path`), then the manifest is
 rewritten the same way, so a finished shard is never half-written and a shard is only trusted once the manifest
 lists it with its sha256.
 
-Patches are cut on the host from the float64 crop of the regenerated terrain (:func:`m4jax.sim.crops.crop_np`),
+Patches are cut on the host from the float64 crop of the regenerated terrain (:func:`m4jax.terrain.patches.crop_np`),
 so ``patches=False`` (compact shards, e.g. to bring a GPU run home) loses nothing: :func:`fill_patches`
 rebuilds them bit-for-bit later from ``terrain_seed``, ``x_m``, ``y_m`` and ``yaw``.
 """
@@ -25,7 +25,6 @@ import dataclasses
 import hashlib
 import io
 import json
-import os
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -33,9 +32,10 @@ from pathlib import Path
 
 import numpy as np
 
-from m4jax.sim.crops import crop_np, patch_from_crop
+from m4jax._atomic import write_bytes
 from m4jax.sim.labels import LabelConfig, validity
 from m4jax.sim.model import hfield_xy
+from m4jax.terrain.patches import crop_np, patch_from_crop
 
 FORMAT_VERSION = 1
 
@@ -70,19 +70,11 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
 def _atomic_savez(path: Path, arrays: dict) -> None:
+    """``np.savez(path, **arrays)``, atomically (built in memory, then :func:`m4jax._atomic.write_bytes`)."""
     buf = io.BytesIO()
     np.savez(buf, **arrays)
-    _atomic_write_bytes(path, buf.getvalue())
+    write_bytes(path, buf.getvalue())
 
 
 def terrain_seed(seed: int, terrain_index: int) -> int:
@@ -179,7 +171,7 @@ def write_dataset(
             if p.exists() and _sha256(p) == s["sha256"]:
                 done[int(s["file"][6:11])] = s
     else:  # claim the folder for these settings at once, so a resume after an early stop is checked too
-        _atomic_write_bytes(mpath, json.dumps(fresh, indent=1).encode())
+        write_bytes(mpath, json.dumps(fresh, indent=1).encode())
     n_shards = -(-n // dcfg.shard_size)
 
     if backend == "mjx":
@@ -239,9 +231,9 @@ def write_dataset(
             done[i] = {"file": fname, "n": int(len(tidx)), "sha256": _sha256(out / fname),
                        "n_positive": int(label.sum()), "n_invalid": int((~valid).sum())}
             man = _manifest(out, lcfg, dcfg, n, seed, backend, per_device_batch, [done[k] for k in sorted(done)], patches)
-            _atomic_write_bytes(mpath, json.dumps(man, indent=1).encode())
+            write_bytes(mpath, json.dumps(man, indent=1).encode())
     man = _manifest(out, lcfg, dcfg, n, seed, backend, per_device_batch, [done[k] for k in sorted(done)], patches)
-    _atomic_write_bytes(mpath, json.dumps(man, indent=1).encode())
+    write_bytes(mpath, json.dumps(man, indent=1).encode())
     man["_stats"] = stats
     return man
 
@@ -292,5 +284,5 @@ def fill_patches(path: str | Path) -> dict:
     man["shards"] = shards
     man["config"]["patches"] = True
     man["config"]["patches_rebuilt"] = True
-    _atomic_write_bytes(path / "manifest.json", json.dumps(man, indent=1).encode())
+    write_bytes(path / "manifest.json", json.dumps(man, indent=1).encode())
     return man

@@ -21,11 +21,12 @@ import mujoco
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from m4jax.sim.crops import HFIELD_Z_SCALE, crop_jax, crop_to_hfield
+from m4jax.sim.crops import HFIELD_Z_SCALE, crop_to_hfield
 from m4jax.sim.env import M4Env, initial_qpos
 from m4jax.sim.labels import LabelConfig, LabelResult, apply_recipe
 from m4jax.sim.model import hfield_xy, load_model
 from m4jax.sim.modes import mode_ctrl
+from m4jax.terrain.patches import crop_jax
 
 
 def _check_crops(cfg: LabelConfig, crops) -> np.ndarray:

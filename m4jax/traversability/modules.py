@@ -1,64 +1,50 @@
-"""Flax NNX modules of the traversability nets, for training and fine-tuning.
+"""Flax NNX modules of the traversability nets, for fine-tuning and inspection (needs the ``nnx`` extra).
 
-Only training needs Flax: inference (:func:`m4jax.traversability.net.predict`) runs the pure forward
-:func:`m4jax.traversability.net.hazard` on the weights file's arrays, so a machine with JAX alone can score
-maps. The modules hold the same parameter names and shapes as :func:`m4jax.traversability.net.param_shapes`.
+Nothing else in the package imports this module: training, inference and weights files work on the flat
+parameter dict (:func:`m4jax.traversability.config.param_shapes`) with JAX alone. A module holds the same
+parameter names and shapes as attributes and, for ``nnx.Rngs(seed)``, the same initial values as
+:func:`m4jax.traversability.config.init_params` (both draw through
+:func:`~m4jax.traversability.config.initial_params`). :func:`m4jax.traversability.weights.as_model` (and so
+``predict``, ``save_weights``) accepts a module wherever it takes weights.
 """
 
 from __future__ import annotations
 
-import math
-
 import jax
 import jax.numpy as jnp
-import numpy as np
 from flax import nnx
 
-from m4jax.traversability.net import NetConfig, _readout_init, hazard
+from m4jax.traversability.config import NetConfig, initial_params
+from m4jax.traversability.forward import hazard
 
 
-class ShallowNet(nnx.Module):
-    """Wellhausen & Hutter 2021: parallel dilated 3x3 convs (no bias), ``|.|``, positive 1x1, ``exp(-.)``."""
+class _Net(nnx.Module):
+    """A net's parameters as ``nnx.Param`` attributes; the forward pass is the pure :func:`hazard`."""
 
     def __init__(self, config: NetConfig, *, rngs: nnx.Rngs):
         self.config = config
-        c, m = config.channels, len(config.modes)
-        for d in config.dilations:
-            setattr(self, f"conv_d{d}", nnx.Param(jax.random.normal(rngs.params(), (3, 3, 1, c)) * 0.5))
-        # Positive 1x1 weights through softplus; start near 0.1 each (a mild hazard).
-        self.head_raw = nnx.Param(jnp.full((c * len(config.dilations), m), -2.25))
-        self.readout = nnx.Param(jnp.asarray(np.repeat(_readout_init(config)[..., None], m, axis=-1)))
+        for name, value in initial_params(config, rngs.params).items():
+            setattr(self, name, nnx.Param(value))
+
+    def flat_params(self) -> dict[str, jax.Array]:
+        """The parameters as a flat ``{name: array}`` dict (:func:`params_of`)."""
+        return params_of(self)
 
     def __call__(self, x: jax.Array) -> jax.Array:
         """Heights ``(B, H, W)`` metres -> hazard ``(B, H, W, modes)`` for travel along +x."""
         return hazard(params_of(self), self.config, x)[:, :, :, 0]
 
 
-class DeepNet(nnx.Module):
+class ShallowNet(_Net):
+    """Wellhausen & Hutter 2021: parallel dilated 3x3 convs (no bias), ``|.|``, positive 1x1, ``exp(-.)``."""
+
+
+class DeepNet(_Net):
     """Dilated variant: zero-sum dilated 3x3 bank, ReLU, dilated 3x3 layers, 1x1 head, softplus hazard."""
-
-    def __init__(self, config: NetConfig, *, rngs: nnx.Rngs):
-        self.config = config
-        c, m, hdn = config.channels, len(config.modes), config.hidden
-        for d in config.dilations:
-            setattr(self, f"conv_d{d}", nnx.Param(jax.random.normal(rngs.params(), (3, 3, 1, c)) * 0.5))
-        self.bias0 = nnx.Param(jnp.zeros((c * len(config.dilations),)))
-        cin = c * len(config.dilations)
-        for i, _ in enumerate(config.hidden_dilations):
-            std = math.sqrt(2.0 / (9 * cin))
-            setattr(self, f"hidden{i}", nnx.Param(jax.random.normal(rngs.params(), (3, 3, cin, hdn)) * std))
-            setattr(self, f"hidden{i}_bias", nnx.Param(jnp.zeros((hdn,))))
-            cin = hdn
-        self.head = nnx.Param(jax.random.normal(rngs.params(), (cin, m)) * math.sqrt(1.0 / cin))
-        self.head_bias = nnx.Param(jnp.full((m,), -2.0))
-        self.readout = nnx.Param(jnp.asarray(np.repeat(_readout_init(config)[..., None], m, axis=-1)))
-
-    def __call__(self, x: jax.Array) -> jax.Array:
-        return hazard(params_of(self), self.config, x)[:, :, :, 0]
 
 
 def build(config: NetConfig, seed: int = 0) -> ShallowNet | DeepNet:
-    """A freshly initialised NNX module for ``config``."""
+    """A freshly initialised NNX module for ``config`` (its parameters equal ``init_params(config, seed)``)."""
     cls = ShallowNet if config.arch == "shallow" else DeepNet
     return cls(config, rngs=nnx.Rngs(seed))
 
@@ -72,3 +58,8 @@ def with_params(module: nnx.Module, params: dict) -> nnx.Module:
     """``module`` with its parameters replaced by ``params`` (same names), in place; returns it."""
     nnx.update(module, nnx.State({k: nnx.Param(jnp.asarray(v)) for k, v in params.items()}))
     return module
+
+
+def from_net(net) -> ShallowNet | DeepNet:
+    """An NNX module holding the weights of ``net`` (a :class:`~m4jax.traversability.weights.TraversabilityNet`)."""
+    return with_params(build(net.config), net.params)

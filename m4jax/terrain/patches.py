@@ -1,0 +1,70 @@
+"""Terrain crops and patches: a rotated square of terrain around a start pose, sampled so heading = +x.
+
+A crop is what one rollout drives on and, cut to its centre, the dataset patch. Crop sample ``[i, j]`` sits at
+local ``(u, v) = (xs[j], xs[i])`` (u forward along the heading, v to the left; ``xs`` are the sample offsets
+in metres, e.g. :func:`m4jax.sim.model.hfield_xy`), i.e. world ``p + R(yaw) (u, v)``; heights come from the
+terrain by bilinear interpolation (edge cells clamp). Terrain arrays follow :mod:`m4jax.grid`:
+``height[row=y, col=x]``, cell centres at ``(col + 0.5) * res``.
+
+Both a jax version (runs on the device inside the batched rollout) and a float64 numpy version (the reference,
+used by C MuJoCo rollouts and for rebuilding patches) are here; they agree to float32 rounding.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def _bilinear(height, res, px, py, xp):
+    """Bilinear sample of ``height`` ``(H, W)`` at world points ``(px, py)`` (equal shapes), edge cells clamped;
+    ``xp`` is ``np`` or ``jnp``."""
+    h, w = height.shape
+    cf = px / res - 0.5
+    rf = py / res - 0.5
+    c0 = xp.clip(xp.floor(cf), 0, w - 2)
+    r0 = xp.clip(xp.floor(rf), 0, h - 2)
+    tc = xp.clip(cf - c0, 0.0, 1.0)
+    tr = xp.clip(rf - r0, 0.0, 1.0)
+    c0 = c0.astype(np.int32)
+    r0 = r0.astype(np.int32)
+    h00 = height[r0, c0]
+    h01 = height[r0, c0 + 1]
+    h10 = height[r0 + 1, c0]
+    h11 = height[r0 + 1, c0 + 1]
+    return (h00 * (1 - tc) + h01 * tc) * (1 - tr) + (h10 * (1 - tc) + h11 * tc) * tr
+
+
+def crop_np(height: np.ndarray, res: float, x: float, y: float, yaw: float, xs: np.ndarray) -> np.ndarray:
+    """``(n, n)`` float64 crop of ``height`` (metres) around world ``(x, y)`` with heading ``yaw``."""
+    u, v = np.meshgrid(xs, xs)  # u varies along axis 1 (forward), v along axis 0 (left)
+    c, s = np.cos(yaw), np.sin(yaw)
+    px = x + c * u - s * v
+    py = y + s * u + c * v
+    return _bilinear(np.asarray(height, np.float64), res, px, py, np)
+
+
+def crop_jax(height: jax.Array, res: float, x, y, yaw, xs: np.ndarray) -> jax.Array:
+    """jax twin of :func:`crop_np` (float32, jit/vmap-able)."""
+    u, v = np.meshgrid(xs, xs)
+    c, s = jnp.cos(yaw), jnp.sin(yaw)
+    px = x + c * u - s * v
+    py = y + s * u + c * v
+    return _bilinear(height, res, px, py, jnp)
+
+
+def patch_from_crop(crop, patch_cells: int, xp=np):
+    """The centre ``(..., P, P)`` of crops ``(..., n, n)`` minus the height at each crop's centre (mean of the 4
+    (or 1) central samples). ``ValueError`` unless ``P <= n`` with the parity of ``n``."""
+    n = crop.shape[-1]
+    if patch_cells > n or (n - patch_cells) % 2:
+        raise ValueError(f"patch_cells={patch_cells} must be <= crop size {n} with the same parity")
+    a = (n - patch_cells) // 2
+    patch = crop[..., a : a + patch_cells, a : a + patch_cells]
+    m = n // 2
+    if n % 2:
+        centre = crop[..., m, m]
+    else:
+        centre = crop[..., m - 1 : m + 1, m - 1 : m + 1].mean(axis=(-1, -2))
+    return patch - centre[..., None, None]
