@@ -13,17 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from m4jax.traversability import net as N
-from m4jax.traversability.train import (
-    TrainConfig,
-    footprint_mask,
-    load_labels,
-    net_config_for,
-    split_by_seed,
-    synthetic_rule,
-    train,
-    write_synthetic_dataset,
-)
+from m4jax.traversability.config import NetConfig, footprint_mask, init_params
+from m4jax.traversability.data import load_labels, split_by_seed, synthetic_rule, write_synthetic_dataset
+from m4jax.traversability.predict import predict_patches
+from m4jax.traversability.train import TrainConfig, net_config_for, train
+from m4jax.traversability.weights import TraversabilityNet, load_weights
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +41,7 @@ def test_synthetic_dataset_follows_its_rule(dataset):
     data = load_labels(dataset, "drive")
     assert data.patches.shape == (384, 16, 16) and 0.2 < data.label.mean() < 0.9
     assert np.all(data.patches[:, 7:9, 7:9].min() > -1) and len(np.unique(data.terrain_seed)) == 6
-    region = footprint_mask(N.NetConfig(patch_cells=16))
+    region = footprint_mask(NetConfig(patch_cells=16))
     np.testing.assert_array_equal(synthetic_rule(data.patches, 0.05, region), data.label)
     tr, va = split_by_seed(data.terrain_seed, 0.2, 0)
     assert not set(data.terrain_seed[tr]) & set(data.terrain_seed[va]) and len(tr) + len(va) == 384
@@ -58,12 +52,12 @@ def test_tiny_training_lowers_loss(dataset, tmp_path):
     data = load_labels(dataset)
     tr, va = split_by_seed(data.terrain_seed, cfg.val_fraction, cfg.seed)
     ncfg = net_config_for(cfg, data)
-    init = N.TraversabilityNet(ncfg, {k: np.asarray(v) for k, v in N.init_params(ncfg, cfg.seed).items()})
-    before = _bce(N.predict_patches(init, data.patches[tr])[:, 0], data.label[tr])
+    init = TraversabilityNet(ncfg, {k: np.asarray(v) for k, v in init_params(ncfg, cfg.seed).items()})
+    before = _bce(predict_patches(init, data.patches[tr])[:, 0], data.label[tr])
     records = []
     result = train(cfg, data, log=records.append)
-    model = N.load_weights(result["export"])
-    after = _bce(N.predict_patches(model, data.patches[tr])[:, 0], data.label[tr])
+    model = load_weights(result["export"])
+    after = _bce(predict_patches(model, data.patches[tr])[:, 0], data.label[tr])
     assert after < 0.75 * before, (before, after)
     assert records[-1]["val_auc"] > 0.8 and records[-1]["step"] == result["steps"]
     lines = [json.loads(x) for x in (tmp_path / "tiny" / "metrics.jsonl").read_text().splitlines()]
@@ -106,7 +100,7 @@ def test_resume_after_sigkill_gives_identical_weights(dataset, tmp_path):
     assert 3 <= killed_at < total and not run_cfg.export.exists()
     resumed = train(dataclasses.replace(run_cfg, resume=True))
     assert resumed["steps"] == total
-    a, b = N.load_weights(ref["export"]).params, N.load_weights(resumed["export"]).params
+    a, b = load_weights(ref["export"]).params, load_weights(resumed["export"]).params
     for k in a:
         assert np.array_equal(a[k], b[k]), k
     ref_lines = (ref_cfg.out / "metrics.jsonl").read_text()
@@ -114,7 +108,7 @@ def test_resume_after_sigkill_gives_identical_weights(dataset, tmp_path):
 
 
 def test_export_defaults_to_the_run_dir_and_never_replaces_shipped_weights(dataset, tmp_path):
-    from m4jax.traversability.net import weights_path
+    from m4jax.traversability.weights import weights_path
 
     cfg = TrainConfig(data=Path(dataset), out=tmp_path / "run")
     assert cfg.export_path() == tmp_path / "run" / "traversability_drive.safetensors"
@@ -174,8 +168,8 @@ def test_report_table_and_figure(dataset, tmp_path):
     from m4jax.traversability.report import ReportConfig, report
 
     data = load_labels(dataset)
-    model = N.TraversabilityNet(net_config_for(_cfg(dataset, tmp_path, "r"), data),
-                                {k: np.asarray(v) for k, v in N.init_params(N.NetConfig(patch_cells=16)).items()})
+    model = TraversabilityNet(net_config_for(_cfg(dataset, tmp_path, "r"), data),
+                                {k: np.asarray(v) for k, v in init_params(NetConfig(patch_cells=16)).items()})
     res = report(ReportConfig(data=Path(dataset), out=tmp_path / "rep"), model=model, data=data)
     assert Path(res["figure"]).stat().st_size > 10_000 and "| classical, footprint min |" in res["table"]
     _, va = split_by_seed(data.terrain_seed, 0.2, 0)

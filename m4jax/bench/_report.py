@@ -1,4 +1,5 @@
-"""Shared helpers for benchmarks: timing, machine description, and writing one section of BENCHMARKS.md."""
+"""Shared helpers for benchmarks: timing, machine description, tables (:func:`m4jax._table.markdown_table`), and
+writing one section of BENCHMARKS.md."""
 
 from __future__ import annotations
 
@@ -9,6 +10,11 @@ import platform
 import time
 from collections.abc import Callable
 from pathlib import Path
+
+from m4jax._atomic import write_text
+from m4jax._table import markdown_table
+
+__all__ = ["HEADER", "machine", "markdown_table", "parse_config", "time_fn", "write_section"]
 
 HEADER = "# m4jax benchmarks\n\nWritten by `m4jax bench ...`; each section is rewritten by its own benchmark.\n"
 
@@ -38,12 +44,6 @@ def time_fn(fn: Callable[[], object], repeat: int = 5, warmup: int = 1) -> float
     return times[len(times) // 2]
 
 
-def markdown_table(header: list[str], rows: list[list[object]]) -> str:
-    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    out += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
-    return "\n".join(out)
-
-
 def write_section(key: str, body: str, path: str | Path = "BENCHMARKS.md") -> Path:
     """Replace (or append) the section between ``<!-- bench:key -->`` markers, atomically.
 
@@ -59,9 +59,7 @@ def write_section(key: str, body: str, path: str | Path = "BENCHMARKS.md") -> Pa
         text = pre + block + post
     else:
         text = text.rstrip() + "\n\n" + block + "\n"
-    tmp = path.with_suffix(".md.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    write_text(path, text)
     return path
 
 

@@ -1,6 +1,6 @@
 """``m4jax bench net``: traversability-net inference time on 200^2, 1000^2 and 2000^2 maps.
 
-Times :func:`m4jax.traversability.net.predict` (NumPy in, device array out: validation, transfer and the
+Times :func:`m4jax.traversability.predict.predict` (NumPy in, device array out: validation, transfer and the
 jitted net) and the jitted core alone on a device-resident map, for the orientation-free map (4 axis
 headings) and the +x heading, for the shipped net and both architectures. Writes section ``net-cpu`` or
 ``net-gpu`` of BENCHMARKS.md, by the JAX backend it runs on.
@@ -34,17 +34,17 @@ class BenchConfig:
 
 
 def _run_api(net, h, res):
-    from m4jax.traversability import net as N
+    from m4jax.traversability.predict import predict
 
-    return N.predict(net, h, res).block_until_ready()
+    return predict(net, h, res).block_until_ready()
 
 
 def _run_free(params, config, hj, vj, dilations, fused):
     import jax.numpy as jnp
 
-    from m4jax.traversability import net as N
+    from m4jax.traversability.predict import _predict
 
-    return N._predict(params, config, hj, vj, dilations, fused, jnp.float32(0), hj.shape, fill=False).block_until_ready()
+    return _predict(params, config, hj, vj, dilations, fused, jnp.float32(0), hj.shape, fill=False).block_until_ready()
 
 
 def _terrain(n: int, res: float) -> np.ndarray:
@@ -60,11 +60,12 @@ def run(cfg: BenchConfig = BenchConfig()) -> str:
     import jax.numpy as jnp
 
     from m4jax.bench._report import machine, markdown_table, time_fn, write_section
-    from m4jax.traversability import net as N
+    from m4jax.traversability.config import NetConfig, init_params
+    from m4jax.traversability.weights import TraversabilityNet, default_model
 
     nets = []
     for variant in ("", "deep"):
-        model = N.default_model("drive", variant)
+        model = default_model("drive", variant)
         if model is not None:
             c = model.config
             width = f"{c.channels} ch" if c.arch == "shallow" else f"{c.channels}/{c.hidden} ch"
@@ -72,8 +73,9 @@ def run(cfg: BenchConfig = BenchConfig()) -> str:
     have = {m.config.arch for _, m in nets}
     for arch in ("shallow", "deep"):
         if arch not in have:
-            cfg_n = N.NetConfig(arch=arch, channels=4 if arch == "shallow" else 8)
-            nets.append((f"{arch} (untrained weights, same cost)", N._as_model(N.build(cfg_n))))
+            cfg_n = NetConfig(arch=arch, channels=4 if arch == "shallow" else 8)
+            init = {k: np.asarray(v) for k, v in init_params(cfg_n).items()}
+            nets.append((f"{arch} (untrained weights, same cost)", TraversabilityNet(cfg_n, init)))
     gpu = jax.default_backend() != "cpu"
     rows = []
     for name, net in nets:

@@ -1,30 +1,42 @@
 """Traversability: a score in [0, 1] per cell and ground mode (1 = easy, < threshold = forbidden).
 
-``classical_traversability`` is the geometric fallback (slope, step, roughness); the learned net lives in
-``m4jax.traversability.net`` and is used by default where shipped weights exist.
+``classical_traversability`` is the geometric fallback (slope, step, roughness); the learned net scores maps
+with :func:`predict` where shipped weights exist (:func:`default_model`). Modules, one concern each:
+
+* :mod:`~m4jax.traversability.config` -- :class:`NetConfig`, parameter names and shapes, initial values;
+* :mod:`~m4jax.traversability.forward` -- the pure forward pass (per-cell hazard, patch readout);
+* :mod:`~m4jax.traversability.weights` -- :class:`TraversabilityNet`, safetensors files, shipped weights;
+* :mod:`~m4jax.traversability.predict` -- scoring maps and patches;
+* :mod:`~m4jax.traversability.data` -- label datasets, the seed split, synthetic labels, the compact format;
+* :mod:`~m4jax.traversability.metrics` -- ROC-AUC, calibration, the classical baseline per patch;
+* :mod:`~m4jax.traversability.train` -- the training loop (``m4jax train``), with
+  :mod:`~m4jax.traversability.checkpoint`;
+* :mod:`~m4jax.traversability.modules` -- optional Flax NNX modules (nothing else imports Flax).
 """
 
 from m4jax.traversability.classical import ClassicalParams, classical_traversability
+from m4jax.traversability.config import NetConfig
+from m4jax.traversability.predict import predict, predict_layers, predict_patches
+from m4jax.traversability.weights import TraversabilityNet, default_model, load_weights, save_weights, weights_path
 
-__all__ = ["ClassicalParams", "classical_traversability"]
+__all__ = [
+    "ClassicalParams", "NetConfig", "TraversabilityNet", "classical_traversability", "default_model",
+    "default_traversability", "load_weights", "predict", "predict_layers", "predict_patches", "save_weights",
+    "traversability_source", "weights_path",
+]
 
 
 def default_traversability(height, grid, layers) -> dict:
-    """Score each named layer with the shipped net where its weights exist, else with the classical score."""
+    """``{layer: (H, W) score}`` for ``height`` ``(H, W)`` on ``grid``: each named layer (ground mode) scored by
+    the shipped net where its weights exist (:func:`default_model`), else by the classical score."""
     import jax.numpy as jnp
 
     out = {}
     classical = None
     for name in dict.fromkeys(layers):
-        model = None
-        try:
-            from m4jax.traversability import net
-        except ImportError:
-            net = None
-        if net is not None and hasattr(net, "default_model"):
-            model = net.default_model(name)
+        model = default_model(name)
         if model is not None:
-            out[name] = jnp.asarray(net.predict(model, height, grid.resolution))
+            out[name] = jnp.asarray(predict(model, height, grid.resolution))
         else:
             if classical is None:
                 classical = classical_traversability(height, grid.resolution)
@@ -33,10 +45,6 @@ def default_traversability(height, grid, layers) -> dict:
 
 
 def traversability_source(layer: str) -> str:
-    """Which scorer :func:`default_traversability` uses for ``layer``: the shipped net's file, or classical."""
-    try:
-        from m4jax.traversability import net
-    except ImportError:
-        return "classical"
-    path = net.weights_path(layer) if hasattr(net, "weights_path") else None
+    """Which scorer :func:`default_traversability` uses for ``layer``: ``"net (<file name>)"`` or ``"classical"``."""
+    path = weights_path(layer)
     return f"net ({path.name})" if path is not None and path.is_file() else "classical"

@@ -50,7 +50,7 @@ def save(directory: str | os.PathLike, step: int, state, keep: int = 2) -> Path:
     meta = {"format": FORMAT, "step": str(int(step)), "treedef": str(treedef),
             "shapes": json.dumps([[list(t.shape), t.dtype.str] for t in tensors.values()])}
     path = _path(directory, int(step))
-    with atomic_path(path) as tmp:
+    with atomic_path(path, mode=0o644) as tmp:
         save_file(tensors, str(tmp), metadata=meta)
     for old in steps(directory)[:-keep] if keep > 0 else []:
         _path(directory, old).unlink(missing_ok=True)

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from m4jax._atomic import atomic_path, write_text
+from m4jax.terrain.patches import crop_np, patch_from_crop
 from m4jax.traversability.config import NetConfig, footprint_mask
 
 
@@ -46,19 +47,28 @@ class LabelSet:
     label: np.ndarray
     """``(N,)`` uint8, 1 = traversable."""
     terrain_seed: np.ndarray
+    """``(N,)`` int64, the generated terrain each row was cut from (the unit of the train/val split)."""
     yaw: np.ndarray
+    """``(N,)`` float32 heading of the start pose on that terrain, radians."""
     advance_m: np.ndarray
+    """``(N,)`` float32 distance the rollout advanced."""
     manifest: dict
+    """The dataset's ``manifest.json``."""
     data_hash: str
     """sha256 over the shards' sha256 in manifest order: names this exact data."""
 
     @property
     def resolution_m(self) -> float:
+        """Cell size of the patches in metres (the manifest's ``resolution_m``)."""
         return float(self.manifest["resolution_m"])
 
 
 def load_labels(directory: str | os.PathLike, mode: str | None = None, verify: bool = True) -> LabelSet:
-    """Read and check a label dataset directory (format above); clear errors on anything malformed."""
+    """Read and check a label dataset directory (format above); rows with ``valid == 0`` are dropped.
+
+    ``mode``: the manifest must be for this ground mode. ``verify``: check each shard's sha256 against the
+    manifest. Raises ``FileNotFoundError`` (no manifest, a missing shard) or ``ValueError`` (anything malformed).
+    """
     directory = Path(directory)
     mpath = directory / "manifest.json"
     if not mpath.is_file():
@@ -125,7 +135,7 @@ def split_by_seed(terrain_seed: np.ndarray, val_fraction: float, seed: int) -> t
     return np.flatnonzero(~is_val), np.flatnonzero(is_val)
 
 
-# ------------------------------------------------------------------------------------------ synthetic task
+# ------------------------------------------------------------------------------------------ synthetic labels
 
 
 def synthetic_rule(patches: np.ndarray, resolution: float, region: np.ndarray, max_step_m: float = 0.06) -> np.ndarray:
@@ -143,7 +153,7 @@ def synthetic_rule(patches: np.ndarray, resolution: float, region: np.ndarray, m
 def write_synthetic_dataset(directory: str | os.PathLike, n: int, *, seed: int = 0, patch_cells: int = 16,
                             resolution: float = 0.05, terrains: int = 8, shard_size: int = 4096,
                             mode: str = "drive") -> Path:
-    """Write a label dataset in the CONTRACTS.md format whose labels follow :func:`synthetic_rule`.
+    """Write a label dataset (format above) of ``n`` rows whose labels follow :func:`synthetic_rule`; returns ``directory``.
 
     Patches are cut, at random centres and headings, out of :func:`m4jax.terrain.generate.generate` maps
     (``terrains`` seeds), rotated so the heading is +x and centre-subtracted, like the MJX labeller does.
@@ -156,7 +166,7 @@ def write_synthetic_dataset(directory: str | os.PathLike, n: int, *, seed: int =
     directory.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
     side = 160
-    ncfg = netlib.NetConfig(patch_cells=patch_cells, resolution_m=resolution)
+    ncfg = NetConfig(patch_cells=patch_cells, resolution_m=resolution)
     region = footprint_mask(ncfg)
     per = int(math.ceil(n / terrains))
     offs = (np.arange(patch_cells) - (patch_cells - 1) / 2)
@@ -186,16 +196,15 @@ def write_synthetic_dataset(directory: str | os.PathLike, n: int, *, seed: int =
     shards = []
     for i, s0 in enumerate(range(0, len(pats), shard_size)):
         name = f"shard_{i:05d}.npz"
-        tmp = directory / (name + ".tmp.npz")
-        np.savez(tmp, **{k: v[s0 : s0 + shard_size] for k, v in cols.items()})
-        os.replace(tmp, directory / name)
-        shards.append({"file": name, "n": int(min(shard_size, len(pats) - s0)), "sha256": netlib.file_sha256(directory / name)})
+        with atomic_path(directory / name) as tmp:
+            np.savez(tmp, **{k: v[s0 : s0 + shard_size] for k, v in cols.items()})
+        shards.append({"file": name, "n": int(min(shard_size, len(pats) - s0)), "sha256": file_sha256(directory / name)})
     manifest = {"mode": mode, "resolution_m": resolution, "patch_cells": patch_cells, "n": int(len(pats)),
                 "seed": seed, "source": "synthetic rule (m4jax.traversability.train.synthetic_rule), not MJX",
                 "config": {"rule": "max 1-2 cell height jump in the swept footprint <= 0.06 m", "terrains": terrains,
                            "dataset": {"terrain_cells": side, "generator": gen_opts}},
                 "shards": shards}
-    (directory / "manifest.json").write_text(json.dumps(manifest, indent=1))
+    write_text(directory / "manifest.json", json.dumps(manifest, indent=1))
     return directory
 
 
@@ -210,6 +219,11 @@ def write_compact(directory: str | os.PathLike, path: str | os.PathLike) -> Path
 
     Needs the labeller's ``x_m``/``y_m`` fields. :func:`read_compact` regenerates the patches from the
     terrain seeds exactly as the labeller cut them and checks them against the sha256 stored here.
+
+    ``path`` (written atomically, exactly at that name) is a compressed ``.npz``: ``meta``, uint8 bytes of a JSON
+    object ``{"manifest", "data_hash", "patches_sha256"}`` (sha256 of the ``(N, P, P)`` float32 patches in row
+    order), and the ``(N,)`` columns ``label``, ``terrain_seed``, ``yaw``, ``advance_m``, ``x_m``, ``y_m`` of the
+    valid rows in manifest order.
     """
     data = load_labels(directory)
     extra = {}
@@ -224,7 +238,8 @@ def write_compact(directory: str | os.PathLike, path: str | os.PathLike) -> Path
     meta = {"manifest": man, "data_hash": data.data_hash,
             "patches_sha256": hashlib.sha256(np.ascontiguousarray(data.patches).tobytes()).hexdigest()}
     path = Path(path)
-    np.savez_compressed(path, meta=np.frombuffer(json.dumps(meta).encode(), np.uint8), **cols)
+    with atomic_path(path, suffix=".npz") as tmp:
+        np.savez_compressed(tmp, meta=np.frombuffer(json.dumps(meta).encode(), np.uint8), **cols)
     return path
 
 
@@ -242,7 +257,8 @@ def _rebuild_terrain(args):
 
 
 def read_compact(path: str | os.PathLike, workers: int = 0) -> LabelSet:
-    """Inverse of :func:`write_compact`: regenerate the patches (in ``workers`` processes) and verify them."""
+    """Inverse of :func:`write_compact`: regenerate the patches (in ``workers`` processes, 0 = one per CPU) and
+    verify them; ``ValueError`` if they differ from the originals."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 

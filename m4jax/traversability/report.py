@@ -22,8 +22,14 @@ from pathlib import Path
 
 import numpy as np
 
-from m4jax.traversability import net as netlib
-from m4jax.traversability import train as trainlib
+from m4jax._atomic import atomic_path, write_text
+from m4jax._table import markdown_table
+from m4jax.traversability.config import footprint_mask
+from m4jax.traversability.data import LabelSet, load_labels, split_by_seed
+from m4jax.traversability.forward import hazard
+from m4jax.traversability.metrics import classical_patch_scores, metrics
+from m4jax.traversability.predict import predict, predict_patches
+from m4jax.traversability.weights import TraversabilityNet, default_model, load_weights
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,8 +81,8 @@ def _extra_columns(directory: Path, names: tuple[str, ...]) -> dict[str, np.ndar
     return {k: np.concatenate(v) for k, v in out.items()}
 
 
-def report(cfg: ReportConfig, model: netlib.TraversabilityNet | None = None,
-           data: trainlib.LabelSet | None = None) -> dict:
+def report(cfg: ReportConfig, model: TraversabilityNet | None = None,
+           data: LabelSet | None = None) -> dict:
     """Score held-out patches; write ``report_<mode>.{md,json,png}`` into ``cfg.out``; return the numbers."""
     import jax.numpy as jnp
     import matplotlib
@@ -87,39 +93,37 @@ def report(cfg: ReportConfig, model: netlib.TraversabilityNet | None = None,
     from m4jax.traversability.classical import classical_traversability
 
     if model is None:
-        model = netlib.load_weights(cfg.weights) if cfg.weights else netlib.default_model(cfg.mode)
+        model = load_weights(cfg.weights) if cfg.weights else default_model(cfg.mode)
         if model is None:
             raise FileNotFoundError(f"no weights for mode {cfg.mode!r}: pass --weights or train one (m4jax train)")
-    data = data if data is not None else trainlib.load_labels(cfg.data, cfg.mode)
+    data = data if data is not None else load_labels(cfg.data, cfg.mode)
     tcfg = model.metadata.get("train_config", {})
-    _, va = trainlib.split_by_seed(data.terrain_seed, tcfg.get("val_fraction", 0.2), tcfg.get("seed", 0))
+    _, va = split_by_seed(data.terrain_seed, tcfg.get("val_fraction", 0.2), tcfg.get("seed", 0))
     if model.metadata.get("data_hash") not in (None, data.data_hash):
         print("note: these labels are not the ones the net was trained on (data hash differs)", file=sys.stderr)
     if len(va) > cfg.max_patches:
         va = np.sort(np.random.default_rng(0).choice(va, cfg.max_patches, replace=False))
     x, y = data.patches[va], data.label[va]
     ncfg = model.config
-    region = trainlib.footprint_mask(ncfg)
+    region = footprint_mask(ncfg)
 
-    scores = {"net (patch readout)": netlib.predict_patches(model, x)[:, 0]}
+    scores = {"net (patch readout)": predict_patches(model, x)[:, 0]}
     params = {k: jnp.asarray(v) for k, v in model.params.items()}
     cell = []
     for i in range(0, len(x), 4096):
-        hz = netlib.hazard(params, ncfg, jnp.asarray(x[i : i + 4096]))[:, :, :, 0, 0]
+        hz = hazard(params, ncfg, jnp.asarray(x[i : i + 4096]))[:, :, :, 0, 0]
         cell.append(np.asarray(jnp.min(jnp.where(jnp.asarray(region), jnp.exp(-hz), 1.0), axis=(1, 2))))
     scores["net map, footprint min"] = np.concatenate(cell)
-    cls = trainlib.classical_patch_scores(x, ncfg.resolution_m, region)
+    cls = classical_patch_scores(x, ncfg.resolution_m, region)
     scores["classical, footprint min"] = cls["min"]
     scores["classical, footprint mean"] = cls["mean"]
 
     rows, results = [], {}
     for name, s in scores.items():
-        m = trainlib.metrics(s, y)
+        m = metrics(s, y)
         best, thr = _best_acc(s, y)
         results[name] = {**m, "best_acc": best, "best_threshold": thr}
         rows.append([name, f"{m['auc']:.4f}", f"{m['acc']:.3f}", f"{best:.3f} @ {thr:.2f}", f"{m['ece']:.3f}"])
-    from m4jax.bench._report import markdown_table
-
     trained_on = model.metadata.get("trained_on", {})
     table = markdown_table(["method", "ROC-AUC", "acc @ 0.5", "best acc @ thr", "ECE"], rows)
     header = (f"Held-out terrain: {len(np.unique(data.terrain_seed[va]))} terrain seeds never seen in training, "
@@ -144,7 +148,7 @@ def report(cfg: ReportConfig, model: netlib.TraversabilityNet | None = None,
         seed = int(data.terrain_seed[va][0])
         nside = int(gen["terrain_cells"])
         hmap = generate(seed, (nside, nside), ncfg.resolution_m, **gen.get("generator", {}))
-        net_map = np.asarray(netlib.predict(model, hmap, ncfg.resolution_m))
+        net_map = np.asarray(predict(model, hmap, ncfg.resolution_m))
         cls_map = np.asarray(classical_traversability(hmap, ncfg.resolution_m))
         sel = np.flatnonzero(data.terrain_seed == seed)
         ext = (0, nside * ncfg.resolution_m, 0, nside * ncfg.resolution_m)
@@ -167,10 +171,11 @@ def report(cfg: ReportConfig, model: netlib.TraversabilityNet | None = None,
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     png = out / f"report_{cfg.mode}.png"
-    fig.savefig(png, dpi=110)
+    with atomic_path(png) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
-    (out / f"report_{cfg.mode}.md").write_text(text + f"\n![report]({png.name})\n")
-    (out / f"report_{cfg.mode}.json").write_text(json.dumps(results, indent=1))
+    write_text(out / f"report_{cfg.mode}.md", text + f"\n![report]({png.name})\n")
+    write_text(out / f"report_{cfg.mode}.json", json.dumps(results, indent=1))
     return {"table": text, "figure": str(png), "results": results}
 
 
