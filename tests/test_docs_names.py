@@ -55,7 +55,7 @@ def _test_ids() -> list[str]:
 def test_page_cites_the_core_modules():
     names = set(_names())
     for must in ("m4jax.planning.build_graph", "m4jax.planning.solve_value", "m4jax.planning.path.build_segments",
-                 "m4jax.loop.follow.Follower", "m4jax.mapping.update", "m4jax.traversability.net.default_model",
+                 "m4jax.loop.follow.Follower", "m4jax.mapping.update", "m4jax.traversability.weights.default_model",
                  "m4jax.grid.GridSpec"):
         assert must in names, f"docs/architecture.md should cite {must}"
     assert len(names) >= 40

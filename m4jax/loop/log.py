@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from m4jax._atomic import atomic_path
+
 
 class RunRecorder:
     """Accumulates frames, clouds, plans and map snapshots; :meth:`flush` rewrites the file atomically."""
@@ -103,10 +105,9 @@ class RunRecorder:
         return a
 
     def flush(self) -> None:
-        """Write everything so far to ``path`` (tmp file + ``os.replace``: readers never see half a file)."""
+        """Write everything so far to ``path`` as a compressed ``.npz`` at exactly that name, atomically
+        (:func:`m4jax._atomic.atomic_path`: readers never see half a file)."""
         if self.path is None or not self.times:
             return
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.path.with_name(self.path.name + ".tmp.npz")
-        np.savez_compressed(tmp, **self.arrays())
-        os.replace(tmp, self.path)
+        with atomic_path(self.path, suffix=".npz") as tmp:
+            np.savez_compressed(tmp, **self.arrays())

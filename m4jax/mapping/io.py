@@ -24,6 +24,7 @@ from pathlib import Path
 import jaxlie
 import numpy as np
 
+from m4jax._atomic import atomic_path
 from m4jax.grid import GridSpec
 
 
@@ -223,7 +224,8 @@ def write_bag(path, frames: list[Frame], cloud_topic: str = "/camera/depth/point
 # map output
 # ---------------------------------------------------------------------------------------------------------------
 def save_map(path, state, params=None) -> Path:
-    """Write every layer (world heights for elevation / upper_bound) plus the grid to ``.npz``."""
+    """Write every layer (world heights for elevation / upper_bound) plus the grid to ``path``, an ``.npz`` at exactly
+    that name, atomically (:func:`m4jax._atomic.atomic_path`); returns ``path``."""
     from m4jax.mapping.state import LAYERS
 
     path = Path(path)
@@ -232,9 +234,8 @@ def save_map(path, state, params=None) -> Path:
     arrays["elevation_world"] = np.asarray(state.world_elevation())
     arrays["upper_bound_world"] = np.where(arrays["is_upper_bound"] > 0, arrays["upper_bound"] + float(state.center_z), np.nan)
     arrays.update(resolution=np.float64(grid.resolution), origin=np.asarray(grid.origin), center_z=np.float64(state.center_z))
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez_compressed(tmp, **arrays)
-    tmp.replace(path)
+    with atomic_path(path, suffix=".npz") as tmp:
+        np.savez_compressed(tmp, **arrays)
     return path
 
 

@@ -11,6 +11,7 @@ from typing import Literal
 import numpy as np
 import tyro
 
+from m4jax._atomic import check_target
 from m4jax.grid import GridSpec
 from m4jax.planning.modes import thesis_modes
 from m4jax.planning.plan import Plan, drone_plan, plan
@@ -132,20 +133,23 @@ def _print_tables(name, m4: Plan, drone: Plan) -> None:
 
 
 def _save(path: Path, height, trav, m4: Plan) -> None:
-    import os
+    """Write every array the planner used to ``path`` (a compressed ``.npz`` at exactly that name), atomically."""
+    from m4jax._atomic import atomic_path
 
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez_compressed(
-        tmp, elevation=height, traversability=np.asarray(trav), move=np.asarray(m4.graph.move),
-        switch=np.asarray(m4.graph.switch), value=m4.value, path=m4.waypoints,
-        path_modes=np.array([m4.mode_names.index(m) for m in m4.modes], np.int32), mode_names=np.array(m4.mode_names),
-    )
-    os.replace(tmp, path)
+    with atomic_path(path, suffix=".npz") as tmp:
+        np.savez_compressed(
+            tmp, elevation=height, traversability=np.asarray(trav), move=np.asarray(m4.graph.move),
+            switch=np.asarray(m4.graph.switch), value=m4.value, path=m4.waypoints,
+            path_modes=np.array([m4.mode_names.index(m) for m in m4.modes], np.int32), mode_names=np.array(m4.mode_names),
+        )
 
 
 def main(argv: list[str] | None = None) -> int:
     args = tyro.cli(PlanArgs, args=argv)
     try:
+        for out in (args.png, args.save):  # refuse a directory or device as output before planning
+            if out is not None:
+                check_target(out)
         name, height, grid, start, goal = load_task(args)
         energy = args.energy.model()
         energy = energy.restrict(tuple(m.strip() for m in args.modes.split(",")))

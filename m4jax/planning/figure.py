@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
+
+from m4jax._atomic import atomic_path
 
 MODE_COLOURS = {"drive": "#7b2cbf", "fly": "#2a9d8f", "segway": "#e76f51", "drone": "#1d4ed8"}
 
 
 def draw_plan(path, height, grid, m4, drone=None, title: str = "") -> Path:
+    """Draw terrain ``height`` ``(H, W)`` on ``grid`` and the costmap, with the paths of ``m4`` (and ``drone``), as a
+    PNG written atomically at ``path`` (PNG whatever its extension); returns ``path``.
+
+    Raises ``IsADirectoryError`` / ``ValueError`` if ``path`` exists and is not a regular file.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -45,9 +51,9 @@ def draw_plan(path, height, grid, m4, drone=None, title: str = "") -> Path:
         ax.legend(uniq.values(), uniq.keys(), loc="upper left", fontsize=8)
         ax.set_xlabel("x m")
         ax.set_ylabel("y m")
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    try:
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=110)
+    finally:
+        plt.close(fig)
+    return Path(path)

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from m4jax._atomic import atomic_path
 from m4jax.grid import GridSpec
 
 
@@ -214,7 +215,8 @@ def _mapping_output(d: dict, path: Path, resolution: float | None) -> MapData:
 
 
 def save_plan(path: str | os.PathLike, plan, height: np.ndarray, grid: GridSpec, start, goal) -> None:
-    """Write a plan (anything with ``segments``; a :class:`PlanData` or the planner's ``Plan``) and its map."""
+    """Write a plan (anything with ``segments``; a :class:`PlanData` or the planner's ``Plan``) and its map to
+    ``path``, an ``.npz`` at exactly that name, atomically (:func:`m4jax._atomic.atomic_path`)."""
     wps, modes, seg = [], [], []
     from m4jax.viewer.scene import _items
 
@@ -223,17 +225,15 @@ def save_plan(path: str | os.PathLike, plan, height: np.ndarray, grid: GridSpec,
         wps.append(w)
         modes += [str(mode)] * len(w)
         seg += [i] * len(w)
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(
-        tmp,
-        height=np.asarray(height, np.float32), resolution=np.float64(grid.resolution), origin=np.asarray(grid.origin),
-        start=np.asarray(start, np.float64), goal=np.asarray(goal, np.float64),
-        waypoints=np.concatenate(wps) if wps else np.zeros((0, 3), np.float32), modes=np.asarray(modes, dtype=str).reshape(-1),
-        segment=np.asarray(seg, np.int32), energy_J=np.float64(plan.energy_J), time_s=np.float64(plan.time_s),
-        length_m=np.float64(plan.length_m), reachable=np.bool_(plan.reachable),
-    )
-    os.replace(tmp, path)
+    with atomic_path(path, suffix=".npz") as tmp:
+        np.savez(
+            tmp,
+            height=np.asarray(height, np.float32), resolution=np.float64(grid.resolution), origin=np.asarray(grid.origin),
+            start=np.asarray(start, np.float64), goal=np.asarray(goal, np.float64),
+            waypoints=np.concatenate(wps) if wps else np.zeros((0, 3), np.float32), modes=np.asarray(modes, dtype=str).reshape(-1),
+            segment=np.asarray(seg, np.int32), energy_J=np.float64(plan.energy_J), time_s=np.float64(plan.time_s),
+            length_m=np.float64(plan.length_m), reachable=np.bool_(plan.reachable),
+        )
 
 
 def _segments(wps: np.ndarray, modes: np.ndarray, seg: np.ndarray | None, path) -> list:
@@ -308,7 +308,8 @@ def load_run(path: str | os.PathLike) -> RunLog:
 
 
 def save_run(path: str | os.PathLike, run: RunLog) -> None:
-    """Write a :class:`RunLog` in the layout :func:`load_run` reads (atomically)."""
+    """Write a :class:`RunLog` in the layout :func:`load_run` reads to ``path`` (an ``.npz`` at exactly that name),
+    atomically (:func:`m4jax._atomic.atomic_path`)."""
     arrays = dict(times=run.times, poses=run.poses, modes=np.asarray(run.modes, dtype=str), **run.per_frame)
     if run.status:
         arrays["status"] = np.asarray(run.status)
@@ -323,7 +324,5 @@ def save_run(path: str | os.PathLike, run: RunLog) -> None:
                 arrays[k] = np.asarray(getattr(run.map, k))
     if run.plan is not None:
         arrays.update(plan_waypoints=run.plan.waypoints, plan_modes=np.asarray(run.plan.modes, dtype=str))
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, **arrays)
-    os.replace(tmp, path)
+    with atomic_path(path, suffix=".npz") as tmp:
+        np.savez(tmp, **arrays)
