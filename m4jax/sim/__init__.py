@@ -6,7 +6,7 @@ Public entry points:
 * :data:`MODES` / :class:`GroundMode` - locomotion modes as data (``drive``, ``crouch``).
 * :class:`LabelConfig` and :func:`label_batch` - the Chavez-Garcia style label recipe on MJX.
 * :func:`reference_labels` - the identical recipe on C MuJoCo (CPU reference).
-* :func:`write_dataset` - sharded, resumable dataset writer (see CONTRACTS "Label dataset").
+* :func:`write_dataset` - sharded, resumable dataset writer (format: :mod:`m4jax.sim.dataset`).
 """
 
 from m4jax.sim.dataset import DatasetConfig, fill_patches, read_dataset, write_dataset
