@@ -1,22 +1,21 @@
-"""Baseline solvers agree with scipy's Dijkstra (and a brute-force Floyd-Warshall) on random graphs."""
+"""The anchor solvers of m4jax.bench.anchors and the scipy reference agree with scipy's Dijkstra (and a brute-force Floyd-Warshall) on random graphs."""
 
 import math
 
 import numpy as np
 import pytest
 
-from m4jax.planning.baselines import (
+from m4jax.bench.anchors import (
     TimeLimitExceeded,
     ground_weights,
     path_cost,
     pyastar2d_path,
     python_astar,
     python_dijkstra_value,
-    scipy_graph,
-    scipy_value,
     wavefront_value,
 )
 from m4jax.planning.costmap import DIRS
+from m4jax.planning.reference import scipy_graph, scipy_value
 
 M, H, W = 2, 7, 9  # one shape for every jitted call: one compile
 

@@ -1,14 +1,22 @@
-"""``m4jax bench kernel-ab``: each config really is solved with its own settings (values against scipy's
+"""``python tools/kernel_ab.py``: each config really is solved with its own settings (values against scipy's
 Dijkstra, batch counts against a direct ``solve_tiles`` call), and bad config lists get a clear error."""
 
+import importlib.util
 import json
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from m4jax.bench import kernel_ab as kab
-from m4jax.planning import tiled
-from m4jax.planning.baselines import scipy_graph, scipy_value
+from m4jax.planning.reference import scipy_graph, scipy_value
+from m4jax.planning.solve import solve_tiles
+
+_TOOL = Path(__file__).resolve().parents[1] / "tools" / "kernel_ab.py"
+_spec = importlib.util.spec_from_file_location("kernel_ab", _TOOL)
+kab = importlib.util.module_from_spec(_spec)
+sys.modules["kernel_ab"] = kab  # its dataclasses look their module up there
+_spec.loader.exec_module(kab)
 
 CONFIGS = [["small tiles", {}, {"tile": 8, "local_rounds": 1}], ["big tiles", {}, {"tile": 16, "local_rounds": 2}]]
 
@@ -29,13 +37,12 @@ def test_each_config_is_solved_with_its_own_schedule(graph):
         fin = np.isfinite(ref)
         assert np.array_equal(np.isfinite(v), fin)
         assert np.max(np.abs(v[fin] - ref[fin]) / np.maximum(np.abs(ref[fin]), 1e-9)) <= 1e-5
-        _, direct = tiled.solve_tiles(*graph, max_iters=100_000, tile=config[2]["tile"],
-                                      local_rounds=config[2]["local_rounds"])
+        _, direct = solve_tiles(*graph, max_iters=100_000, tile=config[2]["tile"],
+                                local_rounds=config[2]["local_rounds"])
         assert [r["batches"] for r in rows[config[0]]] == [int(direct)] * 2
         assert all(r["identical"] for r in rows[config[0]])  # no GPU: the XLA path on both sides
         batches.append(int(direct))
     assert batches[0] != batches[1]  # the two schedules differ, so neither run reused the other's trace
-    assert tiled._KERNEL_OPTS == tiled.KERNEL_DEFAULT  # the module is left as it was
     body = kab.report(CONFIGS, rows, {}, kab.Config(rounds=2, reps=1), "cpu")
     assert "| small tiles | default | tile 8, 1 round(s), batch auto |" in body
 
@@ -48,6 +55,7 @@ def test_each_config_is_solved_with_its_own_schedule(graph):
     ('[["a", {}, {"tiles": 8}]]', "schedule keys"),
     ('[["a", {}, {"tile": 0}]]', "schedule keys"),
     ('[["a", {"pakced": true}, {}]]', "unknown kernel option"),
+    ('[["a", {"depth": 0}, {}]]', "depth must be"),
 ])
 def test_bad_configs_get_a_clear_error(text, message, capsys):
     with pytest.raises(ValueError, match=message.replace("[", r"\[")):

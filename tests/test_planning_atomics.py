@@ -1,5 +1,5 @@
-"""The relaxed atomic min of non-negative keys (m4jax.planning._atomics), in Pallas' interpreter: the same result
-as numpy's ``minimum.at`` over many programs hitting the same slots, and a clear error for GPU-only profiling."""
+"""The relaxed atomic min of non-negative keys (m4jax.planning.solve._atomics), in Pallas' interpreter: the same
+result as numpy's ``minimum.at`` over many programs hitting the same slots."""
 
 from functools import partial
 
@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 from jax.experimental import pallas as pl
 
-from m4jax.planning import _atomics
-from m4jax.planning._tile_kernel import relax_select
+from m4jax.planning.solve import _atomics
 
 
 def _scatter_min(vals, idx, n, relaxed):
@@ -43,11 +42,3 @@ def test_relaxed_primitive_available():
     """On the JAX this project pins, the relaxed primitive is built (no silent fallback to the slower atomic)."""
     assert _atomics.HAVE_RELAXED
 
-
-def test_tprof_needs_a_gpu():
-    t, m, nt = 4, 1, 4
-    s = t + 2
-    args = (jnp.zeros((nt + 1, t, m, t)), jnp.zeros(nt + 1), jnp.zeros((9, nt), jnp.int32),
-            jnp.zeros((8, nt, s, m, s)), jnp.zeros((0, nt, s, m, s)), jnp.zeros((nt, 12, m, s)))
-    with pytest.raises(ValueError, match="tprof reads the GPU's clocks"):
-        relax_select(*args, batch=2, interpret=True, tprof=True)

@@ -175,7 +175,7 @@ def test_tiles_pass_paths_through_tile_corners():
 
 def test_tiles_unrolled_sweeps_give_the_same_values():
     """Accelerators unroll the sweeps' line loops (a speed choice only): the values must not change."""
-    from m4jax.planning.tiled import solve_tiles
+    from m4jax.planning.solve import solve_tiles
 
     graph, (h, w) = _random_graph(4, shape=(16, 20))
     gv = goal_values((2, h, w), jnp.array([4, 15]), jnp.array([True, False]))
@@ -186,17 +186,15 @@ def test_tiles_unrolled_sweeps_give_the_same_values():
     _check(graph, (4, 15), [0], "tiles", tile=4, batch=3)
 
 
-def test_tiles_batches_per_trip_change_nothing(monkeypatch):
-    """``steps`` batches per loop trip (a GPU speed option, the kernel's ``inner`` is tested with the kernel): the
+def test_tiles_batches_per_trip_change_nothing():
+    """``KernelOptions.steps`` batches per loop trip (the kernel's ``inner`` is tested with the kernel): the
     batches past the fixed point are empty, so values and the batch count stay the same."""
-    from m4jax.planning import tiled
+    from m4jax.planning.solve import KernelOptions, solve_tiles
 
     graph, (h, w) = _random_graph(5, shape=(24, 28))
     gv = goal_values((2, h, w), jnp.array([20, 3]), jnp.array([True, False]))
-    monkeypatch.setattr(tiled, "_KERNEL_OPTS", {})
-    a, na = tiled.solve_tiles(graph.move, graph.switch, gv, tile=4, batch=2, kernel=False)
-    monkeypatch.setattr(tiled, "_KERNEL_OPTS", {"steps": 3})
-    b, nb = tiled.solve_tiles(graph.move, graph.switch, gv, tile=4, batch=2, kernel=False)
+    a, na = solve_tiles(graph.move, graph.switch, gv, tile=4, batch=2, kernel=False, options=KernelOptions(steps=1))
+    b, nb = solve_tiles(graph.move, graph.switch, gv, tile=4, batch=2, kernel=False, options=KernelOptions(steps=3))
     assert int(na) == int(nb) > 6 and int(na) % 3  # several trips, the last one partly empty
     assert np.array_equal(np.asarray(a), np.asarray(b))
     assert np.isfinite(np.asarray(a)[0]).sum() > 50

@@ -21,8 +21,6 @@ import traceback
 from pathlib import Path
 
 BENCHES = ("planner", "mapping", "labels", "net")
-TOOLS = {"kernel-ab": "kernel_ab"}
-"""Run by name only, not by ``all``: ``kernel-ab`` is an A/B run for tuning the GPU kernel."""
 
 QUICK_ARGS: dict[str, list[str]] = {
     "planner": ["--quick"],  # 256² and 512² generated maps + the four scenarios, 10 s limits, one repeat
@@ -120,8 +118,7 @@ def write_header(path: str | Path, block: str) -> Path:
 
 def _usage() -> str:
     return (f"usage: m4jax bench {{{'|'.join(BENCHES)}}} [options]   (m4jax bench NAME --help)\n"
-            f"       m4jax bench all [--quick] [--only {','.join(BENCHES)}]   every benchmark, then the header\n"
-            f"       m4jax bench kernel-ab [options]   interleaved A/B of GPU kernel variants and schedules")
+            f"       m4jax bench all [--quick] [--only {','.join(BENCHES)}]   every benchmark, then the header")
 
 
 def _run_all(argv: list[str], path: str = "BENCHMARKS.md") -> int:
@@ -179,8 +176,7 @@ def main(argv: list[str] | None = None) -> int:
     name, rest = argv[0], argv[1:]
     if name == "all":
         return _run_all(rest)
-    if name not in BENCHES and name not in TOOLS:
-        print(f"m4jax bench: unknown benchmark {name!r}; choose from {', '.join(BENCHES + tuple(TOOLS))} or all",
-              file=sys.stderr)
+    if name not in BENCHES:
+        print(f"m4jax bench: unknown benchmark {name!r}; choose from {', '.join(BENCHES)} or all", file=sys.stderr)
         return 2
-    return int(importlib.import_module(f"m4jax.bench.{TOOLS.get(name, name)}").main(rest) or 0)
+    return int(importlib.import_module(f"m4jax.bench.{name}").main(rest) or 0)

@@ -4,9 +4,10 @@ For each map (generated terrain at 256^2 ... 2048^2 cells, 0.1 m, and the four t
 the graph once with :func:`m4jax.planning.plan` (classical traversability, the thesis's two modes), then
 times on that graph:
 
-* the lead's jitted solver :func:`m4jax.planning.solve_value` (median of repeats after a compile run);
-* scipy's Dijkstra: building the CSR (:func:`m4jax.planning.reference.to_scipy`) and solving, separately;
-* a plain jitted wavefront (one round per edge of path length), with a wall-clock limit;
+* the jitted solver :func:`m4jax.planning.solve_value` (median of repeats after a compile run);
+* scipy's Dijkstra (:mod:`m4jax.planning.reference`): building the CSR and solving, separately;
+* the anchors of :mod:`m4jax.bench.anchors`: a plain jitted wavefront (one round per edge of path length),
+  with a wall-clock limit;
 * a pure-Python heap Dijkstra (full value field) and A* (start to goal), like the thesis's, with limits;
 * pyastar2d (C++ A*) on the ground mode's cell-weight grid - a different, simpler, single-mode problem.
 
@@ -36,14 +37,15 @@ from m4jax.bench._report import (
 )
 
 ANCHORS = {
-    # REFERENCE.md §4 (2-core CPU VM, one mode, 8-connected 1000^2 grid).
+    # Published figures the tables compare with. scipy and pyastar2d: 2-core CPU VM, one mode, 8-connected
+    # 1000^2 grid.
     "cpu_scipy_solve_1000_s": 0.21,
     "cpu_scipy_build_1000_s": 1.0,
     "cpu_pyastar2d_1000_s": 0.098,
-    # REFERENCE.md §4: sweep prototype on the 2-core CPU, 1024^2 terrain, one mode (scipy solve there 0.28 s).
+    # A sweep prototype on the 2-core CPU, 1024^2 terrain, one mode (scipy solve there 0.28 s).
     "cpu_prototype_1024_s": 0.40,
     "cpu_prototype_scipy_1024_s": 0.28,
-    # REFERENCE.md §3: sweep prototype on an H100, 1024^2 terrain (17 rounds); the issue's target is 5 ms.
+    # The sweep prototype on an H100, 1024^2 terrain (17 rounds), and the 5 ms target at 1024^2.
     "gpu_prototype_1024_ms": 9.7,
     "gpu_target_1024_ms": 5.0,
 }
@@ -168,7 +170,8 @@ def measure(case: Case, cfg: Config, methods, python_est: dict) -> dict:
     import jax
     import jax.numpy as jnp
 
-    from m4jax.planning import baselines as bl
+    from m4jax.bench import anchors as bl
+    from m4jax.planning import reference
     from m4jax.planning.solve import solve_value
 
     r: dict = {"map": case.name, "shape": list(case.move.shape[2:]), "modes": case.move.shape[0]}
@@ -177,9 +180,9 @@ def measure(case: Case, cfg: Config, methods, python_est: dict) -> dict:
 
     ref = None
     if "scipy" in cfg.baselines:
-        g, r["scipy_build_s"] = _timed_once(lambda: bl.scipy_graph(case.move, case.switch))
-        ref, first = _timed_once(lambda: bl.scipy_value(g, case.goal_value))
-        r["scipy_solve_s"] = min(first, time_fn(lambda: bl.scipy_value(g, case.goal_value),
+        g, r["scipy_build_s"] = _timed_once(lambda: reference.scipy_graph(case.move, case.switch))
+        ref, first = _timed_once(lambda: reference.scipy_value(g, case.goal_value))
+        r["scipy_solve_s"] = min(first, time_fn(lambda: reference.scipy_value(g, case.goal_value),
                                                 repeat=_repeats(first, cfg), warmup=0))
         del g
 
@@ -267,7 +270,7 @@ def measure(case: Case, cfg: Config, methods, python_est: dict) -> dict:
 
 def calibrate_scipy(n: int = 1000) -> dict:
     """scipy on the anchor's own problem (one mode, uniform 8-connected n^2 grid): how this host compares."""
-    from m4jax.planning import baselines as bl
+    from m4jax.planning import reference
     from m4jax.planning.costmap import DIRS
 
     move = np.empty((1, 8, n, n), np.float32)
@@ -277,8 +280,8 @@ def calibrate_scipy(n: int = 1000) -> dict:
         move[0, d, :, (n - 1) if dc == 1 else 0 if dc == -1 else slice(0, 0)] = np.inf
     goal = np.full((1, n, n), np.inf, np.float32)
     goal[0, -1, -1] = 0.0
-    g, build = _timed_once(lambda: bl.scipy_graph(move, np.zeros((1, 1, n, n), np.float32)))
-    return {"n": n, "build_s": build, "solve_s": time_fn(lambda: bl.scipy_value(g, goal), repeat=3, warmup=1)}
+    g, build = _timed_once(lambda: reference.scipy_graph(move, np.zeros((1, 1, n, n), np.float32)))
+    return {"n": n, "build_s": build, "solve_s": time_fn(lambda: reference.scipy_value(g, goal), repeat=3, warmup=1)}
 
 
 # ---------------------------------------------------------------------------------------------- reporting
@@ -300,7 +303,7 @@ def _err(e, diff=None):
 
 
 def report(results: list[dict], methods, cfg: Config, backend: str, meta: dict | None = None) -> str:
-    from m4jax.planning import tiled
+    from m4jax.planning.solve import KERNEL_DEFAULT, tiles
 
     meta = meta or {}
     load = meta.get("loadavg")
@@ -313,12 +316,12 @@ def report(results: list[dict], methods, cfg: Config, backend: str, meta: dict |
              "field vs scipy's float64 Dijkstra over states both reach; '(k reach ≠)' = states whose reachability differs. "
              "'rounds' are whole-map rounds for `lines`/`scan` and tile batches for `tiles` "
              + ("(32 x 32 tiles); " if backend == "cpu" else
-                f"({tiled.GPU_TILE} x {tiled.GPU_TILE} tiles, {tiled.GPU_LOCAL_ROUNDS} round(s) of sweeps a batch); ")
+                f"({tiles.GPU_TILE} x {tiles.GPU_TILE} tiles, {tiles.GPU_LOCAL_ROUNDS} round(s) of sweeps a batch); ")
              + ("the CPU default is `lines` below 384² cells and `tiles` from there on; the tile batch is about half "
                 "the square root of the number of tiles, 4..64." if backend == "cpu" else
                 "on a GPU `tiles` relaxes each batch of about 4 x the square root of the number of tiles (8..512) "
-                "in one Pallas kernel (`m4jax/planning/_tile_kernel.py`"
-                + (f", variant {dict(tiled._KERNEL_OPTS)}" if tiled._KERNEL_OPTS else "") + ")."),
+                "in one Pallas kernel (`m4jax/planning/solve/tile_kernel.py`, options "
+                f"{dataclasses.asdict(KERNEL_DEFAULT)})."),
              ""]
     head = ["map", "states"]
     for m in methods:
@@ -359,7 +362,7 @@ def report(results: list[dict], methods, cfg: Config, backend: str, meta: dict |
               "path is then priced on the real graph, so its J can exceed the multimodal optimum)", "",
               markdown_table(head, rows), ""]
 
-    # Anchors from REFERENCE.md, beside our nearest measurement.
+    # The published figures of ANCHORS, beside our nearest measurement.
     by_n = {r["shape"][0]: r for r in results if r["map"].startswith("generated")}
     arows = []
     cal = meta.get("calibration")
@@ -396,7 +399,7 @@ def report(results: list[dict], methods, cfg: Config, backend: str, meta: dict |
                 arows.append([f"{label} vs solver `{m}` ({backend}, 1024², 2 modes)", _ms(anchor), _ms(ours),
                               f"{ours / anchor:.2f}×" if ours else "–"])
     if arows:
-        lines += ["**Anchors** (REFERENCE.md; ratio = ours / anchor)", "",
+        lines += ["**Anchors** (published figures; ratio = ours / anchor)", "",
                   markdown_table(["anchor", "anchor ms", "ours ms", "ratio"], arows), ""]
     lines.append(f"Limits: wavefront {cfg.wavefront_limit_s:g} s, Python {cfg.python_limit_s:g} s per map; "
                  "'skipped (est.)' extrapolates the previous size's Python time by cells^1.1. "
@@ -449,10 +452,10 @@ def main(argv: list[str] | None = None) -> int:
 
         cases += [("scenario", s) for s in SCENARIOS]
     if "scipy" in cfg.baselines:  # pay scipy.sparse's import and first-call costs outside the timings
-        from m4jax.planning import baselines as bl
+        from m4jax.planning import reference
 
         tiny = np.ones((1, 8, 4, 4), np.float32), np.zeros((1, 1, 4, 4), np.float32)
-        bl.scipy_value(bl.scipy_graph(*tiny), np.where(np.arange(16).reshape(1, 4, 4) == 0, 0.0, np.inf))
+        reference.scipy_value(reference.scipy_graph(*tiny), np.where(np.arange(16).reshape(1, 4, 4) == 0, 0.0, np.inf))
     load0 = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
     calibration = calibrate_scipy() if "scipy" in cfg.baselines and not cfg.quick else None
     results, python_est = [], {}

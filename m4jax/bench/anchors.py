@@ -1,9 +1,9 @@
-"""Baseline shortest-path solvers over the planner's exposed (mode, cell) graph, for benchmarks and checks.
+"""Anchor solvers for ``m4jax bench planner``: shortest paths over the planner's exposed (mode, cell) graph.
 
 All take the graph exactly as :mod:`m4jax.planning.costmap` exposes it - ``move (M, 8, H, W)`` (edge
 (r, c) -> (r + dr, c + dc) in mode m, ``DIRS`` order, inf = forbidden) and ``switch (M, M, H, W)`` (morph
 a -> b at a cell) - plus ``goal_value (M, H, W)``: 0 at the goal states, inf elsewhere (other finite values
-act as exit costs), the same input :func:`m4jax.planning.solve.solve_value` takes. They return the cost-to-go
+act as exit costs), the same input :func:`m4jax.planning.solve_value` takes. They return the cost-to-go
 ``value (M, H, W)`` (or one start-to-goal cost, for A*), so each can be compared with the jitted solver.
 
 * :func:`wavefront_value`: plain synchronous Bellman-Ford on the grid (jitted). Every round relaxes every
@@ -13,8 +13,8 @@ act as exit costs), the same input :func:`m4jax.planning.solve.solve_value` take
   the grid, expanding neighbours on the fly, like the thesis's planner. The A* heuristic is the least
   energy per cell-length of any finite move times the octile distance to the goal: admissible and
   consistent, because no edge costs less than that rate times its length and switches cost >= 0.
-* :func:`scipy_value`: ``scipy.sparse.csgraph.dijkstra`` on the CSR built by
-  :func:`m4jax.planning.reference.to_scipy` (build and solve timed separately by the benchmark).
+* scipy's Dijkstra is the reference of the solver's tests as well: :mod:`m4jax.planning.reference`
+  (``scipy_graph``, ``scipy_value``; build and solve timed separately by the benchmark).
 * :func:`pyastar2d_path`: the C++ pyastar2d on a single-mode cell-weight grid. A *different, simpler*
   problem: one mode, the cost of entering a cell is that cell's weight, diagonals cost the same as straight
   moves. :func:`ground_weights` derives such a grid from a ground mode's move costs and
@@ -33,7 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from m4jax.planning.costmap import DIRS
-from m4jax.planning.solve import relax_switches
+from m4jax.planning.solve.relax import relax_switches
 
 INF = float("inf")
 
@@ -101,7 +101,7 @@ def wavefront_value(move, switch, goal_value, *, chunk: int = 256, time_limit_s:
 
     Returns:
         ``(value (M, H, W) float32 numpy, rounds)``; rounds counts every round run, including the last
-        one that changed nothing (the same count :func:`m4jax.planning.solve.solve_value` reports).
+        one that changed nothing (the same count :func:`m4jax.planning.solve_value` reports).
 
     Raises:
         TimeLimitExceeded: ``time_limit_s`` passed before the fixed point.
@@ -123,7 +123,7 @@ def wavefront_value(move, switch, goal_value, *, chunk: int = 256, time_limit_s:
 
 
 def _flat_lists(move, switch):
-    """Costs as Python lists (indexing numpy scalars one by one is ~10x slower than lists)."""
+    """Costs as Python lists (indexing numpy scalars one by one is much slower than lists)."""
     m, _, h, w = move.shape
     mv = [[move[a, d].ravel().tolist() for d in range(8)] for a in range(m)]
     sw = [[switch[a, b].ravel().tolist() for b in range(m)] for a in range(m)]
@@ -131,7 +131,7 @@ def _flat_lists(move, switch):
 
 
 def python_dijkstra_value(move, switch, goal_value, *, time_limit_s: float | None = None) -> np.ndarray:
-    """Cost-to-go by a binary-heap Dijkstra in pure Python, run backwards from every goal state.
+    """Cost-to-go ``(M, H, W)`` float64 by a binary-heap Dijkstra in pure Python, run backwards from every goal state.
 
     Raises:
         TimeLimitExceeded: ``time_limit_s`` passed (checked every 4096 pops).
@@ -271,40 +271,6 @@ def python_astar(move, switch, goal_value, start_rc, start_modes, *, time_limit_
     return g[sink], path[::-1], expanded
 
 
-# ---------------------------------------------------------------------------------------------- scipy
-
-
-def scipy_graph(move, switch):
-    """The reversed CSR graph (edges point from a state to its predecessors), built once per map."""
-    from m4jax.planning.reference import to_scipy
-
-    return to_scipy(move, switch).T.tocsr()
-
-
-def scipy_value(reversed_graph, goal_value) -> np.ndarray:
-    """Cost-to-go by ``scipy.sparse.csgraph.dijkstra`` from all goal states on :func:`scipy_graph`'s CSR."""
-    from scipy.sparse.csgraph import dijkstra
-
-    goal = np.asarray(goal_value, np.float64)
-    flat = goal.ravel()
-    sources = np.flatnonzero(np.isfinite(flat))
-    if len(sources) == 0:
-        return np.full(goal.shape, np.inf)
-    if np.all(flat[sources] == 0):
-        dist = dijkstra(reversed_graph, directed=True, indices=sources, min_only=True)
-        return dist.reshape(goal.shape)
-    # Non-zero exit costs: a sink node n joined to each goal state by its exit cost (explicit zeros are edges).
-    import scipy.sparse as sp
-
-    n = flat.size
-    coo = reversed_graph.tocoo()
-    rows = np.concatenate([coo.row, np.full(len(sources), n)])
-    cols = np.concatenate([coo.col, sources])
-    data = np.concatenate([coo.data, flat[sources]])
-    ext = sp.csr_matrix((data, (rows, cols)), shape=(n + 1, n + 1))
-    return dijkstra(ext, directed=True, indices=n)[:n].reshape(goal.shape)
-
-
 # ------------------------------------------------------------------------------------------- pyastar2d
 
 
@@ -332,7 +298,8 @@ def ground_weights(move, mode: int = 0) -> np.ndarray:
 
 
 def pyastar2d_path(weights, start_rc, goal_rc):
-    """pyastar2d (C++) 8-connected path on a weight grid, or ``None`` when the goal is unreachable."""
+    """pyastar2d (C++) 8-connected path on an ``(H, W)`` weight grid: ``(N, 2)`` cells from start to goal, or ``None``
+    when the goal is unreachable."""
     import pyastar2d
 
     return pyastar2d.astar_path(np.ascontiguousarray(weights, np.float32), tuple(int(x) for x in start_rc),

@@ -1,4 +1,4 @@
-"""A relaxed atomic min of non-negative float32 keys for the Triton kernels of :mod:`._tile_kernel`.
+"""A relaxed atomic min of non-negative float32 keys for the Triton kernels of :mod:`.tile_kernel`.
 
 Why: Pallas' ``atomic_min`` on floats is two integer atomics (one for values >= 0, one for values < 0), each with
 acquire-release semantics. In SASS every one of them is ``MEMBAR.ALL.GPU`` + ``ATOMG`` + ``CCTL.IVALL``: the

@@ -1,4 +1,4 @@
-"""Exact cost-to-go by tile-ordered relaxation: the ``"tiles"`` schedule of :func:`m4jax.planning.solve_value`.
+"""The ``"tiles"`` schedule of :func:`m4jax.planning.solve_value`: exact cost-to-go by tile-ordered relaxation.
 
 The map is cut into ``T x T`` tiles. A tile is *pending* while one of its cells can be improved by one move
 into a neighbouring tile (its one-cell halo); its key is the least such improved value. Each iteration takes
@@ -14,10 +14,15 @@ while almost every cell changes in every round (the value of everything downstre
 keeps improving). Taking tiles in key order settles the map roughly outward from the goal, like Dijkstra
 at tile granularity, so most tiles are relaxed only a few times, and the batch keeps every step wide enough
 to vectorise.
+
+Two paths relax a batch, with the same values bit for bit: XLA ops (:func:`_local_round`, :func:`_best_step`,
+:func:`_ring_gain`; the CPU default) and one Pallas kernel per batch (:func:`.tile_kernel.relax_select`; the GPU
+default). :class:`KernelOptions` sets how the loop and the kernel lay out the work.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from functools import partial
 
 import jax
@@ -25,12 +30,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from m4jax.planning.costmap import DIRS
-from m4jax.planning.solve import relax_switches
+from m4jax.planning.solve.relax import INF, KEY_ORDER, relax_switches
 
-KEY_ORDER = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))
-"""The neighbours in the order a batch's (P, 9) keys list them, after each tile's own key."""
-
-INF = jnp.inf
 _IDX = {d: i for i, d in enumerate(DIRS)}
 # Row sweeps read the line just updated at column offsets -1, 0, +1 (directions (dr, -1), (dr, 0), (dr, 1));
 # column sweeps work on transposed windows, where the same offsets are rows -1, 0, +1.
@@ -230,86 +231,48 @@ def _window(vt, idx, nb):
     return jnp.concatenate([top[:, None], mid, bot[:, None]], axis=1)
 
 
-KERNEL_DEFAULT = {"fused": True, "select": True, "shuffle": True, "depth": 4, "bulk": True, "steps": 4, "lean": True,
-                  "lean_test": True, "tau_iters": 10, "inner": 4, "relaxed": True, "compact": True, "gpu_count": True}
-"""The kernel variant used on GPUs (see _tile_kernel). H100, 1024^2, two modes, 24 x 24 tiles, two rounds per batch
-(the schedule then; now 20 x 20 and one round, see ``GPU_TILE``), every variant bit-identical to the XLA path.
-``packed``: slower, 6.35 ms against 4.71 (H100, 20 x 20 tiles, one round, interleaved A/B, see ``GPU_TILE``);
-first call 113 s against 94 s (fifteen compiles side by side).
-The H100 lease before (XLA path 41.07 ms): this **5.43 ms** (96 batches, 57 us each; first compile 144 s with twelve
-other compiles beside it); the default before it (no ``gpu_count``) 5.70 and 5.54 (timed first and last); + at most
-one batch of relax programs (``cap``) 5.44; one launch a batch (``fuse``: every relax program bisects and lists the
-batch itself, one more carries the other keys over; three key buffers rotate, so 3 batches a trip) 5.67 (3 x 5 batches
-per loop test), 5.71 (6 x 2), with 1.25 batches of programs 5.62 (``cap`` and ``fuse`` dropped, in the history at
-c71c10f). The lease before (XLA path 41.16 ms): the default before 5.63; the one before it (no ``compact``) 7.06; +
-``compact`` with the next batch selected by the last program of each batch (one launch a batch; dropped, in the
-history at 65d8404) 8.57. An H200 lease (XLA path 39.24 ms): the default before 5.62, the one before it 6.77, the
-default before at batch 132 5.85 (101 batches).
-Clock stamps (H200): with ``compact`` at most 2 relaxed tiles share an SM (before: 4-5), the slowest program of a
-batch takes 88k cycles instead of 117-124k, and a batch's programs span 45 us instead of 60-63.
-The lease before (XLA path 41.60 ms): the default before 6.85 ms (6.74 ms on an H200, XLA path 38.33, compiled
-alone in 100 s); the one before it 7.91, + ``relaxed`` 7.25, + ``relaxed`` and depth 3 7.01, + ``relaxed``, depth 4
-and ``warm`` 6.91, + ``relaxed`` and ``warm`` 7.65, + ``relaxed``, depth 4 and ``round_loop`` 7.19. In-kernel clock
-stamps (``tprof``) of the default before (H200): the keys' atomics took 11.5k of a program's 101k cycles; line
-steps 343 cycles (rows) and 480 (columns); on the H100, 1.8k with ``relaxed``, line steps 274 / 422 with depth 4
-and ``warm``.
-An H200 lease: the default before 7.73 ms, + ``warm`` 7.69, + ``tcol`` 8.20, + ``round_loop`` 7.88. The two leases
-before (XLA path 41.30 / 41.22 ms): the default before 7.95 / 7.97 ms (first call 48 s); in the first of them the
-previous default (no ``lean_test``, ``tau_iters`` or ``inner``) 8.93, + ``inner`` 4 8.68, + ``inner`` and
-``lean_test`` 8.23, + ``inner`` and ``tau_iters`` 10 8.41 (first call 25 s without ``lean_test``). ``lean`` with depth
-8 had not compiled after ~3.5 minutes. The lease before (XLA path 41.6 ms): ``lean`` alone 8.76, without it 10.66,
-without it and with 8 batches per trip 10.28; ``lean`` with depth 3 and 4 8.90 / 9.22 (two steps per trip then, so the
-queue rotated through moves). The lease before that (XLA path 41.0 ms): ``{"fused", "prefetch"}`` (relax_tiles) 12.55
-ms; + shuffle, depth 2, bulk 11.62; + select (relax_select: no sort, no scatter) 10.99; + steps 4 9.87; local_rounds 3
-12.71 ms (93 batches), batch 256 11.15, XLA's command buffers for the while loop
-(``--xla_gpu_enable_command_buffer=+WHILE, +CONDITIONAL``) 10.03. Profile of the previous default's solve (last
-lease): relax kernel 72.0 us per batch (median 72.7, 48-88 for the middle 80 %), threshold kernel 5.6 us, idle gaps
-1.08 ms of the 9.02 ms span."""
+@dataclasses.dataclass(frozen=True)
+class KernelOptions:
+    """Loop and kernel options of the ``"tiles"`` schedule: a frozen (hashable) static argument of
+    :func:`solve_tiles` and :func:`m4jax.planning.solve_value`, so each value is its own compiled program. None of
+    them changes the values; they change how the work is laid out."""
 
-# Kernel variants for GPU A/B runs, set before calling solve_tiles (it passes a copy as a static argument):
-# ``fused`` (relax_tiles: windows and neighbour keys on chip), ``select`` (relax_select, with fused), ``prefetch``
-# / ``depth`` (loads issued 1 / depth line steps early), ``shuffle``, ``bulk``, ``lean``, ``tcol`` (the column
-# sweeps' weights from a transposed copy), ``lean_test``, ``tau_iters``, ``round_loop``, ``warps``, ``steps``
-# (batches per loop trip), ``inner`` (trips per loop test: a loop of known trip count, which XLA runs without a
-# device-to-host test), ``compact`` (the chosen tiles listed first), ``gpu_count`` (with compact: the batches counted
-# by the threshold kernel), ``packed`` (a line step's weights in one 2-D load each mode, split in registers).
-_KERNEL_OPTS: dict = dict(KERNEL_DEFAULT)
-KERNEL_OPTIONS = (*KERNEL_DEFAULT, "packed", "prefetch", "tcol", "round_loop", "warps", "warm", "regs")
-"""Every option name ``_KERNEL_OPTS`` takes: the default's, then those off by default (above)."""
+    steps: int = 4
+    """Tile batches per trip of the solve's while loop (XLA path and kernel). A batch taken when nothing is pending
+    relaxes no tile and is not counted."""
+    inner: int = 4
+    """With the kernel: trips of ``steps`` batches in a loop of known trip count per while-loop test (XLA runs such
+    a loop without a device-to-host test)."""
+    depth: int = 4
+    """With the kernel: line steps ahead that a sweep step's own values and weights are loaded; the sweeps run
+    ``depth`` line steps per loop trip."""
+    tau_iters: int = 10
+    """With the kernel: bisection steps of the batch threshold (fewer: coarser, possibly a larger batch)."""
+
+    def __post_init__(self):
+        for name in ("steps", "inner", "depth"):
+            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
+                raise ValueError(f"KernelOptions.{name} must be an int >= 1, got {getattr(self, name)!r}")
+        if not (isinstance(self.tau_iters, int) and self.tau_iters >= 0):
+            raise ValueError(f"KernelOptions.tau_iters must be an int >= 0, got {self.tau_iters!r}")
+
+
+KERNEL_DEFAULT = KernelOptions()
+"""The options :func:`solve_tiles` and ``solve_value`` use unless given others."""
 
 
 GPU_TILE = 20
-"""Tile side with the GPU kernel (with ``GPU_LOCAL_ROUNDS``). H100, 1024^2, the current kernel, interleaved A/B
-(``m4jax bench kernel-ab``, BENCHMARKS.md kernel-ab-gpu: median of 3 passes of 30 solves, each bit-identical to the
-XLA path): 20 x 20 tiles, one round, auto batch (208) 4.71 ms (127 batches, 37 us each); tile 16 4.83 (153); tile 18
-4.84 (156); tile 22 5.36 (122); batch 160 4.88 (133); batch 272 4.76 (127); ``packed`` 6.35; 24 x 24 tiles, two
-rounds (the default before) 5.83 ms (96 batches, 61 us). BENCHMARKS.md planner-gpu, same lease (medians of 50 solves
-after a compile run and one more): 4.6 ms. The planner-gpu run before (median of only 3 solves right after the
-compile, fresh process): 20 x 20 tiles and one round 5.18 ms (127 batches, 41 us each); in the lease before, the
-same run with 24 x 24 and two rounds (the default then) 5.58 ms (96 batches, 58 us). In the 20 / one-round lease the
-24 / two-round solve took 5.45-5.98 ms (medians of 30 solves, 30 times), so the gain is not the lease. Over the
-benchmark's other maps, 20 / one round against 24 / two: 2048^2 14.47 vs 14.68 ms, 512^2 2.48 vs 2.64, 256^2 1.51 vs
-1.40, scenarios 0.68-0.87 vs 0.88-1.29. (An A/B scripted in that lease timed only the first config: it went through
-``solve_value``, whose own jit keeps the first trace.) Earlier kernels, H100, 1024^2, default batches: relax_tiles
-with shuffle, depth 2 and bulk, two rounds, one lease: 24 -> 11.41 ms (96 batches), 20 -> 11.88 (102), 16 -> 13.55
-(133). Earlier, relax_tiles with prefetch, one round, one lease: 24 -> 14.3 ms (119 batches), 16 -> 16.1 ms (153),
-20 -> 14.9 ms (127), 30 -> 17.2 ms (102), 32 -> 18.0 ms (101); the other lease 12 -> 20.9 ms (196); earlier, with
-relax_windows, 48 -> 21.0 and 62 -> 26.0 ms. Smaller tiles mean more batches but fewer dependent line steps per
-batch. The CPU keeps 32."""
+"""Tile side, cells, with the GPU kernel (the CPU keeps 32)."""
 
 
 GPU_LOCAL_ROUNDS = 1
-"""Rounds of sweeps per batch with the GPU kernel (see :func:`solve_tiles` and ``GPU_TILE``): a batch with one
-round is shorter, so with the current kernel's small per-batch overhead more, shorter batches win."""
+"""Rounds of sweeps per batch with the GPU kernel (see :func:`solve_tiles`)."""
 
 
 def auto_batch(n_tiles: int, backend: str = "cpu") -> int:
-    """Tiles relaxed at once. CPU: ~sqrt(tiles) / 2, 4..64, measured on the 2-core VM (32 x 32 tiles; minimum of
-    3-7 runs): 4-6 best at 256^2 (64 tiles), 4-12 equal at 512^2, 8-16 at 1024^2, 32 at 2048^2. Bigger batches
-    relax tiles before their inputs settle (more relaxations per tile); smaller ones pay the per-batch cost more
-    often. GPU: ~4 sqrt(tiles), 8..512, since a batch costs about the same whatever its size there, so wide
-    batches win (H100, 1024^2 = 1024 tiles: batch 32 took 188 batches, 260 ms; 128: 101 batches, 149 ms; 192-512:
-    101 batches, 147-157 ms. 2048^2: 64 took 371 batches, 519 ms; 256: 206 batches, 302 ms)."""
+    """Tiles relaxed at once for a map of ``n_tiles`` tiles. CPU: ~sqrt(tiles) / 2, 4..64 (bigger batches relax
+    tiles before their inputs settle, smaller ones pay the per-batch cost more often). Other backends: ~4
+    sqrt(tiles), 8..512, since there a batch costs about the same whatever its size."""
     if backend == "cpu":
         return int(min(64, max(4, round(n_tiles**0.5 / 2))))
     return int(min(512, max(8, round(4 * n_tiles**0.5))))
@@ -317,26 +280,25 @@ def auto_batch(n_tiles: int, backend: str = "cpu") -> int:
 
 def solve_tiles(move, switch, goal_value, *, tile: int | None = None, batch: int | None = None,
                 local_rounds: int | None = None, max_iters: int = 1_000_000, unroll: bool | None = None,
-                kernel: bool | None = None):
-    """Cost-to-go ``(M, H, W)`` and the number of tile batches relaxed (see module docstring).
+                kernel: bool | None = None, options: KernelOptions = KERNEL_DEFAULT):
+    """Cost-to-go by tile-ordered relaxation (see module docstring).
 
-    ``tile``: side of the tiles, cells; default 32, or ``GPU_TILE`` with the GPU kernel.
-
-    ``batch``: tiles relaxed together, default :func:`auto_batch`.
-
-    ``local_rounds``: rounds of the four sweeps per batch before the exact local fixed-point test (a tile not
-    yet settled simply stays pending). Default 1 (fastest at 512^2 and 1024^2 on the CPU), ``GPU_LOCAL_ROUNDS``
-    with the GPU kernel (1 now, with 20 x 20 tiles; earlier kernels, H100, 1024^2, 24 x 24 tiles: relax_tiles
-    two rounds 13.40 vs 13.96 ms and 13.81 vs 14.34 ms in two leases, 96 instead of 119 batches; relax_select,
-    3 rounds 12.71 vs 10.99 ms for two).
-
-    ``unroll``: unroll the sweeps' line loops (default: on accelerators only). On a GPU each trip of a loop is a
-    few kernel launches plus a loop test; unrolled, XLA runs the 128 line steps of a batch as straight-line code
-    (H100, 1024^2, batch 128: 55 ms instead of 146 ms, same values; compiling takes ~6 s instead of ~1.5 s). On
-    the CPU it is 18x slower (20 vs 370 ms at 128^2) and compiles for ~25 s.
-
-    ``kernel``: relax each batch in one Pallas kernel (:mod:`._tile_kernel`; default: on GPUs only). Elsewhere
-    it runs in Pallas' interpreter, for tests only (slow)."""
+    Args:
+        move: ``(M, 8, H, W)`` move costs; switch: ``(M, M, H, W)`` switch costs (inf = forbidden).
+        goal_value: ``(M, H, W)`` initial values (0 at the goal states, inf elsewhere).
+        tile: side of the tiles, cells; default 32, or ``GPU_TILE`` with the kernel on a GPU.
+        batch: tiles relaxed together, default :func:`auto_batch`.
+        local_rounds: rounds of the four sweeps per batch before the exact local fixed-point test (a tile not yet
+            settled stays pending). Default 1, ``GPU_LOCAL_ROUNDS`` with the kernel on a GPU.
+        max_iters: most tile batches.
+        unroll: unroll the XLA path's line loops (default: on accelerators only; same values).
+        kernel: relax each batch in one Pallas kernel (:mod:`.tile_kernel`; default: on GPUs only). Elsewhere it
+            runs in Pallas' interpreter, for tests only (slow). It handles maps of at most
+            ``tile_kernel.MAX_SELECT_TILES`` tiles (ValueError beyond).
+        options: :class:`KernelOptions` (static).
+    Returns:
+        ``(value (M, H, W) float32, batches)``: the number of tile batches that relaxed a tile.
+    """
     m, _, h, w = move.shape
     kernel = jax.default_backend() == "gpu" if kernel is None else bool(kernel)
     on_gpu = kernel and jax.default_backend() == "gpu"
@@ -344,15 +306,17 @@ def solve_tiles(move, switch, goal_value, *, tile: int | None = None, batch: int
     local_rounds = (GPU_LOCAL_ROUNDS if on_gpu else 1) if local_rounds is None else local_rounds
     if tile < 1 or (batch is not None and batch < 1) or local_rounds < 1:
         raise ValueError(f"tile, batch and local_rounds must be >= 1, got {tile}, {batch}, {local_rounds}")
+    if not isinstance(options, KernelOptions):
+        raise TypeError(f"options must be a KernelOptions, got {type(options).__name__}")
     return _solve_tiles(move, switch, goal_value, tile=tile,
                         batch=batch or auto_batch(-(-h // tile) * -(-w // tile), jax.default_backend()),
                         local_rounds=local_rounds,
                         unroll=jax.default_backend() != "cpu" if unroll is None else bool(unroll),
-                        kernel=kernel, variant=tuple(sorted(_KERNEL_OPTS.items())), max_iters=max_iters)
+                        kernel=kernel, options=options, max_iters=max_iters)
 
 
-@partial(jax.jit, static_argnames=("tile", "batch", "local_rounds", "max_iters", "unroll", "kernel", "variant"))
-def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_iters, unroll, kernel, variant=()):
+@partial(jax.jit, static_argnames=("tile", "batch", "local_rounds", "max_iters", "unroll", "kernel", "options"))
+def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_iters, unroll, kernel, options):
     m, _, h, w = move.shape
     t = tile
     w8, wc, swr, swc, ring, ny, nx = _prepare(move, switch, t)
@@ -369,63 +333,32 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
     pending = jnp.append(jnp.min(jnp.stack([inner[v] for v in nb.values()]), axis=0), INF)
     take = lambda tree, idx: jax.tree.map(lambda a: a[idx], tree)  # noqa: E731
     if kernel:
-        from m4jax.planning._tile_kernel import (
-            _NB_ORDER,
-            MAX_SELECT_TILES,
-            column_weights,
-            packed_weights,
-            relax_select,
-            relax_tiles,
-            relax_windows,
-        )
+        from m4jax.planning.solve.tile_kernel import _NB_ORDER, relax_select
 
         w8_all = jnp.stack(w8)
         sw_all = jnp.stack(swr) if swr else jnp.zeros((0,) + w8_all.shape[1:], jnp.float32)
         nb_all = jnp.stack([nb[d][:nt] for d in _NB_ORDER])
-    variant = dict(variant)  # a static copy of _KERNEL_OPTS: part of the jit cache key
-    opts = {k: v for k, v in variant.items()
-            if k not in ("steps", "inner", "fused", "select", "tcol", "gpu_count", "packed")}
-    select = kernel and variant.get("select", False) and nt <= MAX_SELECT_TILES
-    if select and variant.get("tcol", False):  # built once per solve, outside the loop
-        opts["wt"] = column_weights(w8_all, sw_all)
-    if select and variant.get("packed", False):
-        opts["pk"] = packed_weights(w8_all, sw_all)
-
-    # ``gpu_count``: the threshold kernel counts the batches, so no XLA op runs between launches.
-    counted = select and variant.get("compact", False) and variant.get("gpu_count", False)
 
     def relax(state):
         vt, pending, it = state
-        if counted:
+        if kernel:  # one batch in place, counted on the device: no XLA op between the kernel's launches
             return relax_select(vt, pending, nb_all, w8_all, sw_all, ring, it=it, batch=p, rounds=local_rounds,
-                                interpret=jax.default_backend() != "gpu", **opts)
-        if select:
-            vt, pending = relax_select(vt, pending, nb_all, w8_all, sw_all, ring, batch=p, rounds=local_rounds,
-                                       interpret=jax.default_backend() != "gpu", **opts)
-            return vt, pending, it + 1
+                                interpret=jax.default_backend() != "gpu", depth=options.depth,
+                                tau_iters=options.tau_iters)
         _, idx = jax.lax.top_k(-pending[:nt], p)
-        if kernel and variant.get("fused", False):
-            x, keys = relax_tiles(vt, idx, nb_all, w8_all, sw_all, ring, rounds=local_rounds,
-                                  interpret=jax.default_backend() != "gpu", **opts)
-        else:
-            x0 = _window(vt, idx, nb)
-            if kernel:
-                ring_b = ring[idx]
-                x, left = relax_windows(x0, idx, w8_all, sw_all, rounds=local_rounds,
-                                        interpret=jax.default_backend() != "gpu", **opts)
-            else:
-                w8_b, wc_b, swr_b, swc_b, ring_b = take((w8, wc, swr, swc, ring), idx)
-                wr_b = tuple(tuple(w8_b[_IDX[d]] for d in _ROW_DIRS[k]) for k in (1, -1))  # the row sweeps' six
-                x = x0
-                for _ in range(local_rounds):
-                    x = _local_round(x, wr_b, wc_b, swr_b, swc_b, unroll)
-                best, xi = _best_step(x, w8_b, swr_b)
-                left = jnp.min(jnp.where(best < xi, best, INF), axis=(1, 2, 3))  # (P,) inf = at its fixed point
-            nbk = _neighbour_keys(_ring_gain(x0, x, ring_b), x.shape[1])
-            keys = jnp.stack([left] + [nbk[d] for d in KEY_ORDER], axis=1)  # (P, 9) as relax_tiles
+        x0 = _window(vt, idx, nb)
+        w8_b, wc_b, swr_b, swc_b, ring_b = take((w8, wc, swr, swc, ring), idx)
+        wr_b = tuple(tuple(w8_b[_IDX[d]] for d in _ROW_DIRS[k]) for k in (1, -1))  # the row sweeps' six
+        x = x0
+        for _ in range(local_rounds):
+            x = _local_round(x, wr_b, wc_b, swr_b, swc_b, unroll)
+        best, xi = _best_step(x, w8_b, swr_b)
+        left = jnp.min(jnp.where(best < xi, best, INF), axis=(1, 2, 3))  # (P,) inf = at its fixed point
+        nbk = _neighbour_keys(_ring_gain(x0, x, ring_b), x.shape[1])
+        keys = jnp.stack([left] + [nbk[d] for d in KEY_ORDER], axis=1)  # (P, 9): own key, then KEY_ORDER
         vt = vt.at[idx].set(x[:, 1:-1, :, 1:-1])
         # A tile not yet at its local fixed point (round cap hit) stays pending, keyed by its best open step.
-        # One scatter-min for the batch's own keys and its neighbours' (a kernel each on a GPU).
+        # One scatter-min for the batch's own keys and its neighbours'.
         at = jnp.concatenate([idx] + [nb[d][idx] for d in KEY_ORDER])
         pending = pending.at[idx].set(INF).at[at].min(keys.T.reshape(-1))
         return vt, pending.at[nt].set(INF), it + 1
@@ -434,10 +367,10 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
         return jnp.any(state[1] < INF) & jnp.all(state[2] < max_iters)
 
     def batches(state):
-        # Several batches per loop trip: on a GPU each trip pays a device-to-host copy of the loop test. A batch
-        # taken when nothing is pending relaxes tiles at their fixed point (no change) and is not counted.
-        for _ in range(variant.get("steps", 1)):
-            if counted:
+        # ``steps`` batches per loop trip. A batch taken when nothing is pending relaxes tiles at their fixed point
+        # (no change) and is not counted (the kernel counts only batches that relax a tile).
+        for _ in range(options.steps):
+            if kernel:
                 state = relax(state)
                 continue
             more = jnp.any(state[1] < INF)
@@ -447,10 +380,10 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
 
     def trip(state):  # ``inner``: a loop with a known trip count, which XLA runs without testing on the host; only
         # with the kernel, where a batch past the fixed point is nearly free (the XLA path would relax P tiles)
-        inner = variant.get("inner", 1) if kernel else 1
+        inner = options.inner if kernel else 1
         return batches(state) if inner == 1 else jax.lax.fori_loop(0, inner, lambda _, c: batches(c), state)
 
-    it0 = jnp.zeros((1,), jnp.int32) if counted else jnp.array(0)
+    it0 = jnp.zeros((1,), jnp.int32) if kernel else jnp.array(0)
     vt, _, iters = jax.lax.while_loop(go_on, trip, (vt, pending, it0))
     vp = jnp.transpose(vt[:nt].reshape(ny, nx, t, m, t), (3, 0, 2, 1, 4)).reshape(m, ny * t, nx * t)
     return vp[:, :h, :w], iters.reshape(())

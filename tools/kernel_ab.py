@@ -1,12 +1,11 @@
-"""``m4jax bench kernel-ab``: an interleaved A/B run of tile-kernel variants and schedules on one generated map.
+"""``python tools/kernel_ab.py``: an interleaved A/B run of ``"tiles"`` kernel options and schedules on one
+generated map (a tuning harness, not part of the package).
 
-A config is ``[name, kernel_overrides, schedule]``. ``kernel_overrides`` update ``tiled.KERNEL_DEFAULT`` (say
-``{"packed": true}``); ``schedule`` holds :func:`m4jax.planning.tiled.solve_tiles` keywords (``tile``,
-``local_rounds``, ``batch``; unset ones take the GPU defaults ``tiled.GPU_TILE`` / ``GPU_LOCAL_ROUNDS``).
-
-Every solve goes through ``solve_tiles``, whose jit takes the kernel variant as a static argument, so each config
-is its own program. Not through ``solve_value``: its own jit keeps the first config's trace whatever the module's
-settings are (an A/B run once timed the default twice that way).
+A config is ``[name, kernel_overrides, schedule]``. ``kernel_overrides`` replace fields of
+``m4jax.planning.solve.KERNEL_DEFAULT`` (a :class:`m4jax.planning.solve.KernelOptions`, say ``{"depth": 3}``);
+``schedule`` holds :func:`m4jax.planning.solve.solve_tiles` keywords (``tile``, ``local_rounds``, ``batch``; unset
+ones take the GPU defaults ``tiles.GPU_TILE`` / ``GPU_LOCAL_ROUNDS``). Every solve goes through ``solve_tiles``
+with the config's options as its static argument, so each config is its own program.
 
 Two phases, because the GPU kernel's first compile takes minutes and a compile uses one core:
 
@@ -31,21 +30,24 @@ from pathlib import Path
 
 import numpy as np
 
-from m4jax.bench._report import machine, markdown_table, parse_config, write_section
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # this checkout's m4jax, also in the compile processes
+
+from m4jax.bench._report import machine, markdown_table, parse_config, write_section  # noqa: E402
 
 DEFAULT_CONFIGS = [
     ["default", {}, {}],
     ["tile 16, 1 round", {}, {"tile": 16, "local_rounds": 1}],
     ["tile 24, 1 round", {}, {"tile": 24, "local_rounds": 1}],
     ["tile 24, 2 rounds", {}, {"tile": 24, "local_rounds": 2}],
-    ["packed", {"packed": True}, {}],
+    ["depth 3", {"depth": 3}, {}],
 ]
 SCHEDULE_KEYS = ("tile", "local_rounds", "batch")
 
 
 @dataclasses.dataclass
 class Config:
-    """Interleaved A/B of GPU tile-kernel variants and schedules (``m4jax bench kernel-ab``)."""
+    """Interleaved A/B of ``"tiles"`` kernel options and schedules (``python tools/kernel_ab.py``)."""
 
     configs: str = ""
     """JSON list of ``[name, kernel_overrides, schedule]``, inline or a file path; empty = DEFAULT_CONFIGS."""
@@ -82,7 +84,7 @@ def load_configs(text: str) -> list[list]:
         raise ValueError(f"--configs is not valid JSON: {err}") from None
     if not isinstance(configs, list) or not configs:
         raise ValueError("--configs must be a non-empty JSON list of [name, kernel_overrides, schedule]")
-    from m4jax.planning.tiled import KERNEL_OPTIONS
+    from m4jax.planning.solve import KERNEL_DEFAULT
 
     names = set()
     for c in configs:
@@ -96,34 +98,31 @@ def load_configs(text: str) -> list[list]:
         bad += [k for k, v in c[2].items() if k in SCHEDULE_KEYS and not (isinstance(v, int) and v >= 1)]
         if bad:
             raise ValueError(f"config {c[0]!r}: schedule keys are {SCHEDULE_KEYS} with integers >= 1, got {c[2]!r}")
-        unknown = [k for k in c[1] if k not in KERNEL_OPTIONS]
+        unknown = [k for k in c[1] if k not in dataclasses.asdict(KERNEL_DEFAULT)]
         if unknown:
             raise ValueError(f"config {c[0]!r}: unknown kernel option(s) {unknown}")
+        dataclasses.replace(KERNEL_DEFAULT, **c[1])  # ValueError for a bad value
     return configs
 
 
 def _schedule(cfg_schedule: dict) -> dict:
-    from m4jax.planning import tiled
+    from m4jax.planning.solve import tiles
 
-    return {"tile": cfg_schedule.get("tile", tiled.GPU_TILE),
-            "local_rounds": cfg_schedule.get("local_rounds", tiled.GPU_LOCAL_ROUNDS),
+    return {"tile": cfg_schedule.get("tile", tiles.GPU_TILE),
+            "local_rounds": cfg_schedule.get("local_rounds", tiles.GPU_LOCAL_ROUNDS),
             "batch": cfg_schedule.get("batch")}
 
 
 def _solve(graph, config, kernel=None):
-    """One solve of ``config`` through ``tiled.solve_tiles`` (its jit keys on the variant); (value, batches)."""
+    """One solve of ``config`` through ``solve_tiles`` (its jit keys on the options); (value, batches)."""
     import jax
 
-    from m4jax.planning import tiled
+    from m4jax.planning.solve import KERNEL_DEFAULT, solve_tiles
 
     _, over, sched = config
-    tiled._KERNEL_OPTS.clear()
-    tiled._KERNEL_OPTS.update(dict(tiled.KERNEL_DEFAULT, **over))
-    try:
-        return jax.block_until_ready(tiled.solve_tiles(*graph, max_iters=100_000, kernel=kernel, **_schedule(sched)))
-    finally:
-        tiled._KERNEL_OPTS.clear()
-        tiled._KERNEL_OPTS.update(tiled.KERNEL_DEFAULT)
+    options = dataclasses.replace(KERNEL_DEFAULT, **over)
+    return jax.block_until_ready(solve_tiles(*graph, max_iters=100_000, kernel=kernel, options=options,
+                                             **_schedule(sched)))
 
 
 def _graph(size: int):
@@ -175,7 +174,7 @@ def compile_all(configs, cfg: Config, cache_dir: str) -> dict:
     env = dict(os.environ, XLA_PYTHON_CLIENT_PREALLOCATE="false", JAX_COMPILATION_CACHE_DIR=cache_dir)
     procs = []
     for i, (label, _, _) in enumerate(_jobs(configs)):
-        cmd = [sys.executable, "-m", "m4jax.bench.kernel_ab", "--worker", str(i), str(cfg.size), cache_dir,
+        cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", str(i), str(cfg.size), cache_dir,
                json.dumps(configs)]
         procs.append((label, subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                               text=True)))
@@ -245,12 +244,12 @@ def report(configs, rows: dict, compiled: dict, cfg: Config, backend: str) -> st
     return "\n".join([
         f"Machine: {machine()}", "",
         f"Interleaved A/B on the generated {cfg.size}² map of the planner benchmark (two modes): {cfg.rounds} passes "
-        f"over the configs, {cfg.reps} solves each (median), through `tiled.solve_tiles`. 'first call s' is the "
+        f"over the configs, {cfg.reps} solves each (median), through `solve_tiles`. 'first call s' is the "
         "compile (a process per config, side by side" + ("" if cfg.parallel else "; here one after another") +
         "). " + ("The Pallas kernel runs on this GPU." if backend == "gpu" else
                  "No GPU: the XLA path runs, so only schedules differ."), "",
         markdown_table(head, body), "",
-        f"Command: `m4jax bench kernel-ab --size {cfg.size} --rounds {cfg.rounds} --reps {cfg.reps}"
+        f"Command: `python tools/kernel_ab.py --size {cfg.size} --rounds {cfg.rounds} --reps {cfg.reps}"
         + (" --configs ...`" if cfg.configs else "`") + "."])
 
 
@@ -260,13 +259,13 @@ def main(argv: list[str] | None = None) -> int:
         return _worker(argv[1:])
     # Before JAX touches the GPU: this process must not take most of its memory while the compile processes run.
     os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
-    cfg = parse_config(Config, argv, "m4jax bench kernel-ab")
+    cfg = parse_config(Config, argv, "python tools/kernel_ab.py")
     try:
         configs = load_configs(cfg.configs)
         if cfg.size < 8 or cfg.rounds < 1 or cfg.reps < 1:
             raise ValueError(f"--size must be >= 8 and --rounds, --reps >= 1, got {cfg.size}, {cfg.rounds}, {cfg.reps}")
     except (ValueError, OSError) as err:
-        print(f"m4jax bench kernel-ab: {err}", file=sys.stderr)
+        print(f"kernel_ab: {err}", file=sys.stderr)
         return 2
     cache_dir = cfg.cache_dir or os.environ.get("JAX_COMPILATION_CACHE_DIR") or str(Path.home() / ".cache/m4jax/jax")
     compiled = {}
