@@ -196,7 +196,7 @@ def time_all(configs, cfg: Config, graph, compiled: dict | None = None) -> dict:
     """Phase 2: configs in turn, ``rounds`` passes of ``reps`` solves; bit-compared with the XLA path.
 
     A job whose compile process failed or timed out (a string in ``compiled``) is skipped rather than compiled
-    here: on a lent device one slow compile must not eat the call's time limit. Its row list stays empty."""
+    here: one slow compile must not eat a time-limited run. Its row list stays empty."""
     compiled = compiled or {}
     refs, rows = {}, {c[0]: [] for c in configs}
     for label, config, xla in _jobs(configs):

@@ -73,8 +73,8 @@ class Config:
     repeat: int = 3
     """Least timed repeats (median) of the solver and scipy's solve; maps whose first run takes > 5 s get one."""
     fill_s: float = 0.5
-    """Fast solves repeat until about this long is timed (at most 50 repeats). Three solves right after the compile
-    are too few for a 5 ms GPU solve: the H100 1024^2 solve read 5.18 ms that way, 4.6 ms over 50 (another lease)."""
+    """Fast solves repeat until about this long is timed (at most 50 repeats): a few solves right after the compile
+    are too few for a millisecond GPU solve."""
     seed: int = 0
     """Generator seed of the size-N map is ``seed + N``."""
     resolution: float = 0.1
