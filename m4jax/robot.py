@@ -68,6 +68,18 @@ ROBOT_GROUP = 3
 """Geom group the closed loop moves the robot's geoms to, so that cameras do not see the robot."""
 
 
+ROTOR_RADIUS = "rotor_radius"
+"""Name of the MJCF's ``<custom><numeric>`` that holds the propeller radius, m (see :func:`numeric`)."""
+
+
+def numeric(m: mujoco.MjModel, name: str) -> float:
+    """The single value of the compiled model's ``<custom><numeric name=...>`` (e.g. :data:`ROTOR_RADIUS`)."""
+    i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_NUMERIC, name)
+    if i < 0 or m.numeric_size[i] != 1:
+        raise RuntimeError(f"models/{MJCF}: expected one <custom><numeric name={name!r}> with one value")
+    return float(m.numeric_data[m.numeric_adr[i]])
+
+
 def spec() -> mujoco.MjSpec:
     """A fresh ``mujoco.MjSpec`` of ``models/m4.xml``, as the file has it (placeholder height field, all zero)."""
     return mujoco.MjSpec.from_file(str(data_dir("models") / MJCF))
@@ -100,3 +112,8 @@ def set_terrain(s: mujoco.MjSpec, nrow: int, ncol: int, size, data=None):
     hf.size = [float(v) for v in size]
     hf.userdata = (np.zeros(nrow * ncol) if data is None else np.asarray(data, np.float64).reshape(-1)).tolist()
     return hf
+
+
+def rotor_radius_m(m: mujoco.MjModel | None = None) -> float:
+    """Propeller radius, m: the MJCF's ``<custom><numeric name="rotor_radius">`` (of ``m``, default the MJCF's)."""
+    return numeric(spec().compile() if m is None else m, ROTOR_RADIUS)

@@ -46,6 +46,13 @@
     </default>
   </default>
 
+  <!-- Facts about the robot that no MuJoCo element holds (read by m4jax.robot; docs/energy.md):
+       rotor_radius: propeller radius, m. The wheels act as the rotors in the flight posture, so the rotor
+       cannot be larger than the wheel sphere (0.09 m); the power model's disk area is pi r^2 per rotor. -->
+  <custom>
+    <numeric name="rotor_radius" data="0.09"/>
+  </custom>
+
   <asset>
     <hfield name="terrain" nrow="48" ncol="48" size="1.175 1.175 2.0 0.1"/>
   </asset>
