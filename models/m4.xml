@@ -117,9 +117,12 @@
     <velocity name="wheel_rl" joint="wheel_rl" class="wheel"/>
     <velocity name="wheel_fr" joint="wheel_fr" class="wheel"/>
     <velocity name="wheel_rr" joint="wheel_rr" class="wheel"/>
-    <motor name="thrust_fl" site="rotor_fl" class="thrust"/>
-    <motor name="thrust_rl" site="rotor_rl" class="thrust"/>
-    <motor name="thrust_fr" site="rotor_fr" class="thrust"/>
-    <motor name="thrust_rr" site="rotor_rr" class="thrust"/>
+    <!-- thrust along the rotor axis plus the propeller's drag torque about it, 0.02 N m per N of thrust (a
+         typical torque/thrust ratio, 0.01-0.03 m); fl and rr spin one way, rl and fr the other (m4jax.robot.SPIN).
+         Without it four body-z forces cannot control yaw. -->
+    <motor name="thrust_fl" site="rotor_fl" class="thrust" gear="0 0 1 0 0 0.02"/>
+    <motor name="thrust_rl" site="rotor_rl" class="thrust" gear="0 0 1 0 0 -0.02"/>
+    <motor name="thrust_fr" site="rotor_fr" class="thrust" gear="0 0 1 0 0 -0.02"/>
+    <motor name="thrust_rr" site="rotor_rr" class="thrust" gear="0 0 1 0 0 0.02"/>
   </actuator>
 </mujoco>

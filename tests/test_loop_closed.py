@@ -70,9 +70,16 @@ def test_energy_bookkeeping_matches_the_log(truth_run):
     assert 2.0 <= s["time_by_mode_s"]["morph"] <= 3.0
     # Executed (model) energy within 25 % of the plan on the true map.
     assert abs(s["energy_model_J"] / s["planned"]["energy_J"] - 1) < 0.25
-    # The rotors did the flying: rotor energy ~ hover power x flight time, within 40 %.
+    # The rotors did the flying: rotor energy ~ momentum-theory hover power x flight time, within 40 %
+    # (4 x (m g / 4)^1.5 / sqrt(2 rho pi 0.09^2) / (0.6 x 0.85 x 0.95) = 1866 W for the MJCF's 6 kg).
     fly_s = s["time_by_mode_s"]["fly"]
-    assert s["energy_actuator_by_group_J"]["rotors"] == pytest.approx(60.0 * fly_s, rel=0.4)
+    hover_rotors_W = 4 * (6.0 * 9.81 / 4) ** 1.5 / np.sqrt(2 * 1.225 * np.pi * 0.09**2) / (0.6 * 0.85 * 0.95)
+    assert s["power_model"] == "physical"
+    assert s["energy_actuator_by_group_J"]["rotors"] == pytest.approx(hover_rotors_W * fly_s, rel=0.4)
+    # The avionics draw 10 W all the time; the per-mode split adds up to the total.
+    assert s["energy_actuator_by_group_J"]["avionics"] == pytest.approx(10.0 * s["time_s"], abs=0.2)
+    assert sum(s["energy_actuator_by_mode_J"].values()) == pytest.approx(s["energy_actuator_J"], abs=0.5)
+    assert s["energy_actuator_by_mode_J"]["fly"] > 0.9 * s["energy_actuator_by_group_J"]["rotors"]
     assert t[-1] == pytest.approx(s["time_s"], abs=0.11)
 
 

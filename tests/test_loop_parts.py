@@ -210,17 +210,70 @@ def test_turning_on_the_spot_is_the_cheap_way_to_turn():
 
 def test_wheel_damping_sets_the_straight_line_cost():
     """Straight at 1 m/s the wheels spend the joints' viscous loss 4 b (v / r)^2 plus a damping-independent
-    contact loss: the in-memory damping (0.002) and the MJCF's (0.02) differ by exactly the viscous term."""
-    ours, reset = _flat_world()
-    mjcf, _ = _flat_world(wheel_damping=None)
-    assert _wheel_damping(ours) == 0.002 and _wheel_damping(mjcf) == pytest.approx(0.02)
-    r = ours.wheel_radius_m
-    _, j_ours = _turn_cost(ours, reset, 1.0, 0.0)
+    contact loss: the MJCF's damping (0.02, the loop's default) and an in-memory 0.002 (experiment) differ by
+    exactly the viscous term."""
+    mjcf, reset = _flat_world()
+    low, _ = _flat_world(wheel_damping=0.002)
+    assert _wheel_damping(mjcf) == pytest.approx(0.02) and _wheel_damping(low) == 0.002
+    r = mjcf.wheel_radius_m
+    _, j_low = _turn_cost(low, reset, 1.0, 0.0)
     _, j_mjcf = _turn_cost(mjcf, reset, 1.0, 0.0)
     speed = 1.0 / r  # wheel rad/s at 1 m/s (the robot rolls at ~0.99 m/s)
-    assert j_mjcf - j_ours == pytest.approx(4 * (0.02 - 0.002) * speed**2, rel=0.05)
-    assert 0.0 < j_ours - 4 * 0.002 * speed**2 < 1.0  # contact / rolling loss, J/m
-    assert j_ours < 2.0  # ~ the energy model's 1 W at 1 m/s
+    assert j_mjcf - j_low == pytest.approx(4 * (0.02 - 0.002) * speed**2, rel=0.05)
+    assert 0.0 < j_low - 4 * 0.002 * speed**2 < 1.0  # contact / rolling loss, J/m
+
+
+def test_the_loop_simulates_the_mjcf_robot():
+    """One robot: the loop's compiled model has the MJCF's damping, armature, friction, gears, gains, limits and
+    masses (only the height field, the geom groups and the timestep differ), and the follower's mixer assumes
+    the MJCF's rotor drag torque."""
+    from m4jax import robot
+    from m4jax.loop.follow import FollowerConfig
+
+    loop = _flat_world()[0].model
+    ref = robot.spec().compile()
+    assert (loop.nbody, loop.njnt, loop.nu, loop.ngeom) == (ref.nbody, ref.njnt, ref.nu, ref.ngeom)
+    for f in ("dof_damping", "dof_armature", "dof_frictionloss", "jnt_range", "body_mass", "body_inertia",
+              "actuator_gear", "actuator_gainprm", "actuator_biasprm", "actuator_forcerange", "actuator_ctrlrange",
+              "actuator_trntype", "actuator_trnid"):
+        np.testing.assert_array_equal(getattr(loop, f), getattr(ref, f), err_msg=f)
+    robot_geoms = [i for i in range(ref.ngeom) if ref.geom_type[i] != mujoco.mjtGeom.mjGEOM_HFIELD]
+    for f in ("geom_friction", "geom_solref", "geom_solimp", "geom_size", "geom_condim", "geom_margin"):
+        np.testing.assert_array_equal(getattr(loop, f)[robot_geoms], getattr(ref, f)[robot_geoms], err_msg=f)
+    np.testing.assert_array_equal(loop.numeric_data, ref.numeric_data)  # the rotor radius of the power model
+    # the thrust gear carries the drag torque the follower's mixer assumes, with the robot's spin signs
+    thrust = ref.actuator_gear[range(12)[robot.THRUST]]
+    np.testing.assert_allclose(thrust[:, 5], SPIN * FollowerConfig().yaw_torque_m)
+    np.testing.assert_array_equal(thrust[:, :5], np.tile([0, 0, 1, 0, 0], (4, 1)))
+
+
+def test_meter_charges_the_actuators_by_hand_formulas():
+    """The meter reads the right actuators: rotors at hover thrust draw momentum theory's power, the wheels
+    what a DC motor draws for MuJoCo's actuator torque and speed (hand formulas, not the power module)."""
+    from m4jax.loop.metrics import EnergyMeter
+
+    world, reset = _flat_world()
+    m, d = world.model, world.data
+    meter = EnergyMeter(world)
+    T = world.mass_kg * 9.81 / 4
+    for _ in range(40):  # thrust at hover, wheels driving
+        d.ctrl[world.thrust] = T
+        d.ctrl[world.wheel] = 8.0
+        mujoco.mj_step(m, d)
+    p = meter.power("drive")
+    f = d.actuator_force
+    assert f[world.thrust] == pytest.approx(np.full(4, T))
+    climb = d.site_xmat[world.rotor_site].reshape(-1, 3, 3)[:, :, 2] @ d.qvel[:3]
+    vh2 = T / (2 * 1.225 * np.pi * 0.09**2)
+    ideal = T * (np.maximum(climb, 0) / 2 + np.sqrt(np.maximum(climb, 0) ** 2 / 4 + vh2))
+    assert p["rotors"] == pytest.approx(ideal.sum() / (0.6 * 0.85 * 0.95), rel=1e-9)
+    tau, w = f[world.wheel], d.actuator_velocity[world.wheel]
+    assert np.abs(tau).max() > 0.05  # the wheels are working
+    wheels = np.maximum(tau * w + (tau / (20 * 0.025)) ** 2 * 0.6, 0.0).sum() / 0.95
+    assert p["wheels"] == pytest.approx(wheels, rel=1e-9)
+    assert p["avionics"] == 10.0
+    meter.step(0.01, "drive")
+    assert meter.J_by_mode["drive"] == pytest.approx(sum(p.values()) * 0.01)
 
 
 def test_inpaint_ground_never_carries_a_wall_into_the_unseen_space():

@@ -31,10 +31,13 @@ class RunArgs:
     replan_s: float = 2.0
     """Fixed replanning period while driving (s of simulated time)."""
     max_time_s: float | None = None
-    plan_drive_W: float | None = 15.0
-    """Drive power the M4's loop planner assumes (W); None: the energy model's 1 W. See LoopConfig.plan_drive_W."""
-    wheel_damping: float | None = 0.002
-    """Wheel-joint viscous damping (N m s/rad) set in memory; None: the MJCF's 0.02 (10 W straight at 1 m/s)."""
+    plan_drive_W: float | None = None
+    """Experiment only: drive power the M4's loop planner assumes (W); None: the energy model's, as ``m4jax plan``."""
+    wheel_damping: float | None = None
+    """Experiment only: wheel-joint viscous damping (N m s/rad) set in memory; None: the MJCF's 0.02."""
+    power: Literal["physical", "thesis"] = "physical"
+    """Power model of the energy meter: ``physical`` (DC motors, momentum-theory rotors, avionics; docs/energy.md)
+    or ``thesis`` (1 W drive, 60 W fly, 30 W morph, as table 4.1 assumes)."""
     out: Path = Path("runs")
     """Folder for the run logs ``<scenario>_<robot>_<map>.npz`` (``m4jax view --run FILE`` plays one back)."""
     json: bool = False
@@ -46,14 +49,14 @@ def _progress(label: str, quiet: bool):
     def cb(s: dict) -> None:
         if not quiet:
             print(f"  [{label}] t = {s['time_s']:6.1f} s  to goal {s['goal_dist_m']:5.2f} m  "
-                  f"actuator {s['energy_actuator_J']:7.1f} J  model {s['energy_model_J']:7.1f} J  "
+                  f"measured {s['energy_actuator_J']:7.1f} J  model {s['energy_model_J']:7.1f} J  "
                   f"modes {','.join(s['modes_used'])}  plans {s['plans']}", file=sys.stderr, flush=True)
     return cb
 
 
 def _one(name: str, robot: str, args: RunArgs) -> dict:
     cfg = LoopConfig(robot=robot, map=args.map, seed=args.seed, replan_s=args.replan_s, max_time_s=args.max_time_s,
-                     plan_drive_W=args.plan_drive_W, world=WorldConfig(wheel_damping=args.wheel_damping))
+                     plan_drive_W=args.plan_drive_W, power=args.power, world=WorldConfig(wheel_damping=args.wheel_damping))
     path = args.out / f"{name}_{robot}_{args.map}.npz"
     if not args.quiet:
         print(f"{name} / {robot} / map {args.map} -> {path}", file=sys.stderr, flush=True)
@@ -82,7 +85,7 @@ def summary_table(results: dict) -> str:
                 _fmt(th and th[robot][0]), _fmt(s["time_s"], 1), _fmt(th and th[robot][1], 2),
                 _fmt(s["distance_m"], 1), _fmt(th and th[robot][2]), s["morphs"], ",".join(m for m in s["modes_used"]),
             ))
-    header = ("scenario", "robot", "goal", "actuator J", "model J", "plan J", "model/plan", "thesis J", "time s",
+    header = ("scenario", "robot", "goal", "measured J", "model J", "plan J", "model/plan", "thesis J", "time s",
               "thesis s", "dist m", "thesis m", "morphs", "modes")
     return _table(rows, header)
 
@@ -92,7 +95,7 @@ def verdicts(results: dict) -> list[str]:
     for name, r in results.items():
         m4, dr = r.get("m4"), r.get("drone")
         if m4 and dr:
-            out.append(f"{name}: M4 actuator {m4['energy_actuator_J']:.0f} J vs drone {dr['energy_actuator_J']:.0f} J "
+            out.append(f"{name}: M4 measured {m4['energy_actuator_J']:.0f} J vs drone {dr['energy_actuator_J']:.0f} J "
                        f"({'M4 lower' if m4['energy_actuator_J'] < dr['energy_actuator_J'] else 'M4 NOT lower'}); "
                        f"model {m4['energy_model_J']:.0f} vs {dr['energy_model_J']:.0f} J; M4 flew: "
                        f"{'fly' in m4['modes_used']}")
@@ -117,8 +120,8 @@ def main(argv: list[str] | None = None) -> int:
         print()
         for line in verdicts(results):
             print(line)
-        print("\nactuator J: wheels + hips |tau qdot| + rotors P_hover (f / f_hover)^1.5 (see docs/loop.md); "
-              "model J: the planner's energy model on the executed path; plan J: the plan on the true map.")
+        print(f"\nmeasured J: electrical energy, power model {args.power!r} (DC motors, momentum-theory rotors, "
+              "avionics; docs/energy.md); model J: the planner's energy model on the executed path; plan J: the plan on the true map.")
     ok = all(s["success"] for r in results.values() for s in r.values())
     return 0 if ok else 3
 

@@ -1,14 +1,20 @@
-"""Energy and run metrics: measured from the actuators, and from the energy model on the executed path.
+"""Energy and run metrics: measured electrical energy, and the energy model on the executed path.
 
-Actuator energy (integrated every physics step, no regeneration):
+Measured energy (:class:`EnergyMeter`, integrated every physics step): the power model of
+:mod:`m4jax.energy.power` fed with MuJoCo's actuator state, per group (``wheels``, ``hips``, ``rotors``,
+``avionics``) and per mode of the follower (``drive``, ``morph``, ``fly``):
 
-* wheels and hips: mechanical power ``|tau * qdot|`` of each position / velocity actuator (MuJoCo's
-  ``actuator_force * actuator_velocity``);
-* rotors: a thrust force does no mechanical work on a hovering body, so rotor power follows momentum theory,
-  ``P_i = P_hover (f_i / f_hover)^1.5``, calibrated so that four rotors holding the robot's weight draw the energy
-  model's flight power (``P_hover = P_fly / 4``, ``f_hover = m g / 4``). Climbing, accelerating, attitude
-  corrections and hovering during take-off and landing therefore all cost what they physically demand, at the
-  thesis's power scale.
+* wheels and hips: DC motors, battery power ``max(tau w + (tau / (N Kt))^2 R, 0) / eta_driver`` from each
+  actuator's ``actuator_force`` (joint torque) and ``actuator_velocity`` (joint speed): copper losses count, no
+  regeneration;
+* rotors: momentum theory on each thrust motor's ``actuator_force`` with the MJCF's rotor disk area, at the
+  rotor's climb speed (the chassis velocity along the rotor axis), over figure of merit x motor x ESC
+  efficiency. Nothing here is calibrated to the planner's energy model: the physical set's hover is ~1.9 kW,
+  the thesis's 60 W is the ``thesis`` set;
+* avionics: a constant load in every mode.
+
+With the ``thesis`` parameter set the meter charges the thesis's constant power per mode instead (drive 1 W,
+fly 60 W, morph 30 W), whatever the actuators do.
 
 Model energy on the executed path (the planner's own cost model, applied to what the robot did): between
 logged frames, ``P/v * |dp| + climb_J_per_m * max(dz, 0)`` of the frame's mode for drive and fly, and the
@@ -19,33 +25,41 @@ from __future__ import annotations
 
 import numpy as np
 
+from m4jax.energy.power import PowerParams, params
 from m4jax.loop.world import World
-from m4jax.planning.modes import EnergyModel, G
+from m4jax.planning.modes import EnergyModel
+
+GROUPS = ("wheels", "hips", "rotors", "avionics")
+"""The meter's groups."""
 
 
 class EnergyMeter:
-    """Integrates actuator energy per group (``wheels``, ``hips``, ``rotors``) of one run."""
+    """Integrates measured electrical energy of one run per group (:data:`GROUPS`) and per mode."""
 
-    def __init__(self, world: World, energy: EnergyModel, fly_mode: str = "fly"):
+    def __init__(self, world: World, power: PowerParams | str = "physical"):
         self.w = world
-        fly = energy.modes[energy.index(fly_mode)]
-        self.p_hover = fly.power_W / 4.0
-        self.f_hover = world.mass_kg * G / 4.0
-        self.J = {"wheels": 0.0, "hips": 0.0, "rotors": 0.0}
+        if isinstance(power, str):
+            from m4jax import robot
 
-    def power(self) -> dict:
+            power = params(power, rotor_radius_m=robot.rotor_radius_m(world.model))
+        self.params = power
+        self.J = dict.fromkeys(GROUPS, 0.0)
+        self.J_by_mode: dict[str, float] = {}
+
+    def power(self, mode: str = "drive") -> dict:
+        """Battery power per group now, W."""
         d, w = self.w.data, self.w
-        mech = np.abs(d.actuator_force * d.actuator_velocity)
-        f = np.maximum(d.actuator_force[w.thrust], 0.0)
-        return {
-            "wheels": float(mech[w.wheel].sum()),
-            "hips": float(mech[w.hip].sum()),
-            "rotors": float((self.p_hover * (f / self.f_hover) ** 1.5).sum()),
-        }
+        f, v = d.actuator_force, d.actuator_velocity
+        axes = d.site_xmat[w.rotor_site].reshape(-1, 3, 3)[:, :, 2]  # rotor thrust axes, world frame
+        climb = axes @ d.qvel[:3]  # chassis velocity along each rotor axis
+        return self.params.power(mode=mode, wheel_tau=f[w.wheel], wheel_w=v[w.wheel], hip_tau=f[w.hip],
+                                 hip_w=v[w.hip], thrust=f[w.thrust], climb_mps=climb)
 
-    def step(self, dt: float) -> None:
-        for k, p in self.power().items():
-            self.J[k] += p * dt
+    def step(self, dt: float, mode: str = "drive") -> None:
+        p = self.power(mode)
+        for k, v in p.items():
+            self.J[k] += v * dt
+        self.J_by_mode[mode] = self.J_by_mode.get(mode, 0.0) + sum(p.values()) * dt
 
     @property
     def total_J(self) -> float:

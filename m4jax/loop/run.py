@@ -72,11 +72,13 @@ class LoopConfig:
     """Rewrite the log file every this many simulated seconds."""
     max_time_s: float | None = None
     """Give up after this long (default: 2.5 x (truth) or 4 x (sensed) the true-map plan's time, + 30 s)."""
-    plan_drive_W: float | None = 15.0
-    """Drive power the M4's loop planner uses (W at the drive speed); ``None``: the energy model's (1 W). 15 W is
-    about what the simulated wheels spend per driven metre (5 J/m straight, 13-22 J/m with turns and hills), so
-    the planner weighs exploring on the ground against flying with the costs the robot pays. The metrics and the
-    reference plan always use the energy model."""
+    plan_drive_W: float | None = None
+    """Experiment only: drive power (W at the drive speed) the M4's loop planner uses instead of the energy
+    model's. Default ``None``: the loop plans with the same energy model as ``m4jax plan``, the metrics and the
+    reference plan (before: 15 W, about what the simulated wheels spent per driven metre)."""
+    power: Literal["physical", "thesis"] = "physical"
+    """Parameter set of the energy meter's power model (:func:`m4jax.energy.power.params`): ``physical`` (DC
+    motors, momentum-theory rotors, avionics) or ``thesis`` (1 W drive, 60 W fly, 30 W morph)."""
     goal_tol_m: float = 0.35
     snap_tolerance_m: float = 0.8
     """Start/goal cells the current map forbids snap to the nearest allowed cell within this (m)."""
@@ -192,7 +194,7 @@ def _start(terrain: Terrain, cfg: LoopConfig, energy: EnergyModel, log_path) -> 
     follower = Follower(world, cfg.follower, flight_posture=drone)
     follower.height_map = footprint_max_fn(mapper, cfg.follower.footprint_m)
     follower.landing_spot = landing_spot_fn(mapper, cfg.follower.footprint_m + 0.1)
-    meter = EnergyMeter(world, energy)
+    meter = EnergyMeter(world, cfg.power)
     t_max = cfg.max_time_s or (2.5 if cfg.map == "truth" else 4.0) * truth_plan.time_s + 30.0
     return _Run(terrain=terrain, cfg=cfg, energy=energy, plan_energy=plan_energy, world=world, rec=rec,
                 truth_plan=truth_plan, mapper=mapper, follower=follower, meter=meter, t_max=t_max,
@@ -321,7 +323,7 @@ def _physics_step(r: _Run, s: LoopState, dt: float) -> LoopState:
     f = r.follower
     f.step(dt)
     mujoco.mj_step(r.world.model, r.world.data)
-    r.meter.step(dt)
+    r.meter.step(dt, f.mode)
     s = dataclasses.replace(s, t=s.t + dt)
     if f.kind != s.prev_kind:
         s = dataclasses.replace(s, morphs=s.morphs + (s.prev_kind == "morph"), prev_kind=f.kind)
@@ -426,6 +428,8 @@ def _summary(r: _Run, s: LoopState) -> dict:
         "morphs": int(s.morphs),
         "energy_actuator_J": round(meter.total_J, 1),
         "energy_actuator_by_group_J": {k: round(v, 1) for k, v in meter.J.items()},
+        "energy_actuator_by_mode_J": {k: round(v, 1) for k, v in meter.J_by_mode.items()},
+        "power_model": meter.params.name,
         "energy_model_J": round(me["total_J"], 1),
         "energy_model_by_mode_J": {k: round(v, 1) for k, v in me["J"].items()},
         "planned": {"energy_J": round(truth_plan.energy_J, 1), "time_s": round(truth_plan.time_s, 2),

@@ -4,12 +4,12 @@
 
 * the placeholder height field is resized to the terrain grid (one sample per cell centre, so hfield sample
   ``(r, c)`` sits exactly at ``GridSpec.cell_to_world((r, c))``) and filled with the terrain heights;
-* the thrust motors get a rotor drag torque about their axis (``gear[5] = +-k_yaw``, propellers fl/rr spin one
-  way and fl/rl the other), without which four body-z forces cannot control yaw. ``models/m4.xml`` has pure
-  forces (docs/loop.md);
 * robot geoms move to geom group 3 so the ray-cast cameras (group 0 only) see the terrain, not the robot;
-* the wheel joints' viscous damping is ``WorldConfig.wheel_damping`` (0.002 N m s/rad instead of the MJCF's 0.02,
-  so that driving straight costs the energy model's ~1 W, not 10 W; docs/loop.md).
+* the physics step is ``WorldConfig.timestep_s`` (0.005 s; the MJCF's 0.01 s is the label rollouts').
+
+Nothing else: damping, friction, motors, masses and the rotors' drag torque are the MJCF's (a test checks it).
+``WorldConfig.wheel_damping`` and ``WorldConfig.yaw_torque_m`` override them in memory for experiments only;
+both default to ``None`` (the MJCF's value).
 
 The terrain's heights map to the hfield data as ``(height - min) / scale`` with ``scale = max(max - min, 0.05)``
 m and the terrain geom at ``z = min`` (convention: :func:`m4jax.robot.terrain_hfield`).
@@ -45,14 +45,13 @@ class WorldConfig:
 
     timestep_s: float = 0.005
     """Physics step; control runs every ``control_every`` steps."""
-    yaw_torque_m: float = 0.02
-    """Rotor drag torque per newton of thrust (m); typical propellers have 0.01-0.03."""
+    yaw_torque_m: float | None = None
+    """Experiment only: rotor drag torque per newton of thrust (m) instead of the MJCF's thrust gear (0.02)."""
     spawn_clearance_m: float = 0.02
     """Wheels start this far above the highest terrain under the footprint."""
-    wheel_damping: float | None = 0.002
-    """Viscous damping of the wheel joints (N m s/rad), set in memory; None keeps the MJCF's 0.02, which alone
-    dissipates 4 b (v / r)^2 = 9.9 W driving straight at 1 m/s, ten times the energy model's (the thesis's) 1 W
-    drive power. 0.002 (a greased wheel bearing) gives 1.0 W viscous + ~0.6 W contact losses. See docs/loop.md."""
+    wheel_damping: float | None = None
+    """Experiment only: viscous damping of the wheel joints (N m s/rad) instead of the MJCF's 0.02 (which
+    dissipates 4 b (v / r)^2 = 9.9 W driving straight at 1 m/s). The labels and nets use the MJCF's value."""
 
 
 @dataclasses.dataclass
@@ -128,9 +127,9 @@ def _spec(terrain: Terrain, cfg: WorldConfig) -> mujoco.MjSpec:
     for g in spec.geoms:
         if g.name != TERRAIN:
             g.group = ROBOT_GROUP
-    for name, sign in zip(THRUST_NAMES, SPIN):
-        a = spec.actuator(name)
-        a.gear = [0.0, 0.0, 1.0, 0.0, 0.0, sign * cfg.yaw_torque_m]
+    if cfg.yaw_torque_m is not None:
+        for name, sign in zip(THRUST_NAMES, SPIN):
+            spec.actuator(name).gear = [0.0, 0.0, 1.0, 0.0, 0.0, sign * cfg.yaw_torque_m]
     spec.option.timestep = cfg.timestep_s
     if cfg.wheel_damping is not None:
         for name in WHEEL_NAMES:
