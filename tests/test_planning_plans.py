@@ -24,7 +24,7 @@ def test_m4_never_costs_more_than_the_drone(plans, name):
     _, m4, drone = plans[name]
     assert m4.reachable and drone.reachable
     assert m4.energy_J <= drone.energy_J
-    assert m4.energy_J <= m4.graph_cost_J * 1.002  # pruning adds no energy; evaluation differs by < 0.2 %
+    assert m4.energy_J == pytest.approx(m4.graph_cost_J, rel=1e-9)  # one metric: the reported energy is the graph's
     # Reported totals are the sums of the parts.
     parts = sum(s.energy_J for s in m4.segments) + sum(e[2] for e in m4.events)
     assert m4.energy_J == pytest.approx(parts)

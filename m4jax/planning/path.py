@@ -4,6 +4,14 @@ Extraction follows the cost-to-go greedily: from the start state take the succes
 the least ``edge + V[next]``; on an exact value array that sum equals ``V[here]`` at every step, so the
 extracted path's graph cost equals the start's value.
 
+**One metric**: a segment's ``energy_J``, ``time_s`` and ``length_m`` are the graph's: the sum of the
+``move`` edges (cell centre to cell centre, as :mod:`m4jax.planning.costmap` prices them) of the extracted states
+in that segment, so a plan's energy is exactly the cost the solver minimised (``Plan.energy_J ==
+Plan.graph_cost_J`` up to float rounding). The pruned polyline is the follower's geometry; its energy under
+the straight-segment model (ground heights sampled bilinearly every quarter cell) is reported beside it as
+``path_energy_J``, for information: on rough ground it can lie above the graph's cost (bumps between cell
+centres count as climbing), on smooth ground below it (a straight line is shorter than an 8-connected path).
+
 Pruning is the thesis's (§3.3): within each same-mode partition, waypoints are dropped while the straight
 segment from the last kept waypoint stays clear for that mode and costs no more energy than the grid path
 it replaces; switch points are never removed. For flight, "clear" means the straight 3-D line stays at or
@@ -29,8 +37,13 @@ class Segment:
     waypoints: np.ndarray
     """``(k, 3)`` world x, y, z, metres."""
     energy_J: float
+    """Graph cost of the segment's extracted states (the sum of their move edges), J."""
     time_s: float
+    """Graph length / the mode's speed, s."""
     length_m: float
+    """3-D length of the graph edges (cell centre to cell centre, on the mode's path height), m."""
+    path_energy_J: float = float("nan")
+    """Energy of the pruned polyline ``waypoints`` under the straight-segment model (see the module docstring)."""
 
 
 def extract_states(value: np.ndarray, move: np.ndarray, switch: np.ndarray, start: tuple[int, int, int],
@@ -125,10 +138,23 @@ def _prune(points: np.ndarray, geo: _ModeGeometry) -> np.ndarray:
     return points[kept]
 
 
+def _graph_run(run, move: np.ndarray, z: np.ndarray, resolution: float):
+    """(energy, length) of a same-mode run of states along the graph's move edges."""
+    e = length = 0.0
+    for (m, r0, c0), (_, r1, c1) in zip(run[:-1], run[1:]):
+        dr, dc = r1 - r0, c1 - c0
+        e += float(move[m, DIRS.index((dr, dc)), r0, c0])
+        dz = float(z[m, r1, c1]) - float(z[m, r0, c0])
+        length += float(np.sqrt((resolution * np.hypot(dr, dc)) ** 2 + dz**2))
+    return e, length
+
+
 def build_segments(states, grid: GridSpec, energy: EnergyModel, z: np.ndarray, allowed: np.ndarray,
-                   switch: np.ndarray, prune: bool = True):
+                   switch: np.ndarray, prune: bool = True, move: np.ndarray | None = None):
     """Split extracted states into per-mode segments (pruned), and the switch costs between them.
 
+    With ``move`` (the graph's move array) a segment's energy, time and length are the graph's (the module
+    docstring); without it, the pruned polyline's under the straight-segment model (``path_energy_J``).
     Returns ``(segments, switch_events)``; a switch event is ``(src, dst, energy_J, time_s, vertical_m)``.
     """
     segments, events = [], []
@@ -143,11 +169,15 @@ def build_segments(states, grid: GridSpec, energy: EnergyModel, z: np.ndarray, a
         geo = _ModeGeometry(grid, mode, z[mode_i], allowed[mode_i])
         if prune:
             pts = _prune(pts, geo)
-        e = t = length = 0.0
+        pe = pt = pl = 0.0
         for a, b in zip(pts[:-1], pts[1:]):
             de, dt, dl, _ = geo.segment(a, b)
-            e, t, length = e + de, t + dt, length + dl
-        segments.append(Segment(mode.name, pts, e, t, length))
+            pe, pt, pl = pe + de, pt + dt, pl + dl
+        if move is None:
+            segments.append(Segment(mode.name, pts, pe, pt, pl, pe))
+        else:
+            e, length = _graph_run(run, move, z, grid.resolution)
+            segments.append(Segment(mode.name, pts, e, length / mode.speed_mps, length, pe))
 
     for prev, cur in zip(states[:-1], states[1:]):
         if cur[0] != prev[0]:

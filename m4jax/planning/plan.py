@@ -21,9 +21,9 @@ class Plan:
 
     reachable: bool
     energy_J: float
-    """Energy of the pruned 3-D path under the energy model. Pruning never adds energy to the path it
-    evaluates, but the evaluation (bilinear ground heights along segments) can differ from the grid graph's
-    cell-centre edges by a fraction of a percent, so it may sit slightly above ``graph_cost_J``."""
+    """The graph cost of the extracted path: the sum of its move and switch edges, which the solver minimised
+    (equals ``graph_cost_J`` up to float rounding; :mod:`m4jax.planning.path`). ``time_s`` and ``length_m``
+    are the same path's, along cell-centre edges."""
     time_s: float
     length_m: float
     mode_switches: int
@@ -46,6 +46,11 @@ class Plan:
     """``{"start": metres, "goal": metres}`` for endpoints moved to the nearest allowed cell."""
     events: tuple = ()
     """Switches along the path: (src, dst, energy_J, time_s, vertical_m)."""
+    path_energy_J: float = float("nan")
+    """Energy of the pruned polyline ``waypoints`` under the straight-segment model (bilinear ground heights),
+    plus the switches: what following the pruned geometry would cost by that model; for information."""
+    states: tuple = ()
+    """The extracted ``(mode, row, col)`` states, start to goal."""
 
     def summary(self) -> dict:
         return {
@@ -56,6 +61,7 @@ class Plan:
             "mode_switches": self.mode_switches,
             "modes": sorted({s.mode for s in self.segments}),
             "graph_cost_J": round(self.graph_cost_J, 3) if self.reachable else None,
+            "path_energy_J": round(self.path_energy_J, 3) if self.reachable else None,
             "segments": [
                 {"mode": s.mode, "energy_J": round(s.energy_J, 3), "time_s": round(s.time_s, 3),
                  "length_m": round(s.length_m, 3), "waypoints": len(s.waypoints)}
@@ -116,14 +122,17 @@ def _solve(graph: Graph, goal_rc, goal_mask, method):
 
 def _assemble(value, graph, energy, grid, states, graph_cost, prune, **meta) -> Plan:
     z, allowed = np.asarray(graph.z), np.asarray(graph.allowed)
-    segments, events = build_segments(states, grid, energy, z, allowed, np.asarray(graph.switch), prune=prune)
+    segments, events = build_segments(states, grid, energy, z, allowed, np.asarray(graph.switch), prune=prune,
+                                      move=np.asarray(graph.move))
     energy_J = sum(s.energy_J for s in segments) + sum(e[2] for e in events)
+    path_energy = sum(s.path_energy_J for s in segments) + sum(e[2] for e in events)
     time_s = sum(s.time_s for s in segments) + sum(e[3] for e in events)
     length = sum(s.length_m for s in segments) + sum(e[4] for e in events)
     wps = np.concatenate([s.waypoints for s in segments])
     modes = tuple(s.mode for s in segments for _ in range(len(s.waypoints)))
     return Plan(True, float(energy_J), float(time_s), float(length), len(events), wps, modes, tuple(segments),
-                float(graph_cost), value, graph, energy.names, events=tuple(events), **meta)
+                float(graph_cost), value, graph, energy.names, events=tuple(events), path_energy_J=float(path_energy),
+                states=tuple(states), **meta)
 
 
 def _unreachable(value, graph, energy, **meta) -> Plan:
@@ -201,8 +210,9 @@ def drone_plan(height, grid: GridSpec, start_xy, goal_xy, *, energy: EnergyModel
     e_extra = (per_m + mode.climb_J_per_m) * up + per_m * down
     wps = np.concatenate([[[*p.waypoints[0, :2], height[s_rc]]], p.waypoints, [[*p.waypoints[-1, :2], height[g_rc]]]])
     seg = Segment(mode.name, wps, p.energy_J + e_extra, p.time_s + (up + down) / mode.speed_mps,
-                  p.length_m + up + down)
+                  p.length_m + up + down, p.path_energy_J + e_extra)
     return dataclasses.replace(
         p, energy_J=seg.energy_J, time_s=seg.time_s, length_m=seg.length_m, waypoints=wps,
+        path_energy_J=seg.path_energy_J,
         modes=(mode.name,) * len(wps), segments=(seg,), graph_cost_J=p.graph_cost_J + e_extra,
     )
