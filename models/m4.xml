@@ -46,6 +46,13 @@
     </default>
   </default>
 
+  <!-- Facts about the robot that no MuJoCo element holds (read by m4jax.robot; docs/energy.md):
+       rotor_radius: propeller radius, m. The wheels act as the rotors in the flight posture, so the rotor
+       cannot be larger than the wheel sphere (0.09 m); the power model's disk area is pi r^2 per rotor. -->
+  <custom>
+    <numeric name="rotor_radius" data="0.09"/>
+  </custom>
+
   <asset>
     <hfield name="terrain" nrow="48" ncol="48" size="1.175 1.175 2.0 0.1"/>
   </asset>
@@ -110,9 +117,12 @@
     <velocity name="wheel_rl" joint="wheel_rl" class="wheel"/>
     <velocity name="wheel_fr" joint="wheel_fr" class="wheel"/>
     <velocity name="wheel_rr" joint="wheel_rr" class="wheel"/>
-    <motor name="thrust_fl" site="rotor_fl" class="thrust"/>
-    <motor name="thrust_rl" site="rotor_rl" class="thrust"/>
-    <motor name="thrust_fr" site="rotor_fr" class="thrust"/>
-    <motor name="thrust_rr" site="rotor_rr" class="thrust"/>
+    <!-- thrust along the rotor axis plus the propeller's drag torque about it, 0.02 N m per N of thrust (a
+         typical torque/thrust ratio, 0.01-0.03 m); fl and rr spin one way, rl and fr the other (m4jax.robot.SPIN).
+         Without it four body-z forces cannot control yaw. -->
+    <motor name="thrust_fl" site="rotor_fl" class="thrust" gear="0 0 1 0 0 0.02"/>
+    <motor name="thrust_rl" site="rotor_rl" class="thrust" gear="0 0 1 0 0 -0.02"/>
+    <motor name="thrust_fr" site="rotor_fr" class="thrust" gear="0 0 1 0 0 -0.02"/>
+    <motor name="thrust_rr" site="rotor_rr" class="thrust" gear="0 0 1 0 0 0.02"/>
   </actuator>
 </mujoco>
