@@ -12,6 +12,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "map": ("m4jax.mapping.cli:main", "build an elevation map from simulated cameras or a bag"),
     "label": ("m4jax.sim.cli:main", "MJX batch rollouts that label traversability per mode"),
     "train": ("m4jax.traversability.train_cli:main", "train the traversability net on MJX labels"),
+    "calibrate": ("m4jax.loop.calibrate:main", "fit the calibrated energy model to MuJoCo rollouts (models/energy_m4.json)"),
     "run": ("m4jax.loop.cli:main", "closed loop in MuJoCo: see, map, plan, morph, drive and fly"),
     "view": ("m4jax.viewer.cli:main", "viser web viewer for maps, costs, plans and runs"),
     "bench": ("m4jax.bench:main", "benchmarks: planner | mapping | labels | net | all"),

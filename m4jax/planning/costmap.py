@@ -7,7 +7,9 @@ Dijkstra, see :mod:`m4jax.planning.reference`):
   (``inf`` where forbidden: either cell not allowed for the mode, or the neighbour off the map);
 * ``switch[a, b, r, c]``: joules to morph from mode a to mode b at cell (r, c), including the vertical
   take-off climb or landing descent between the ground and the flight altitude (``inf`` where no such
-  switch exists or a ground mode is not allowed there; 0 on the diagonal).
+  switch exists or a ground mode is not allowed there; 0 on the diagonal). The vertical part is the aerial
+  mode's :meth:`~m4jax.planning.modes.Mode.takeoff_energy_J` / :meth:`~m4jax.planning.modes.Mode.land_energy_J`
+  (by default cruise power for the vertical time at cruise speed, plus the climb work going up).
 
 Presets:
 
@@ -110,6 +112,10 @@ def _numbers(energy: EnergyModel) -> dict:
     return {
         "per_m": jnp.array([m.power_W / m.speed_mps for m in energy.modes], jnp.float32),
         "climb": jnp.array([m.climb_J_per_m for m in energy.modes], jnp.float32),
+        "takeoff": jnp.array([[m.takeoff_energy_J(0.0), m.takeoff_energy_J(1.0) - m.takeoff_energy_J(0.0)]
+                              for m in energy.modes], jnp.float32),
+        "land": jnp.array([[m.land_energy_J(0.0), m.land_energy_J(1.0) - m.land_energy_J(0.0)]
+                           for m in energy.modes], jnp.float32),
         "morph": jnp.asarray(morph),
         "clearance": jnp.float32(energy.clearance_m),
         "threshold": jnp.float32(energy.traversability_threshold),
@@ -171,9 +177,9 @@ def _build(height, trav: dict, num: dict, st: _Structure) -> Graph:
             e = num["morph"][a, b] + jnp.zeros(height.shape, jnp.float32)
             dz = z[b] - z[a]
             if st.ground[a] and not st.ground[b]:  # take off: climb from the ground to flight altitude
-                e = e + (num["per_m"][b] + num["climb"][b]) * jnp.maximum(dz, 0.0)
-            elif st.ground[b] and not st.ground[a]:  # land: descend at the aerial mode's cruise power
-                e = e + num["per_m"][a] * jnp.maximum(-dz, 0.0)
+                e = e + num["takeoff"][b, 0] + num["takeoff"][b, 1] * jnp.maximum(dz, 0.0)
+            elif st.ground[b] and not st.ground[a]:  # land: descend from flight altitude to the ground
+                e = e + num["land"][a, 0] + num["land"][a, 1] * jnp.maximum(-dz, 0.0)
             row.append(jnp.where(allowed[a] & allowed[b], e, jnp.inf))
         rows.append(jnp.stack(row))
     switch = jnp.stack(rows)

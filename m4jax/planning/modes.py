@@ -45,6 +45,25 @@ class Mode:
     flight altitude (max terrain over the footprint + clearance)."""
     climb_J_per_m: float = 0.0
     """Extra energy per metre of height gained (``m g / efficiency``); descending recovers nothing."""
+    takeoff_J: float = 0.0
+    """Aerial modes: fixed energy of one vertical take-off (settling at altitude), on top of ``takeoff_J_per_m``."""
+    takeoff_J_per_m: float | None = None
+    """Aerial modes: energy per metre of the vertical take-off climb; ``None``: ``power_W / speed_mps +
+    climb_J_per_m`` (cruise power for the climb's time at cruise speed, plus the climb work)."""
+    land_J: float = 0.0
+    """Aerial modes: fixed energy of one landing (touchdown, thrust ramp-out), on top of ``land_J_per_m``."""
+    land_J_per_m: float | None = None
+    """Aerial modes: energy per metre of the vertical landing descent; ``None``: ``power_W / speed_mps``."""
+
+    def takeoff_energy_J(self, rise_m: float) -> float:
+        """Energy of a vertical take-off rising ``rise_m`` (>= 0)."""
+        per_m = self.power_W / self.speed_mps + self.climb_J_per_m if self.takeoff_J_per_m is None else self.takeoff_J_per_m
+        return float(self.takeoff_J + per_m * rise_m)
+
+    def land_energy_J(self, drop_m: float) -> float:
+        """Energy of a vertical landing dropping ``drop_m`` (>= 0)."""
+        per_m = self.power_W / self.speed_mps if self.land_J_per_m is None else self.land_J_per_m
+        return float(self.land_J + per_m * drop_m)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,6 +104,9 @@ class EnergyModel:
                    why="every move must cost energy (a free move makes zero-cost cycles)")
             _check(f"mode {m.name!r}: speed_mps", m.speed_mps, low=0.0, strict=True)
             _check(f"mode {m.name!r}: climb_J_per_m", m.climb_J_per_m, low=0.0)
+            for f in ("takeoff_J", "takeoff_J_per_m", "land_J", "land_J_per_m"):
+                if getattr(m, f) is not None:
+                    _check(f"mode {m.name!r}: {f}", getattr(m, f), low=0.0)
         for s in self.switches:
             if s.src not in names or s.dst not in names or s.src == s.dst:
                 raise ValueError(f"switch {s.src!r}->{s.dst!r} must join two different known modes {names}")

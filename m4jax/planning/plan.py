@@ -206,8 +206,7 @@ def drone_plan(height, grid: GridSpec, start_xy, goal_xy, *, energy: EnergyModel
     z = np.asarray(graph.z)[0]
     up = max(float(z[s_rc] - height[s_rc]), 0.0)
     down = max(float(z[g_rc] - height[g_rc]), 0.0)
-    per_m = mode.power_W / mode.speed_mps
-    e_extra = (per_m + mode.climb_J_per_m) * up + per_m * down
+    e_extra = mode.takeoff_energy_J(up) + mode.land_energy_J(down)
     wps = np.concatenate([[[*p.waypoints[0, :2], height[s_rc]]], p.waypoints, [[*p.waypoints[-1, :2], height[g_rc]]]])
     seg = Segment(mode.name, wps, p.energy_J + e_extra, p.time_s + (up + down) / mode.speed_mps,
                   p.length_m + up + down, p.path_energy_J + e_extra)

@@ -1,0 +1,102 @@
+"""m4jax calibrate: the shipped calibration names the shipped MJCF, and its fit reproduces rollouts it was not fitted
+on (fresh C MuJoCo rollouts at speeds, rates and heights outside the fit set)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from m4jax.loop import calibrate as cal
+from m4jax.planning.calibrated import ENERGY_FILE, calibrated_modes, energy_model
+from m4jax.planning.modes import thesis_modes
+
+DOC = json.loads(ENERGY_FILE.read_text())
+P = DOC["params"]
+
+
+def test_calibration_names_the_shipped_mjcf():
+    """The MJCF and the energy model must not drift apart: recalibrate (m4jax calibrate --replace-shipped) after
+    changing models/m4.xml."""
+    assert DOC["mjcf_sha256"] == cal.mjcf_sha256(), "models/energy_m4.json was fitted to another models/m4.xml"
+    assert DOC["format"] == cal.FORMAT and DOC["command"].startswith("m4jax calibrate")
+
+
+def test_the_file_is_the_fit_of_its_rollouts():
+    recs = {k: {"rollout": v["rollout"], "result": v["result"]} for k, v in DOC["rollouts"].items()}
+    again = cal.fit(recs)
+    assert again["planner"]["drive"] == pytest.approx(DOC["planner"]["drive"], rel=1e-3)
+    assert again["planner"]["fly"] == pytest.approx(DOC["planner"]["fly"], rel=1e-3)
+
+
+def test_held_out_rows_exist_and_are_within_tolerance():
+    held = [r for r in DOC["residuals"] if r["held_out"]]
+    assert {r["fit"] for r in held} >= {"drive_flat", "drive_slope", "turn_spot", "turn_moving", "fly", "fly_climb",
+                                        "fly_descent", "takeoff", "land", "hop_as_planned"}
+    used = {r["rollout"] for r in DOC["residuals"] if not r["held_out"]}
+    assert not used & {r["rollout"] for r in held}
+
+
+# Tolerances of the fresh held-out rollouts below (measured errors at calibration: docs/energy.md).
+@pytest.mark.parametrize("rollout, tol", [
+    (cal.Rollout("drive", v=0.75), 0.02),
+    (cal.Rollout("drive", v=1.0, slope_deg=8.0), 0.03),
+    (cal.Rollout("drive", w=1.5), 0.03),
+    (cal.Rollout("climb", vz=0.75), 0.01),
+    (cal.Rollout("fly", v=1.5), 0.01),
+])
+def test_fresh_held_out_rollouts_are_predicted(rollout, tol):
+    res = cal.rollout(rollout)
+    d = P["drive_flat_W"]
+
+    def flat(v):
+        return d["p0"] + d["p1"] * v + d["p2"] * v * v
+
+    if rollout.kind == "drive" and rollout.w:
+        measured = res["P_W"]
+        predicted = P["turn_spot_W"]["s0"] + P["turn_spot_W"]["s1"] * abs(res["yaw_rate_rad_s"])
+    elif rollout.kind == "drive" and rollout.slope_deg:
+        measured = res["E_J"] / res["dist_m"]
+        predicted = flat(res["speed_mps"]) / res["speed_mps"] + P["drive_climb_J_per_m"] * res["dz_m"] / res["dist_m"]
+    elif rollout.kind == "drive":
+        measured, predicted = res["P_W"], flat(res["speed_mps"])
+    elif rollout.kind == "climb":
+        measured, predicted = res["P_W"], P["hover_W"] + P["fly_climb_W_per_mps"] * res["vz_mps"]
+    else:
+        measured, predicted = res["P_W"], P["fly_W"]["f0"] + P["fly_W"]["f2"] * res["speed_mps"] ** 2
+    assert abs(predicted / measured - 1) < tol, (rollout.key, measured, predicted)
+
+
+def test_fresh_hop_is_predicted_by_the_planner_model():
+    """A morph, take-off to 1.1 m, landing and morph back (a height not in the fit) against the planner's own
+    numbers: the switches and the fly mode's take-off / landing lines."""
+    res = cal.rollout(cal.Rollout("events", h=1.1))
+    assert res["ok"]
+    e = calibrated_modes()
+    fly = e.modes[e.index("fly")]
+    predicted = (sum(s.energy_J for s in e.switches) + fly.takeoff_energy_J(res["rise_m"])
+                 + fly.land_energy_J(res["drop_m"]))
+    measured = sum(res[k]["E_J"] for k in ("morph_drive_fly", "takeoff", "hold", "land", "morph_fly_drive"))
+    assert abs(predicted / measured - 1) < 0.08, (measured, predicted)
+
+
+def test_calibrated_modes_are_the_files_numbers():
+    e = calibrated_modes()
+    pl = DOC["planner"]
+    drive, fly = e.modes[e.index("drive")], e.modes[e.index("fly")]
+    assert drive.power_W == pl["drive"]["power_W"] and fly.power_W == pl["fly"]["power_W"]
+    assert fly.takeoff_energy_J(1.0) == pytest.approx(pl["fly"]["takeoff_J"] + pl["fly"]["takeoff_J_per_m"])
+    assert {(s.src, s.dst): s.energy_J for s in e.switches} == pytest.approx(
+        {("drive", "fly"): pl["switches"]["drive->fly"]["energy_J"],
+         ("fly", "drive"): pl["switches"]["fly->drive"]["energy_J"]})
+    # independent reference: the physical hover (docs/energy.md hand numbers, 1876 W) within 1 %
+    assert fly.power_W == pytest.approx(1876.0, rel=0.01)
+    assert energy_model("thesis") == thesis_modes()
+    with pytest.raises(ValueError, match="unknown energy model"):
+        energy_model("nope")
+
+
+def test_default_take_off_and_landing_are_the_old_formula():
+    fly = thesis_modes().modes[1]
+    assert fly.takeoff_energy_J(2.0) == pytest.approx(2.0 * (60.0 + fly.climb_J_per_m))
+    assert fly.land_energy_J(2.0) == pytest.approx(120.0)
+    assert np.isfinite(fly.takeoff_energy_J(0.0))
