@@ -31,7 +31,7 @@ def test_the_file_is_the_fit_of_its_rollouts():
 def test_held_out_rows_exist_and_are_within_tolerance():
     held = [r for r in DOC["residuals"] if r["held_out"]]
     assert {r["fit"] for r in held} >= {"drive_flat", "drive_slope", "turn_spot", "turn_moving", "fly", "fly_climb",
-                                        "fly_descent", "takeoff", "land", "hop_as_planned"}
+                                        "fly_descent", "takeoff", "fly_segment", "land", "hop_as_planned"}
     used = {r["rollout"] for r in DOC["residuals"] if not r["held_out"]}
     assert not used & {r["rollout"] for r in held}
 
@@ -67,15 +67,15 @@ def test_fresh_held_out_rollouts_are_predicted(rollout, tol):
 
 
 def test_fresh_hop_is_predicted_by_the_planner_model():
-    """A morph, take-off to 1.1 m, landing and morph back (a height not in the fit) against the planner's own
+    """A morph, take-off to 1.1 m, 4 m of flight, landing and morph back (a height and length not in the fit) against the planner's own
     numbers: the switches and the fly mode's take-off / landing lines."""
-    res = cal.rollout(cal.Rollout("events", h=1.1))
+    res = cal.rollout(cal.Rollout("events", h=1.1, L=4.0))
     assert res["ok"]
     e = calibrated_modes()
     fly = e.modes[e.index("fly")]
     predicted = (sum(s.energy_J for s in e.switches) + fly.takeoff_energy_J(res["rise_m"])
-                 + fly.land_energy_J(res["drop_m"]))
-    measured = sum(res[k]["E_J"] for k in ("morph_drive_fly", "takeoff", "hold", "land", "morph_fly_drive"))
+                 + fly.power_W / fly.speed_mps * 4.0 + fly.land_energy_J(res["drop_m"]))
+    measured = sum(res[k]["E_J"] for k in ("morph_drive_fly", "takeoff", "fly", "land", "morph_fly_drive"))
     assert abs(predicted / measured - 1) < 0.08, (measured, predicted)
 
 

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from m4jax.planning import drone_plan, plan, thesis_modes
+from m4jax.planning import calibrated_modes, drone_plan, plan, thesis_modes
 from m4jax.planning.cli import main as plan_cli
 from m4jax.terrain import SCENARIOS, scenario
 
@@ -34,7 +34,8 @@ def test_maze_stays_on_the_ground_and_ignores_the_pad(plans):
     t, m4, _ = plans["maze"]
     assert set(m4.modes) == {"drive"} and m4.mode_switches == 0
     assert np.all(m4.waypoints[:, 2] < 0.05)  # never on the 1 m pad
-    assert m4.energy_J == pytest.approx(m4.length_m * 1.0, rel=1e-6)  # flat ground: 1 J per metre
+    drive = calibrated_modes().modes[0]  # the default energy model (models/energy_m4.json)
+    assert m4.energy_J == pytest.approx(m4.length_m * drive.power_W / drive.speed_mps, rel=1e-6)  # flat ground
 
 
 def test_enclosure_flies_over_the_wall(plans):
@@ -53,10 +54,25 @@ def test_step_drives_on_the_plateau(plans):
 
 
 def test_drone_energy_is_flight_power_times_time_plus_climb(plans):
-    t, _, drone = plans["maze"]
+    t = scenario("maze")
     e = thesis_modes()
+    drone = drone_plan(t.height, t.grid, t.start, t.goal, energy=e)
     climb = np.maximum(np.diff(drone.waypoints[:, 2]), 0).sum()
     assert drone.energy_J == pytest.approx(60.0 * drone.length_m + e.modes[1].climb_J_per_m * climb, rel=1e-4)
+
+
+def test_calibrated_drone_energy_is_cruise_plus_take_off_and_landing(plans):
+    """The default (calibrated) drone: cruise power x time at altitude, climb in cruise, and the fly mode's measured
+    take-off and landing lines for the vertical parts."""
+    _, _, drone = plans["maze"]
+    fly = calibrated_modes().modes[1]
+    w = drone.waypoints
+    up, down = w[1, 2] - w[0, 2], w[-2, 2] - w[-1, 2]
+    cruise = w[1:-1]
+    climb = np.maximum(np.diff(cruise[:, 2]), 0).sum()
+    expected = (fly.power_W * (drone.length_m - up - down) + fly.climb_J_per_m * climb + fly.takeoff_energy_J(up)
+                + fly.land_energy_J(down))
+    assert drone.energy_J == pytest.approx(expected, rel=1e-4)
 
 
 def test_bad_input_is_named():

@@ -6,6 +6,7 @@ import urllib.request
 import numpy as np
 import pytest
 
+from m4jax.planning import calibrated_modes
 from m4jax.planning import plan as plan_fn
 from m4jax.planning.modes import thesis_modes
 from m4jax.terrain.scenarios import scenario
@@ -21,9 +22,22 @@ def step():
 
 @pytest.fixture(scope="module")
 def app(step):
-    a = show(step)
+    a = show(step, energy=thesis_modes())  # the slider tests compare with thesis_modes(...) plans
     yield a
     a.stop()
+
+
+def test_default_energy_model_is_the_calibrated_one(step):
+    """m4jax view plans like m4jax plan and m4jax run: with calibrated_modes() (models/energy_m4.json), and its
+    untouched sliders keep that model's numbers."""
+    a = show(step)
+    try:
+        assert a.energy == calibrated_modes()
+        assert a.energy_from_sliders() == calibrated_modes()
+        ref = plan_fn(step.height, step.grid, step.start, step.goal, traversability=a.traversability)
+        assert a.plan.energy_J == pytest.approx(ref.energy_J, rel=1e-9)
+    finally:
+        a.stop()
 
 
 def _reset(app, step):

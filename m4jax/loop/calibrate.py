@@ -19,7 +19,8 @@ stored beside (``residuals``, ``held_out``) and tested (``tests/test_calibrate.p
 * flight: hover power, forward flight ``P(v) = f0 + f2 v^2``, climb ``P(vz) = P_hover + c1 vz`` and descent
   ``P(vz) = P_hover + d1 |vz|`` (W);
 * take-off to height ``h`` ``E = a_to + b_to h`` and landing from ``h`` ``E = a_ld + b_ld h`` (the follower's
-  take-off and land tasks, J), and the energy of each morph (J).
+  take-off and land tasks, J), a flight segment of length ``L`` between them ``E = e_fly + (P_fly / v) L``
+  (``e_fly``: accelerating, braking and settling; charged with the take-off), and the energy of each morph (J).
 
 The planner's :class:`~m4jax.planning.modes.EnergyModel` (:func:`m4jax.planning.calibrated.calibrated_modes`)
 takes from the fit: drive power at the cruise speed, drive climb J/m; flight power at the fly speed, flight
@@ -46,6 +47,8 @@ from m4jax.grid import GridSpec
 from m4jax.loop import control as C
 from m4jax.loop.follow import Follower, FollowerConfig, Task
 from m4jax.loop.metrics import EnergyMeter
+from m4jax.loop.queries import footprint_max_fn, landing_spot_fn
+from m4jax.loop.sensing import TruthMap
 from m4jax.loop.world import WorldConfig, build_world, reset
 from m4jax.robot import FLIGHT_HIP, HIP_SIGN
 from m4jax.terrain import Terrain
@@ -77,12 +80,16 @@ class Rollout:
     slope_deg: float = 0.0
     vz: float = 0.0
     h: float = 0.0
+    L: float = 0.0
+    """``events``: length of the flight between take-off and landing, m."""
+    h_end: float | None = None
+    """``events``: flight height at the flight's end (None: ``h``), so the flight climbs or descends."""
     held_out: bool = False
     """Not used in the fit; predicted by it (the test)."""
 
     @property
     def key(self) -> str:
-        return (f"{self.kind}_v{self.v:g}_w{self.w:g}_s{self.slope_deg:g}_vz{self.vz:g}_h{self.h:g}"
+        return (f"{self.kind}_v{self.v:g}_w{self.w:g}_s{self.slope_deg:g}_vz{self.vz:g}_h{self.h:g}_L{self.L:g}" + ("" if self.h_end is None else f"_e{self.h_end:g}")
                 .replace("-", "m"))
 
 
@@ -114,8 +121,12 @@ ROLLOUTS: tuple[Rollout, ...] = (
     *(_r("climb", vz=vz) for vz in (0.5, 1.0, 1.5, -0.4, -1.0)),
     *(_r("climb", True, vz=vz) for vz in (0.75, -0.7)),
     # take-off, landing, morphs
-    *(_r("events", h=h) for h in (0.6, 1.6)),
-    _r("events", True, h=1.1),
+    *(_r("events", h=h, L=L) for h, L in ((0.6, 1.0), (1.6, 2.0), (0.6, 8.0), (1.6, 6.0))),
+    _r("events", True, h=1.1, L=4.0),
+    # flights that climb or descend on the way (the follower descends at descent_mps)
+    *(_r("events", h=h, L=L, h_end=e) for h, L, e in ((1.6, 1.0, 0.6), (1.6, 4.0, 0.6), (0.6, 2.0, 1.6), (0.6, 5.0, 1.6))),
+    _r("events", True, h=1.4, L=2.5, h_end=0.6),
+    _r("events", True, h=0.6, L=3.0, h_end=1.2),
 )
 """The calibration's rollouts; ``held_out`` ones test the fit."""
 
@@ -221,23 +232,27 @@ def _air(r: Rollout, warm_s: float, measure_s: float) -> dict:
 
 
 def _events(r: Rollout, morph_s: float = 5.0) -> dict:
-    """Rover at rest -> morph to fly -> take off to ``h`` (underside above ground) -> hover 1 s -> land -> morph
-    to drive, with the follower's tasks; energy and time of each task."""
-    sim = _Sim(_plane(0.0, 8.0, 4.0))
+    """Rover at rest -> morph to fly -> take off to ``h`` (underside above ground) -> fly ``L`` along x -> land ->
+    morph to drive, with the follower's tasks; energy and time of each task."""
+    sim = _Sim(_plane(0.0, r.L + 8.0, 4.0))
     w, d = sim.w, sim.w.data
     for _ in range(int(0.5 / sim.dt)):  # settle on the wheels
         sim.step("drive")
     f = Follower(w, FollowerConfig())
+    truth = TruthMap(w.terrain.height, w.terrain.grid)  # the loop's flight rules on the true map
+    f.height_map = footprint_max_fn(truth, FollowerConfig().footprint_m)
+    f.landing_spot = landing_spot_fn(truth, FollowerConfig().footprint_m + 0.1)
     xy = d.qpos[:2].copy()
     tasks = [Task("morph", duration_s=morph_s, to_mode="fly"), Task("takeoff", np.array([[*xy, r.h]])),
-             Task("fly", np.array([[*xy, r.h], [xy[0] + 0.01, xy[1], r.h]])),
-             Task("land", np.array([[*xy, 0.0]])), Task("morph", duration_s=morph_s, to_mode="drive")]
+             Task("fly", np.array([[*xy, r.h], [xy[0] + max(r.L, 0.01), xy[1], r.h if r.h_end is None else r.h_end]])),
+             Task("land", np.array([[xy[0] + max(r.L, 0.01), xy[1], 0.0]])),
+             Task("morph", duration_s=morph_s, to_mode="drive")]
     f.set_tasks(tasks)
-    names = ["morph_drive_fly", "takeoff", "hold", "land", "morph_fly_drive"]
+    names = ["morph_drive_fly", "takeoff", "fly", "land", "morph_fly_drive"]
     out: dict = {n: {"E_J": 0.0, "T_s": 0.0} for n in names}
     z_before = {}
     idx, cur = 0, f.task
-    t_end = 60.0
+    t_end = 60.0 + 3.0 * r.L
     while not f.done and sim.t < t_end:
         if f.task is not cur:
             idx, cur = idx + 1, f.task
@@ -249,7 +264,7 @@ def _events(r: Rollout, morph_s: float = 5.0) -> dict:
         out[name]["E_J"] += sim.meter.total_J - e0
         out[name]["T_s"] += sim.dt
     out["ok"] = bool(f.done)
-    out["rise_m"] = z_before.get("hold", 0.0) - z_before.get("takeoff", 0.0)
+    out["rise_m"] = z_before.get("fly", 0.0) - z_before.get("takeoff", 0.0)
     out["drop_m"] = z_before.get("land", 0.0) - z_before.get("morph_fly_drive", 0.0)
     out["upright"] = float(w.rotation()[2, 2])
     return out
@@ -421,20 +436,33 @@ def fit(records: dict) -> dict:
     tr = train("events")
     morph_df = float(np.mean([res["morph_drive_fly"]["E_J"] for _, _, res in tr]))
     morph_fd = float(np.mean([res["morph_fly_drive"]["E_J"] for _, _, res in tr]))
-    to = _lstsq([[1, res["rise_m"]] for _, _, res in tr],
-                [res["takeoff"]["E_J"] + res["hold"]["E_J"] for _, _, res in tr])
+    to = _lstsq([[1, res["rise_m"]] for _, _, res in tr], [res["takeoff"]["E_J"] for _, _, res in tr])
+    # a flight segment of length L between take-off and landing: E = fly_over + (P_fly / v) L (start, stop, settle)
+    # E_fly = fly_over + (P_fly / v) |3-D length| + k_fup max(dz, 0) + k_fdn max(-dz, 0)  (dz = h_end - h)
+
+    def seg(r):
+        dz = (r.h if r.h_end is None else r.h_end) - r.h
+        return float(np.hypot(r.L, dz)), max(dz, 0.0), max(-dz, 0.0)
+
+    fo = _lstsq([[1.0, seg(r)[1], seg(r)[2]] for _, r, _ in tr],
+                [res["fly"]["E_J"] - P_fly / CRUISE_MPS * seg(r)[0] for _, r, res in tr])
+    fly_over, k_fup, k_fdn = float(fo[0]), max(float(fo[1]), 0.0), max(float(fo[2]), 0.0)
     ld = _lstsq([[1, res["drop_m"]] for _, _, res in tr], [res["land"]["E_J"] for _, _, res in tr])
     # The planner's aerial mode charges a take-off E = takeoff_J + takeoff_J_per_m dz and a landing likewise
     # (m4jax.planning.modes.Mode): the fitted lines, intercepts clipped at 0 (an energy).
-    to_a, to_b, ld_a, ld_b = max(to[0], 0.0), max(to[1], 0.0), max(ld[0], 0.0), max(ld[1], 0.0)
+    # The flight segment's start / stop overhead is charged with its take-off (every flight starts with one).
+    to_a, to_b, ld_a, ld_b = max(to[0] + fly_over, 0.0), max(to[1], 0.0), max(ld[0], 0.0), max(ld[1], 0.0)
     for key, r, res in g["events"]:
         rows.append(_err(key, res["morph_drive_fly"]["E_J"], morph_df, "J", r.held_out) | {"fit": "morph_drive_fly"})
         rows.append(_err(key, res["morph_fly_drive"]["E_J"], morph_fd, "J", r.held_out) | {"fit": "morph_fly_drive"})
-        rows.append(_err(key, res["takeoff"]["E_J"] + res["hold"]["E_J"], to[0] + to[1] * res["rise_m"], "J",
-                         r.held_out) | {"fit": "takeoff"})
+        rows.append(_err(key, res["takeoff"]["E_J"], to[0] + to[1] * res["rise_m"], "J", r.held_out)
+                    | {"fit": "takeoff"})
+        L3, up_, dn_ = seg(r)
+        e_fly = fly_over + P_fly / CRUISE_MPS * L3 + k_fup * up_ + k_fdn * dn_
+        rows.append(_err(key, res["fly"]["E_J"], e_fly, "J", r.held_out) | {"fit": "fly_segment"})
         rows.append(_err(key, res["land"]["E_J"], ld[0] + ld[1] * res["drop_m"], "J", r.held_out) | {"fit": "land"})
-        trip = sum(res[k]["E_J"] for k in ("morph_drive_fly", "takeoff", "hold", "land", "morph_fly_drive"))
-        graph = morph_df + to_a + to_b * res["rise_m"] + ld_a + ld_b * res["drop_m"] + morph_fd
+        trip = sum(res[k]["E_J"] for k in ("morph_drive_fly", "takeoff", "fly", "land", "morph_fly_drive"))
+        graph = morph_df + to_a + to_b * res["rise_m"] + e_fly - fly_over + ld_a + ld_b * res["drop_m"] + morph_fd
         rows.append(_err(key, trip, graph, "J", r.held_out) | {"fit": "hop_as_planned"})
 
     params = {
@@ -449,6 +477,9 @@ def fit(records: dict) -> dict:
         "fly_climb_W_per_mps": c1,
         "fly_descent_W_per_mps": d1,
         "takeoff_J": {"a": to[0], "b": to[1], "form": "E(h) = a + b h (take-off and settling, h: rise in m)"},
+        "fly_segment_J": {"overhead": fly_over, "per_m": P_fly / CRUISE_MPS, "per_m_climbed": k_fup,
+                          "per_m_descended": k_fdn, "steady_climb_J_per_m": fly_climb_J_per_m,
+                          "form": "E = overhead + per_m L3d + per_m_climbed dz+ + per_m_descended dz- (the follower's fly task)"},
         "land_J": {"a": ld[0], "b": ld[1], "form": "E(h) = a + b h (descent and touchdown, h: drop in m)"},
         "morph_drive_fly_J": morph_df,
         "morph_fly_drive_J": morph_fd,
@@ -456,12 +487,11 @@ def fit(records: dict) -> dict:
     }
     planner = {
         "drive": {"power_W": P_flat(CRUISE_MPS), "speed_mps": CRUISE_MPS, "climb_J_per_m": k_up},
-        "fly": {"power_W": P_fly, "speed_mps": CRUISE_MPS, "climb_J_per_m": fly_climb_J_per_m,
+        "fly": {"power_W": P_fly, "speed_mps": CRUISE_MPS, "climb_J_per_m": k_fup, "descent_J_per_m": k_fdn,
                 "takeoff_J": to_a, "takeoff_J_per_m": to_b, "land_J": ld_a, "land_J_per_m": ld_b},
         "switches": {"drive->fly": {"time_s": MORPH_S, "energy_J": morph_df},
                      "fly->drive": {"time_s": MORPH_S, "energy_J": morph_fd}},
-        "not_in_graph": ["turning (turn_spot_W, turn_moving_extra_W)", "downhill driving (drive_descent_J_per_m)",
-                         "flight descent (fly_descent_W_per_mps)"],
+        "not_in_graph": ["turning (turn_spot_W, turn_moving_extra_W)", "downhill driving (drive_descent_J_per_m)"],
     }
     return {"params": _round(params), "planner": _round(planner), "residuals": rows}
 
@@ -586,13 +616,13 @@ def figures(records: dict, doc: dict, folder: Path) -> list[Path]:
     save(fig, ax, "fly", "flight", "vertical (or forward) speed, m/s", "electrical power, W")
 
     fig, ax = plt.subplots(figsize=(5, 3.5))
-    for name, hk, ek, c in (("takeoff", "rise_m", ("takeoff", "hold"), P["takeoff_J"]),
+    for name, hk, ek, c in (("takeoff", "rise_m", ("takeoff",), P["takeoff_J"]),
                             ("land", "drop_m", ("land",), P["land_J"])):
         hs = [res[hk] for _, _, res in g["events"]]
         pts(ax, hs, [sum(res[k]["E_J"] for k in ek) for _, _, res in g["events"]], [r.held_out for _, r, _ in g["events"]])
         hh = np.linspace(0.3, 1.8, 10)
         ax.plot(hh, c["a"] + c["b"] * hh, "-", label=f"{name} fit")
-    save(fig, ax, "takeoff_land", "take-off (+ settling) and landing", "height, m", "energy, J")
+    save(fig, ax, "takeoff_land", "take-off (to settled) and landing", "height, m", "energy, J")
     return out
 
 

@@ -81,13 +81,29 @@ def summary_table(results: dict) -> str:
             plan_e = s["planned"]["energy_J"]
             rows.append((
                 name, robot, "yes" if s["success"] else "NO", _fmt(s["energy_actuator_J"]), _fmt(s["energy_model_J"]),
-                _fmt(plan_e), f"{100 * (s['energy_model_J'] / plan_e - 1):+.0f}%" if plan_e else "-",
+                _fmt(plan_e), f"{100 * (plan_e / s['energy_actuator_J'] - 1):+.0f}%" if s["energy_actuator_J"] else "-",
                 _fmt(th and th[robot][0]), _fmt(s["time_s"], 1), _fmt(th and th[robot][1], 2),
                 _fmt(s["distance_m"], 1), _fmt(th and th[robot][2]), s["morphs"], ",".join(m for m in s["modes_used"]),
             ))
-    header = ("scenario", "robot", "goal", "measured J", "model J", "plan J", "model/plan", "thesis J", "time s",
+    header = ("scenario", "robot", "goal", "measured J", "model J", "plan J", "plan vs measured", "thesis J", "time s",
               "thesis s", "dist m", "thesis m", "morphs", "modes")
     return _table(rows, header)
+
+
+def mode_table(results: dict) -> str:
+    """Predicted (the plan on the true map) vs measured (the meter) energy per mode, J."""
+    rows = []
+    for name, r in results.items():
+        for robot in ("m4", "drone"):
+            s = r.get(robot)
+            if s is None:
+                continue
+            pred, meas = s.get("predicted_by_mode_J", {}), s["energy_actuator_by_mode_J"]
+            for mode in sorted(set(pred) | set(meas)):
+                p, m = pred.get(mode), meas.get(mode)
+                rows.append((name, robot, mode, _fmt(p), _fmt(m),
+                             f"{100 * (p / m - 1):+.0f}%" if p is not None and m else "-"))
+    return _table(rows, ("scenario", "robot", "mode", "predicted J", "measured J", "predicted vs measured"))
 
 
 def verdicts(results: dict) -> list[str]:
@@ -118,10 +134,13 @@ def main(argv: list[str] | None = None) -> int:
     else:
         print(summary_table(results))
         print()
+        print(mode_table(results))
+        print()
         for line in verdicts(results):
             print(line)
         print(f"\nmeasured J: electrical energy, power model {args.power!r} (DC motors, momentum-theory rotors, "
-              "avionics; docs/energy.md); model J: the planner's energy model on the executed path; plan J: the plan on the true map.")
+              "avionics; docs/energy.md); model J: the planner's energy model on the executed path; plan J: the plan on the true map (the prediction; "
+              "energy model: the calibrated one, models/energy_m4.json).")
     ok = all(s["success"] for r in results.values() for s in r.values())
     return 0 if ok else 3
 

@@ -81,7 +81,7 @@ def model_energy(times: np.ndarray, positions: np.ndarray, modes, energy: Energy
         out["s"][mode] = out["s"].get(mode, 0.0) + float(dt[i])
         if mode in by:
             m = by[mode]
-            e = m.power_W / m.speed_mps * dist[i] + m.climb_J_per_m * max(dz[i], 0.0)
+            e = m.power_W / m.speed_mps * dist[i] + m.climb_J_per_m * max(dz[i], 0.0) + m.descent_J_per_m * max(-dz[i], 0.0)
             out["m"][mode] = out["m"].get(mode, 0.0) + float(dist[i])
         else:  # morph: in place, charged by time
             e = morph_W * dt[i]
@@ -97,3 +97,24 @@ def path_length(positions: np.ndarray, modes=None, only=None) -> float:
     if only is not None:
         step = step[np.array([m in only for m in modes[:-1]])]
     return float(step.sum())
+
+
+def plan_energy_by_mode(plan, energy: EnergyModel) -> dict:
+    """A plan's predicted energy per meter mode (``drive``, ``morph``, ``fly``), J, summing to ``plan.energy_J``.
+
+    Segments count in their mode; a switch's morph (``Switch.energy_J``) counts as ``morph`` and the rest of its
+    graph cost (the vertical take-off or landing) as the aerial mode's, as the follower's take-off and land tasks
+    are metered in flight. A drone plan is one fly segment (take-off and landing included)."""
+    out: dict[str, float] = {}
+    if not plan.reachable:
+        return out
+    for seg in plan.segments:
+        out[seg.mode] = out.get(seg.mode, 0.0) + float(seg.energy_J)
+    by = {m.name: m for m in energy.modes}
+    for src, dst, e, _t, _dz in plan.events:
+        sw = next((s for s in energy.switches if s.src == src and s.dst == dst), None)
+        morph = min(float(sw.energy_J), float(e)) if sw is not None else 0.0
+        out["morph"] = out.get("morph", 0.0) + morph
+        air = dst if not by[dst].ground else src
+        out[air] = out.get(air, 0.0) + float(e) - morph
+    return out

@@ -33,7 +33,7 @@ import numpy as np
 
 from m4jax.loop.follow import Follower, FollowerConfig, Task, tasks_from_plan
 from m4jax.loop.log import RunRecorder
-from m4jax.loop.metrics import EnergyMeter, model_energy, path_length
+from m4jax.loop.metrics import EnergyMeter, model_energy, path_length, plan_energy_by_mode
 from m4jax.loop.queries import (
     drive_score,
     footprint_max_fn,
@@ -45,7 +45,8 @@ from m4jax.loop.queries import (
 from m4jax.loop.sensing import RayCameras, SensedMap, SensorConfig, TruthMap
 from m4jax.loop.world import World, WorldConfig, build_world, reset
 from m4jax.planning import drone_plan, plan
-from m4jax.planning.modes import EnergyModel, thesis_modes
+from m4jax.planning.calibrated import calibrated_modes
+from m4jax.planning.modes import EnergyModel
 from m4jax.terrain import Terrain, scenario
 
 
@@ -361,12 +362,13 @@ def run(terrain: Terrain | str, cfg: LoopConfig = LoopConfig(), energy: EnergyMo
     Args:
         terrain: a :class:`~m4jax.terrain.Terrain` or a scenario name.
         cfg: the run's settings.
-        energy: the energy model of the metrics and the reference plan (default: the thesis's).
+        energy: the energy model of the plans, the metrics and the reference plan (default: the calibrated M4,
+            :func:`~m4jax.planning.calibrated.calibrated_modes`).
         log_path: where the run log (``.npz``, :mod:`m4jax.loop.log`) is rewritten while the loop runs; None: no file.
         progress: called with the summary so far at every flush and at the end.
     """
     terrain = scenario(terrain) if isinstance(terrain, str) else terrain
-    energy = energy or thesis_modes()
+    energy = energy or calibrated_modes()
     if cfg.robot not in ("m4", "drone") or cfg.map not in ("truth", "sensed"):
         raise ValueError(f"robot must be 'm4' or 'drone' and map 'truth' or 'sensed', got {cfg.robot!r}, {cfg.map!r}")
     r = _start(terrain, cfg, energy, log_path)
@@ -436,6 +438,13 @@ def _summary(r: _Run, s: LoopState) -> dict:
                     "length_m": round(truth_plan.length_m, 2), "switches": truth_plan.mode_switches,
                     "modes": sorted({s.mode for s in truth_plan.segments})},
         "first_loop_plan_energy_J": round(fp.energy_J, 1) if fp is not None else None,
+        # predicted (the plan on the true map, in the loop's energy model) vs measured (the meter), per mode
+        "predicted_J": round(truth_plan.energy_J, 1),
+        "predicted_by_mode_J": {k: round(v, 1) for k, v in plan_energy_by_mode(truth_plan, r.energy).items()},
+        "first_loop_plan_by_mode_J": ({k: round(v, 1) for k, v in plan_energy_by_mode(fp, r.plan_energy).items()}
+                                      if fp is not None else None),
+        "prediction_error_pct": (round(100.0 * (truth_plan.energy_J / meter.total_J - 1.0), 2)
+                                 if meter.total_J > 0 else None),
         "plans": s.plans, "plan_failures": s.plan_failures, "invalid_replans": s.invalid_replans,
         "fly_timeouts": follower.fly_timeouts, "plans_kept": s.kept,
         "modes_used": sorted(set(modes)), "wall_s": round(time.perf_counter() - r.wall0, 1),

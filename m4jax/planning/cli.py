@@ -13,6 +13,7 @@ import tyro
 
 from m4jax._atomic import check_target
 from m4jax.grid import GridSpec
+from m4jax.planning.calibrated import calibrated_modes
 from m4jax.planning.modes import thesis_modes
 from m4jax.planning.plan import Plan, drone_plan, plan
 from m4jax.terrain import SCENARIOS, scenario
@@ -28,22 +29,42 @@ THESIS_TABLE = {
 
 @dataclasses.dataclass
 class EnergyArgs:
-    """Energy model (defaults: the thesis's assumptions)."""
+    """Energy model: ``calibrated`` (default; models/energy_m4.json, fitted by ``m4jax calibrate`` to MuJoCo
+    rollouts) or ``thesis`` (1 W drive, 60 W fly, 30 W x 5 s morph at 1 m/s). A number given here replaces the
+    model's."""
 
-    drive_power_W: float = 1.0
-    fly_power_W: float = 60.0
-    speed_mps: float = 1.0
-    morph_power_W: float = 30.0
-    morph_time_s: float = 5.0
-    climb_efficiency: float = 0.5
-    """Fraction of m g dz the motors turn into height; 0 makes climbing free (the thesis's assumption)."""
+    name: Literal["calibrated", "thesis"] = "calibrated"
+    drive_power_W: float | None = None
+    fly_power_W: float | None = None
+    speed_mps: float | None = None
+    """Drive and fly speed."""
+    morph_power_W: float | None = None
+    morph_time_s: float | None = None
+    climb_efficiency: float | None = None
+    """Thesis model only: fraction of m g dz the motors turn into height (default 0.5); 0 makes climbing free."""
     clearance_m: float = 0.5
     robot_radius_m: float = 0.35
 
     def model(self):
-        return thesis_modes(self.drive_power_W, self.fly_power_W, self.speed_mps, self.morph_power_W,
-                            self.morph_time_s, climb_efficiency=self.climb_efficiency,
-                            clearance_m=self.clearance_m, robot_radius_m=self.robot_radius_m)
+        geo = dict(clearance_m=self.clearance_m, robot_radius_m=self.robot_radius_m)
+        if self.name == "thesis":
+            kw = {k: v for k, v in (("drive_W", self.drive_power_W), ("fly_W", self.fly_power_W),
+                                    ("speed_mps", self.speed_mps), ("morph_W", self.morph_power_W),
+                                    ("morph_s", self.morph_time_s), ("climb_efficiency", self.climb_efficiency))
+                  if v is not None}
+            return thesis_modes(**kw, **geo)
+        if self.climb_efficiency is not None:
+            raise ValueError("--energy.climb-efficiency applies to --energy.name thesis only (the calibrated model "
+                             "has measured climb costs)")
+        e = calibrated_modes(**geo)
+        power = {"drive": self.drive_power_W, "fly": self.fly_power_W}
+        modes = tuple(dataclasses.replace(
+            m, **({"power_W": power[m.name]} if power.get(m.name) is not None else {}),
+            **({"speed_mps": self.speed_mps} if self.speed_mps is not None else {})) for m in e.modes)
+        switches = tuple(dataclasses.replace(
+            s, **({"power_W": self.morph_power_W} if self.morph_power_W is not None else {}),
+            **({"time_s": self.morph_time_s} if self.morph_time_s is not None else {})) for s in e.switches)
+        return e.replace(modes=modes, switches=switches)
 
 
 @dataclasses.dataclass
@@ -200,23 +221,31 @@ WHY = {
 def scenarios_main(argv: list[str] | None = None) -> int:
     args = tyro.cli(ScenariosArgs, args=argv)
     energy = args.energy.model()
+    thesis_model = thesis_modes(clearance_m=args.energy.clearance_m, robot_radius_m=args.energy.robot_radius_m)
     rows, out = [], {}
     for name in SCENARIOS:
         t = scenario(name)
         m4, drone = run_pair(t.height, t.grid, t.start, t.goal, energy)
+        tm4, tdrone = run_pair(t.height, t.grid, t.start, t.goal, thesis_model)
         th = THESIS_TABLE.get(name)
-        out[name] = {"m4": _metrics(m4), "drone": _metrics(drone), "thesis": th, "why": WHY[name]}
+        out[name] = {"m4": _metrics(m4), "drone": _metrics(drone), "thesis": th, "why": WHY[name],
+                     "thesis_model": {"m4": _metrics(tm4), "drone": _metrics(tdrone)}}
         fmt = lambda v: "-" if v is None else str(v)  # noqa: E731
-        rows.append((name, f"{m4.energy_J:.0f}", fmt(th and th["m4"][0]), f"{drone.energy_J:.0f}", fmt(th and th["drone"][0]),
+        rows.append((name, args.energy.name, f"{m4.energy_J:.0f}", f"{drone.energy_J:.0f}",
+                     ",".join(sorted({s.mode for s in m4.segments})), f"{tm4.energy_J:.0f}", fmt(th and th["m4"][0]),
+                     f"{tdrone.energy_J:.0f}", fmt(th and th["drone"][0]),
                      f"{m4.time_s:.1f}", fmt(th and th["m4"][1]), f"{drone.time_s:.1f}", fmt(th and th["drone"][1]),
                      f"{m4.length_m:.1f}", fmt(th and th["m4"][2]), f"{drone.length_m:.1f}", fmt(th and th["drone"][2]),
-                     ",".join(sorted({s.mode for s in m4.segments}))))
+                     ",".join(sorted({s.mode for s in tm4.segments}))))
     if args.json:
         print(json.dumps(out))
         return 0
-    header = ("scenario", "M4 J", "thesis", "drone J", "thesis", "M4 s", "thesis", "drone s", "thesis",
-              "M4 m", "thesis", "drone m", "thesis", "M4 modes")
+    header = ("scenario", "model", "M4 J", "drone J", "M4 modes", "M4 J (thesis model)", "thesis", "drone J (thesis model)",
+              "thesis", "M4 s", "thesis", "drone s", "thesis", "M4 m", "thesis", "drone m", "thesis", "M4 modes (thesis model)")
     print(_table(rows, header))
+    print("\nmodel: the energy model of the first columns (--energy.name; calibrated = models/energy_m4.json); "
+          "thesis model: thesis_modes() (1 W drive, 60 W fly, 30 W x 5 s morph), beside the thesis's table 4.1. "
+          "Times and lengths: the first model's plans.")
     print()
     for name in SCENARIOS:
         print(f"{name}: {WHY[name]}")

@@ -13,7 +13,7 @@ Dijkstra, see :mod:`m4jax.planning.reference`):
 
 Presets:
 
-* ``"energy"`` (default): physical joules. Ground move = P/v x 3-D length + climb_J_per_m x ascent, on the
+* ``"energy"`` (default): physical joules. Ground move = P/v x 3-D length + climb_J_per_m x ascent (+ descent_J_per_m x descent), on the
   terrain surface, allowed where :func:`ground_forbidden` is false: traversability >= threshold, eroded by the
   robot radius (inflation; the map's edge erodes too: a ground footprint must lie on the map). Flight move = the
   same at the flight altitude (max terrain over the footprint disc + clearance), allowed everywhere on the map.
@@ -112,6 +112,7 @@ def _numbers(energy: EnergyModel) -> dict:
     return {
         "per_m": jnp.array([m.power_W / m.speed_mps for m in energy.modes], jnp.float32),
         "climb": jnp.array([m.climb_J_per_m for m in energy.modes], jnp.float32),
+        "descent": jnp.array([m.descent_J_per_m for m in energy.modes], jnp.float32),
         "takeoff": jnp.array([[m.takeoff_energy_J(0.0), m.takeoff_energy_J(1.0) - m.takeoff_energy_J(0.0)]
                               for m in energy.modes], jnp.float32),
         "land": jnp.array([[m.land_energy_J(0.0), m.land_energy_J(1.0) - m.land_energy_J(0.0)]
@@ -151,7 +152,7 @@ def _mode_layers(height, trav, st: _Structure, num: dict):
 @partial(jax.jit, static_argnames=("st",))
 def _build(height, trav: dict, num: dict, st: _Structure) -> Graph:
     allowed, z, weight = _mode_layers(height, trav, st, num)
-    per_m, climb = num["per_m"][:, None, None], num["climb"][:, None, None]
+    per_m, climb, descent = num["per_m"][:, None, None], num["climb"][:, None, None], num["descent"][:, None, None]
     moves = []
     for dr, dc in DIRS:
         z2 = shift(z, dr, dc, 0.0)
@@ -159,7 +160,7 @@ def _build(height, trav: dict, num: dict, st: _Structure) -> Graph:
         w2 = shift(weight, dr, dc, 1.0)
         dz = z2 - z
         length = jnp.sqrt((st.resolution * np.hypot(dr, dc)) ** 2 + dz**2)
-        e = per_m * length * 0.5 * (weight + w2) + climb * jnp.maximum(dz, 0.0)
+        e = per_m * length * 0.5 * (weight + w2) + climb * jnp.maximum(dz, 0.0) + descent * jnp.maximum(-dz, 0.0)
         moves.append(jnp.where(allowed & ok2, e, jnp.inf))
     move = jnp.stack(moves, axis=1)
 

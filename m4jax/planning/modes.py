@@ -45,6 +45,8 @@ class Mode:
     flight altitude (max terrain over the footprint + clearance)."""
     climb_J_per_m: float = 0.0
     """Extra energy per metre of height gained (``m g / efficiency``); descending recovers nothing."""
+    descent_J_per_m: float = 0.0
+    """Extra energy per metre of height lost (e.g. a flight that must slow down to descend); 0 by default."""
     takeoff_J: float = 0.0
     """Aerial modes: fixed energy of one vertical take-off (settling at altitude), on top of ``takeoff_J_per_m``."""
     takeoff_J_per_m: float | None = None
@@ -104,7 +106,7 @@ class EnergyModel:
                    why="every move must cost energy (a free move makes zero-cost cycles)")
             _check(f"mode {m.name!r}: speed_mps", m.speed_mps, low=0.0, strict=True)
             _check(f"mode {m.name!r}: climb_J_per_m", m.climb_J_per_m, low=0.0)
-            for f in ("takeoff_J", "takeoff_J_per_m", "land_J", "land_J_per_m"):
+            for f in ("descent_J_per_m", "takeoff_J", "takeoff_J_per_m", "land_J", "land_J_per_m"):
                 if getattr(m, f) is not None:
                     _check(f"mode {m.name!r}: {f}", getattr(m, f), low=0.0)
         for s in self.switches:

@@ -114,7 +114,7 @@ class _ModeGeometry:
         steps = np.sqrt(np.sum(np.diff(xy, axis=0) ** 2, axis=1) + np.diff(zs) ** 2)
         length = float(steps.sum())
         climb = float(np.maximum(np.diff(zs), 0.0).sum())
-        energy = self.per_m * length + self.mode.climb_J_per_m * climb
+        energy = self.per_m * length + self.mode.climb_J_per_m * climb + self.mode.descent_J_per_m * float(np.maximum(-np.diff(zs), 0.0).sum())
         return energy, length / self.mode.speed_mps, length, ok
 
 

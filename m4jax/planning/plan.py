@@ -9,8 +9,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from m4jax.grid import GridSpec
+from m4jax.planning.calibrated import calibrated_modes
 from m4jax.planning.costmap import Graph, build_graph
-from m4jax.planning.modes import EnergyModel, thesis_modes
+from m4jax.planning.modes import EnergyModel
 from m4jax.planning.path import Segment, build_segments, extract_states
 from m4jax.planning.solve import default_method, goal_values, solve_value
 
@@ -147,7 +148,8 @@ def plan(height, grid: GridSpec, start_xy, goal_xy, *, energy: EnergyModel | Non
 
     Args:
         height: ``(H, W)`` finite terrain heights on ``grid``.
-        energy: modes and switches (default: the thesis's M4, :func:`thesis_modes`).
+        energy: modes and switches (default: the calibrated M4,
+            :func:`~m4jax.planning.calibrated.calibrated_modes`; the thesis's: :func:`thesis_modes`).
         traversability: dict layer -> ``(H, W)`` score, or one array for every ground mode; ``None`` uses
             the shipped net where one exists for the layer, else the classical score.
         costmap: ``"energy"`` (physical joules) or ``"thesis"`` (Algorithm 1 weights).
@@ -158,7 +160,7 @@ def plan(height, grid: GridSpec, start_xy, goal_xy, *, energy: EnergyModel | Non
     The robot starts on the ground (best ground mode at the start) and, with ``energy.ground_goal``, ends on
     the ground.
     """
-    energy = energy or thesis_modes()
+    energy = energy or calibrated_modes()
     height = grid.check_layer(height, "height")
     s_rc, g_rc = _cell(grid, start_xy, "start"), _cell(grid, goal_xy, "goal")
     trav = _traversability(height, grid, energy, traversability)
@@ -190,7 +192,7 @@ def drone_plan(height, grid: GridSpec, start_xy, goal_xy, *, energy: EnergyModel
                fly_mode: str = "fly", prune: bool = True, method: str | None = None, **_ignored) -> Plan:
     """The thesis's comparison: the same planner restricted to flight. The drone takes off vertically at the
     start, flies at altitude (terrain max over its footprint + clearance), and lands vertically at the goal."""
-    energy = energy or thesis_modes()
+    energy = energy or calibrated_modes()
     mode = energy.modes[energy.index(fly_mode)]
     if mode.ground:
         raise ValueError(f"drone_plan needs an aerial mode, {fly_mode!r} is a ground mode")

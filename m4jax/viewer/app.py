@@ -16,7 +16,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from m4jax.planning.modes import EnergyModel, thesis_modes
+from m4jax.planning.calibrated import calibrated_modes
+from m4jax.planning.modes import EnergyModel
 from m4jax.viewer import scene as sc
 from m4jax.viewer.io import MapData, RunLog, load_map
 from m4jax.viewer.layers import map_layers, plan_layers
@@ -75,7 +76,7 @@ class ViewerApp:
 
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.scene.set_up_direction("+z")
-        self.energy = energy or thesis_modes()
+        self.energy = energy or calibrated_modes()
         self._base_energy = self.energy
         self._planner = planner
         self.start = self.goal = None
@@ -121,9 +122,11 @@ class ViewerApp:
             fly = next((m for m in e.modes if m.name == "fly"), None)
             drive = next((m for m in e.modes if m.name == "drive"), None)
             morph = e.switches[0].energy_J if e.switches else 150.0
-            self.gui_fly = gui.add_slider("fly power (W)", 1.0, 300.0, 1.0, fly.power_W if fly else 60.0, disabled=fly is None)
+            self.gui_fly = gui.add_slider("fly power (W)", 1.0, 3000.0, 1.0, fly.power_W if fly else 60.0, disabled=fly is None)
             self.gui_drive = gui.add_slider("drive power (W)", 0.5, 60.0, 0.5, drive.power_W if drive else 1.0, disabled=drive is None)
             self.gui_morph = gui.add_slider("morph cost (J)", 10.0, 1000.0, 10.0, max(morph, 10.0))
+            # a slider left where it started keeps the model's own number (a slider's step may round it)
+            self._slider0 = {"fly": self.gui_fly.value, "drive": self.gui_drive.value, "morph": self.gui_morph.value}
             self.gui_clear = gui.add_slider("clearance (m)", 0.1, 3.0, 0.05, e.clearance_m)
             self.gui_live = gui.add_checkbox("replan live", True)
         with gui.add_folder("Plan"):
@@ -281,13 +284,12 @@ class ViewerApp:
         every switch's energy by its power, keeping its duration)."""
         modes = []
         for md in self._base_energy.modes:
-            if md.name == "fly":
-                md = dataclasses.replace(md, power_W=float(self.gui_fly.value))
-            elif md.name == "drive":
-                md = dataclasses.replace(md, power_W=float(self.gui_drive.value))
+            moved = {"fly": self.gui_fly.value, "drive": self.gui_drive.value}.get(md.name)
+            if moved is not None and moved != getattr(self, "_slider0", {}).get(md.name):
+                md = dataclasses.replace(md, power_W=float(moved))
             modes.append(md)
         morph = float(self.gui_morph.value)
-        switches = tuple(
+        switches = self._base_energy.switches if morph == getattr(self, "_slider0", {}).get("morph") else tuple(  # untouched: as is
             dataclasses.replace(s, power_W=morph / s.time_s if s.time_s > 0 else 0.0) for s in self._base_energy.switches
         )
         return self._base_energy.replace(modes=tuple(modes), switches=switches, clearance_m=float(self.gui_clear.value))
