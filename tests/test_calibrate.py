@@ -100,3 +100,49 @@ def test_default_take_off_and_landing_are_the_old_formula():
     assert fly.takeoff_energy_J(2.0) == pytest.approx(2.0 * (60.0 + fly.climb_J_per_m))
     assert fly.land_energy_J(2.0) == pytest.approx(120.0)
     assert np.isfinite(fly.takeoff_energy_J(0.0))
+
+
+def test_predicted_energy_per_mode_sums_to_the_plan():
+    from m4jax.loop.metrics import plan_energy_by_mode
+    from m4jax.planning import drone_plan, plan
+    from m4jax.terrain import scenario
+
+    t = scenario("enclosure")
+    e = calibrated_modes()
+    p = plan(t.height, t.grid, t.start, t.goal, energy=e)
+    by = plan_energy_by_mode(p, e)
+    assert set(by) == {"drive", "fly", "morph"} and sum(by.values()) == pytest.approx(p.energy_J)
+    assert by["morph"] == pytest.approx(sum(s.energy_J for s in e.switches))  # one hop: both morphs
+    d = drone_plan(t.height, t.grid, t.start, t.goal, energy=e)
+    assert plan_energy_by_mode(d, e) == pytest.approx({"fly": d.energy_J})
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("robot", ["m4", "drone"])
+def test_closed_loop_on_a_smooth_world_comes_true(robot):
+    """m4jax bench energy's first generated world (smooth, 12 m x 8 m, a straight drive): the loop plans with the
+    calibrated model, and the plan's energy is the meter's within 5 % (measured: -1.5 % for both robots).
+    Worlds that make the M4 turn miss by more: turning is not in the graph (docs/energy.md, BENCHMARKS.md)."""
+    from m4jax.bench.energy import world
+    from m4jax.loop.run import LoopConfig, run
+
+    s = run(world(0), LoopConfig(robot=robot, map="truth"))
+    assert s["success"]
+    assert abs(s["predicted_J"] / s["energy_actuator_J"] - 1) < 0.05, (s["predicted_J"], s["energy_actuator_J"])
+    assert sum(s["predicted_by_mode_J"].values()) == pytest.approx(s["predicted_J"], abs=0.5)
+
+
+def test_scenarios_keep_a_thesis_model_column(capsys):
+    """m4jax scenarios plans with the calibrated model and keeps the thesis model's energies beside table 4.1."""
+    from m4jax.planning import plan
+    from m4jax.planning.cli import scenarios_main
+    from m4jax.terrain import scenario
+
+    assert scenarios_main(["--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    t = scenario("maze")
+    th = plan(t.height, t.grid, t.start, t.goal, energy=thesis_modes())
+    cal_ = plan(t.height, t.grid, t.start, t.goal)
+    assert out["maze"]["thesis_model"]["m4"]["energy_J"] == pytest.approx(th.energy_J, abs=1e-3)
+    assert out["maze"]["m4"]["energy_J"] == pytest.approx(cal_.energy_J, abs=1e-3)
+    assert out["step"]["thesis"]["m4"][0] == 994

@@ -20,13 +20,14 @@ import time
 import traceback
 from pathlib import Path
 
-BENCHES = ("planner", "mapping", "labels", "net")
+BENCHES = ("planner", "mapping", "labels", "net", "energy")
 
 QUICK_ARGS: dict[str, list[str]] = {
     "planner": ["--quick"],  # 256² and 512² generated maps + the four scenarios, 10 s limits, one repeat
     "mapping": ["--quick"],  # 10k and 100k points into a 200² map, clearing on and off
     "labels": ["--no-naive", "--repeat", "1"],  # label-config MJX rows + the C MuJoCo reference, once
     "net": ["--sizes", "200", "1000", "--repeat", "3"],  # skip the 2000² map
+    "energy": ["--worlds", "2", "--no-scenarios"],  # two generated worlds, M4 and drone, closed loop
 }
 """Per-benchmark options that ``m4jax bench all --quick`` passes (each benchmark's own flags)."""
 
