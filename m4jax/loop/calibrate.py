@@ -556,11 +556,11 @@ def figures(records: dict, doc: dict, folder: Path) -> list[Path]:
     folder.mkdir(parents=True, exist_ok=True)
     out = []
 
-    def pts(ax, xs, ys, held):
+    def pts(ax, xs, ys, held, color="C0", what=""):
         xs, ys, held = np.asarray(xs), np.asarray(ys), np.asarray(held, bool)
-        ax.plot(xs[~held], ys[~held], "o", color="C0", label="fit rollouts")
+        ax.plot(xs[~held], ys[~held], "o", color=color, label=f"{what} fit rollouts".strip())
         if held.any():
-            ax.plot(xs[held], ys[held], "o", mfc="none", color="C3", label="held out")
+            ax.plot(xs[held], ys[held], "o", mfc="none", color=color, ms=9, label=f"{what} held out".strip())
 
     def save(fig, ax, name, title, xl, yl):
         ax.set_title(title)
@@ -592,9 +592,9 @@ def figures(records: dict, doc: dict, folder: Path) -> list[Path]:
     save(fig, ax, "drive_slope", "drive on slopes, 1 m/s", "grade dz/ds", "energy per metre, J/m")
 
     fig, ax = plt.subplots(figsize=(5, 3.5))
-    for name, c in (("spin", P["turn_spot_W"]), ("arc", P["turn_moving_extra_W"])):
+    for name, c, col in (("spin", P["turn_spot_W"], "C1"), ("arc", P["turn_moving_extra_W"], "C2")):
         w = [abs(res["yaw_rate_rad_s"]) for _, _, res in g[name]]
-        pts(ax, w, [res["P_W"] for _, _, res in g[name]], [r.held_out for _, r, _ in g[name]])
+        pts(ax, w, [res["P_W"] for _, _, res in g[name]], [r.held_out for _, r, _ in g[name]], col, name)
         ww = np.linspace(0, 1.4, 30)
         if name == "spin":
             ax.plot(ww, c["s0"] + c["s1"] * ww, "-", color="C1", label="fit, on the spot")
@@ -616,12 +616,13 @@ def figures(records: dict, doc: dict, folder: Path) -> list[Path]:
     save(fig, ax, "fly", "flight", "vertical (or forward) speed, m/s", "electrical power, W")
 
     fig, ax = plt.subplots(figsize=(5, 3.5))
-    for name, hk, ek, c in (("takeoff", "rise_m", ("takeoff",), P["takeoff_J"]),
-                            ("land", "drop_m", ("land",), P["land_J"])):
+    for name, hk, ek, c, col in (("takeoff", "rise_m", ("takeoff",), P["takeoff_J"], "C0"),
+                                 ("land", "drop_m", ("land",), P["land_J"], "C1")):
         hs = [res[hk] for _, _, res in g["events"]]
-        pts(ax, hs, [sum(res[k]["E_J"] for k in ek) for _, _, res in g["events"]], [r.held_out for _, r, _ in g["events"]])
+        pts(ax, hs, [sum(res[k]["E_J"] for k in ek) for _, _, res in g["events"]], [r.held_out for _, r, _ in g["events"]],
+            col, name)
         hh = np.linspace(0.3, 1.8, 10)
-        ax.plot(hh, c["a"] + c["b"] * hh, "-", label=f"{name} fit")
+        ax.plot(hh, c["a"] + c["b"] * hh, "-", color=col, label=f"{name} fit")
     save(fig, ax, "takeoff_land", "take-off (to settled) and landing", "height, m", "energy, J")
     return out
 
