@@ -11,11 +11,11 @@ Layer arrays follow the repo convention ``layer[row=y, col=x]`` (see :mod:`m4jax
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 
 import jax
 import jax.numpy as jnp
+import jax_dataclasses as jdc
 import numpy as np
 
 from m4jax.grid import GridSpec
@@ -135,9 +135,7 @@ SCALARS = ("center_z", "stamp", "last_sensor")
 _SCALAR_SLICES = {"center_z": 0, "stamp": 1, "last_sensor": slice(2, 5)}
 
 
-@functools.partial(jax.tree_util.register_dataclass, data_fields=["layers", "origin_cell", "scalars"],
-                   meta_fields=["resolution"])  # flattened in C++: it crosses the jit boundary every update
-@dataclasses.dataclass(frozen=True, init=False)
+@jdc.pytree_dataclass(init=False)
 class MapState:
     """An elevation map window: named ``(H, W)`` float32 layers (rows = y, cols = x) and a few scalars.
 
@@ -155,7 +153,7 @@ class MapState:
     """int32 ``(2,)``: world lattice index ``(ix, iy)`` of cell (row 0, col 0); its corner is ``origin_cell*res``."""
     scalars: jax.Array
     """float32 ``(5,)``: :attr:`center_z`, :attr:`stamp`, :attr:`last_sensor` (x, y, z), packed (:data:`SCALARS`)."""
-    resolution: float
+    resolution: jdc.Static[float]
     """Cell edge (m); static under jit (part of the tree structure)."""
 
     def __init__(self, layers=None, origin_cell=None, scalars=None, resolution=None, **named):

@@ -24,11 +24,12 @@ Presets:
 
 from __future__ import annotations
 
+import dataclasses
 from functools import partial
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import jax_dataclasses as jdc
 import numpy as np
 
 from m4jax._filters import disc_max
@@ -39,8 +40,9 @@ DIRS: tuple[tuple[int, int], ...] = ((0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (
 """The 8 moves as (d_row, d_col): E, NE, N, NW, W, SW, S, SE in world terms (row = +y)."""
 
 
-class Graph(NamedTuple):
-    """The state graph of one map, as dense arrays (see the module docstring)."""
+@jdc.pytree_dataclass
+class Graph:
+    """The state graph of one map, as dense arrays (see the module docstring); a pytree, read by field name."""
 
     move: jax.Array
     """``(M, 8, H, W)`` move energy, J; inf = forbidden."""
@@ -77,9 +79,10 @@ def shift(x: jax.Array, dr: int, dc: int, fill) -> jax.Array:
     return xp[..., 1 + dr : 1 + dr + h, 1 + dc : 1 + dc + w]
 
 
-class _Structure(NamedTuple):
-    """What fixes the shapes and the code path (static under jit); the numbers travel as arrays, so moving
-    an energy slider replans without recompiling."""
+@dataclasses.dataclass(frozen=True)
+class _Structure:
+    """What fixes the shapes and the code path: a static jit argument (hashable, frozen), never a pytree. The
+    numbers travel as arrays, so moving an energy slider replans without recompiling."""
 
     ground: tuple[bool, ...]
     layers: tuple[str | None, ...]
