@@ -8,7 +8,7 @@ import numpy as np
 
 
 def disc_offsets(radius_cells: float) -> np.ndarray:
-    """Integer (drow, dcol) offsets inside a disc of the given radius in cells (always includes (0, 0))."""
+    """``(K, 2)`` int ``(drow, dcol)`` offsets inside a disc of ``radius_cells`` (always includes ``(0, 0)``)."""
     k = int(np.floor(radius_cells))
     dr, dc = np.mgrid[-k : k + 1, -k : k + 1]
     inside = dr**2 + dc**2 <= radius_cells**2 + 1e-9
@@ -23,16 +23,18 @@ def _window(x: jax.Array, k: int, op, init) -> jax.Array:
 
 
 def max_filter(x: jax.Array, k: int) -> jax.Array:
-    """Max over a (2k+1)^2 square window; cells outside the map do not count."""
+    """``(H, W)`` -> ``(H, W)``: max over a ``(2k+1, 2k+1)`` square window; cells outside the map do not count."""
     return _window(x, k, jax.lax.max, -jnp.inf)
 
 
 def min_filter(x: jax.Array, k: int) -> jax.Array:
+    """``(H, W)`` -> ``(H, W)``: min over a ``(2k+1, 2k+1)`` square window; cells outside the map do not count."""
     return _window(x, k, jax.lax.min, jnp.inf)
 
 
 def disc_max(x: jax.Array, radius_cells: float, outside: float = -np.inf) -> jax.Array:
-    """Max over a disc footprint; cells outside the map read as ``outside`` (default: they do not count)."""
+    """``(H, W)`` -> ``(H, W)``: max over a disc of ``radius_cells`` around each cell; cells outside the map read
+    as ``outside`` (default: they do not count)."""
     offs = disc_offsets(radius_cells)
     k = int(np.abs(offs).max()) if len(offs) else 0
     pad = jnp.pad(x, k, constant_values=outside)
@@ -44,7 +46,7 @@ def disc_max(x: jax.Array, radius_cells: float, outside: float = -np.inf) -> jax
 
 
 def box_mean(x: jax.Array, k: int) -> jax.Array:
-    """Mean over a (2k+1)^2 window, normalised by the number of in-map cells."""
+    """``(H, W)`` float -> ``(H, W)``: mean over a ``(2k+1, 2k+1)`` window, normalised by the number of in-map cells."""
     if k <= 0:
         return x
     s = jax.lax.reduce_window(x, 0.0, jax.lax.add, (2 * k + 1, 2 * k + 1), (1, 1), "SAME")

@@ -2,7 +2,7 @@
 
 ``m4jax bench all [--quick] [--only a,b]`` runs every benchmark in one process, on whatever JAX backend is
 present, and then rewrites the file's header: the machine, the package versions, the git commit, which
-sections this run wrote, and an index of every section with the machine line it was measured on. Each
+sections this run wrote, and an index of every section with the machine line of its table. Each
 benchmark replaces only its own ``<!-- bench:NAME-cpu -->`` (or ``-gpu``) section, so a CPU run leaves the
 GPU tables exactly as they were.
 
@@ -41,7 +41,7 @@ def sections(text: str) -> dict[str, str]:
 
 
 def _machine_line(body: str) -> str:
-    """The line of a section that names the machine it was measured on (every benchmark writes one)."""
+    """The line of a section that names the machine its table comes from (every benchmark writes one)."""
     lines = body.splitlines()
     for line in lines:
         if line.startswith("Machine:"):
@@ -53,6 +53,7 @@ def _machine_line(body: str) -> str:
 
 
 def versions() -> str:
+    """One line of versions: Python and each package of :data:`VERSIONED` (or "not installed")."""
     import importlib.metadata as md
 
     out = [f"Python {sys.version.split()[0]}"]
@@ -169,6 +170,7 @@ def _run_all(argv: list[str], path: str = "BENCHMARKS.md") -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``m4jax bench NAME [options]`` or ``m4jax bench all [--quick] [--only a,b]``; returns the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
         print(_usage())

@@ -64,7 +64,7 @@ def write_section(key: str, body: str, path: str | Path = "BENCHMARKS.md") -> Pa
 
 
 def parse_config(cls, argv: list[str], prog: str):
-    """A benchmark's options dataclass from ``argv``: tyro where installed, else (a bare GPU image) a plain
+    """A benchmark's options dataclass from ``argv``: tyro where installed, else (a minimal image) a plain
     argparse over the same fields (bools as ``--x/--no-x``, tuples as lists)."""
     try:
         import tyro

@@ -307,7 +307,8 @@ def pyastar2d_path(weights, start_rc, goal_rc):
 
 
 def path_cost(move, mode: int, path_rc) -> float:
-    """Energy of a single-mode cell path on the real graph (sum of its move costs; inf if any is forbidden)."""
+    """Energy (J) of a single-mode ``(N, 2)`` cell path on ``move (M, 8, H, W)``: the sum of its move costs in
+    ``mode`` (inf if any is forbidden)."""
     move = np.asarray(move, np.float64)
     index = {d: k for k, d in enumerate(DIRS)}
     total = 0.0

@@ -21,6 +21,8 @@ NAIVE_STEPS_S = 55e3  # naive MJX rover at batch 8192, H100
 
 @dataclasses.dataclass
 class Config:
+    """Options of ``m4jax bench labels``."""
+
     devices: str = "1"
     """``all`` = also run sharded over every local device; an integer = that many devices."""
     batches: tuple[int, ...] = ()
@@ -107,6 +109,7 @@ def _emit(c: Config, rows: list[dict]) -> None:
 
 
 def run(c: Config) -> list[dict]:
+    """Time the label rollouts of ``c``: one row dict per engine, device count and batch size."""
     import jax
 
     gpu = jax.default_backend() != "cpu"
@@ -137,6 +140,7 @@ def run(c: Config) -> list[dict]:
 
 
 def table(rows: list[dict]) -> str:
+    """The markdown section (machine line, description, table) for the rows of :func:`run`."""
     from m4jax.bench._report import machine, markdown_table
 
     out = [
@@ -163,6 +167,7 @@ def table(rows: list[dict]) -> str:
 
 
 def main(argv: list[str]) -> int:
+    """``m4jax bench labels [options]``: run, print, and (``--write``) rewrite the section; returns 0."""
     import jax
     import tyro
 

@@ -28,7 +28,8 @@ TARGET_CPU_MS = {100_000: 33.0}
 
 
 def synthetic_cloud(n: int, half_extent: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """``n`` sensor-frame points on wavy ground seen from 1 m up; the sensor-to-world pose (identity rotation)."""
+    """``(n, 3)`` float32 sensor-frame points (m) on wavy ground seen from 1 m up, and the ``(4, 4)`` sensor-to-world
+    pose (identity rotation)."""
     rng = np.random.default_rng(seed)
     reach = min(half_extent, 9.5)
     r = np.sqrt(rng.uniform(0.6**2, reach**2, n))
@@ -41,6 +42,8 @@ def synthetic_cloud(n: int, half_extent: float, seed: int = 0) -> tuple[np.ndarr
 
 
 def bench_one(n: int, side: int, clearing: bool, repeat: int, overhead: bool = False, dump: str | None = None) -> dict:
+    """One table row: median seconds of ``update_padded`` for ``n`` points into a ``(side, side)`` map (and, with
+    ``overhead``, of the whole :func:`~m4jax.mapping.update`); ``dump`` saves the final layers to an ``.npz``."""
     params = MapParams(shape=(side, side), enable_visibility_cleanup=clearing, max_height_range=2.0,
                        ramped_height_c=2.0)
     size = bucket_size(n)
@@ -91,7 +94,8 @@ def bench_one(n: int, side: int, clearing: bool, repeat: int, overhead: bool = F
 
 
 def determinism_check(n: int = 300_000, side: int = 200) -> dict:
-    """Same cloud, shuffled and repeated on this backend: are all layers bit-identical? (Float atomics would not be.)"""
+    """Same ``(n, 3)`` cloud, shuffled and repeated on this backend into a ``(side, side)`` map: are all layers
+    bit-identical? (Float atomics would not be.)"""
     params = MapParams(shape=(side, side), max_height_range=2.0, ramped_height_c=2.0)
     size = bucket_size(n)
     state = init_state(params)
@@ -116,6 +120,7 @@ def _ratio(a: float | None, b: float) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``m4jax bench mapping [options]``: time, print and write the section; returns 0."""
     ap = argparse.ArgumentParser(prog="m4jax bench mapping", description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="10k and 100k points into 200² only (a minute on 2 CPU cores)")
     ap.add_argument("--sizes", type=str, default=None, help="comma-separated cloud sizes (default by backend)")

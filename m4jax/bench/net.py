@@ -56,6 +56,7 @@ def _terrain(n: int, res: float) -> np.ndarray:
 
 
 def run(cfg: BenchConfig = BenchConfig()) -> str:
+    """Time the net on ``cfg.sizes`` square maps; returns the markdown section (written too, with ``cfg.write``)."""
     import jax
     import jax.numpy as jnp
 
@@ -106,6 +107,7 @@ def run(cfg: BenchConfig = BenchConfig()) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``m4jax bench net [options]``: run and print; returns 0."""
     import tyro
 
     cfg = tyro.cli(BenchConfig, args=list(sys.argv[1:] if argv is None else argv), prog="m4jax bench net")

@@ -92,6 +92,9 @@ class Config:
 
 @dataclasses.dataclass
 class Case:
+    """One benchmark map: the graph ``move (M, 8, H, W)``, ``switch (M, M, H, W)``, ``goal_value (M, H, W)``
+    (float32 J), the start cell and modes, the ground mode's index, and the plan's cost (J)."""
+
     name: str
     move: np.ndarray
     switch: np.ndarray
@@ -122,7 +125,8 @@ def _case_from_plan(name, height, grid, start, goal, snap, method=None):
 
 
 def generated_case(n: int, cfg: Config, method: str | None = None) -> Case:
-    """The size-n generated map's graph; ``method``: the solver ``plan`` uses to build it (default: the default)."""
+    """The graph of a generated ``(n, n)`` map at ``cfg.resolution``; ``method``: the solver ``plan`` uses to
+    build it (default: the default)."""
     from m4jax.grid import GridSpec
     from m4jax.terrain.generate import generate
 
@@ -135,6 +139,7 @@ def generated_case(n: int, cfg: Config, method: str | None = None) -> Case:
 
 
 def scenario_case(name: str) -> Case:
+    """The graph of the thesis scenario ``name`` (see :mod:`m4jax.terrain.scenarios`)."""
     from m4jax.terrain.scenarios import scenario
 
     t = scenario(name)
@@ -145,7 +150,8 @@ def scenario_case(name: str) -> Case:
 
 
 def value_error(v, ref) -> tuple[float, int]:
-    """(max relative error where both are finite, number of states whose reachability differs)."""
+    """For two ``(M, H, W)`` value fields: (max relative error where both are finite, number of states whose
+    reachability differs)."""
     v, ref = np.asarray(v, np.float64), np.asarray(ref, np.float64)
     both = np.isfinite(v) & np.isfinite(ref)
     rel = np.abs(v[both] - ref[both]) / np.maximum(np.abs(ref[both]), 1e-9)
@@ -167,6 +173,7 @@ def _timed_once(fn):
 
 
 def measure(case: Case, cfg: Config, methods, python_est: dict) -> dict:
+    """Time every solver of ``methods`` and every baseline on ``case``: one result dict (seconds, errors)."""
     import jax
     import jax.numpy as jnp
 
@@ -269,7 +276,8 @@ def measure(case: Case, cfg: Config, methods, python_est: dict) -> dict:
 
 
 def calibrate_scipy(n: int = 1000) -> dict:
-    """scipy on the anchor's own problem (one mode, uniform 8-connected n^2 grid): how this host compares."""
+    """scipy on the anchor's own problem (one mode, a uniform 8-connected ``(n, n)`` grid): how this host
+    compares."""
     from m4jax.planning import reference
     from m4jax.planning.costmap import DIRS
 
@@ -303,6 +311,7 @@ def _err(e, diff=None):
 
 
 def report(results: list[dict], methods, cfg: Config, backend: str, meta: dict | None = None) -> str:
+    """The markdown section for the results of :func:`measure`: machine line, tables, anchors."""
     from m4jax.planning.solve import KERNEL_DEFAULT, tiles
 
     meta = meta or {}
@@ -362,7 +371,7 @@ def report(results: list[dict], methods, cfg: Config, backend: str, meta: dict |
               "path is then priced on the real graph, so its J can exceed the multimodal optimum)", "",
               markdown_table(head, rows), ""]
 
-    # The published figures of ANCHORS, beside our nearest measurement.
+    # The published figures of ANCHORS, beside the nearest row of this run.
     by_n = {r["shape"][0]: r for r in results if r["map"].startswith("generated")}
     arows = []
     cal = meta.get("calibration")
@@ -429,6 +438,7 @@ def command_line(cfg: Config, methods) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``m4jax bench planner [options]``: measure, print and write the section; returns 0."""
     cfg = parse_config(Config, list(argv or []), "m4jax bench planner")
     import jax
 
