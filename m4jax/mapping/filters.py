@@ -37,9 +37,9 @@ def _min_fill_step(height: jax.Array, known: jax.Array) -> tuple[jax.Array, jax.
 
 @jax.jit
 def fill_holes(height: jax.Array, known: jax.Array, max_iterations: int | jax.Array = 1 << 30) -> tuple[jax.Array, jax.Array]:
-    """Min-filter inpainting: grow known cells into unknown ones, one ring per iteration, each new cell taking
+    """Min-filter inpainting of ``height (H, W)`` float32 with ``known (H, W)`` bool: grow known cells into unknown ones, one ring per iteration, each new cell taking
     the minimum of its known 8-neighbours. Stops when nothing changes or after ``max_iterations`` rings.
-    Returns ``(height, filled_mask)``; cells never reached keep their input value."""
+    Returns ``(height (H, W), filled_mask (H, W) bool)``; cells never reached keep their input value."""
 
     def cond(c):
         _, k, i, changed = c
@@ -56,7 +56,7 @@ def fill_holes(height: jax.Array, known: jax.Array, max_iterations: int | jax.Ar
 
 @jax.jit
 def smooth(height: jax.Array, known: jax.Array) -> jax.Array:
-    """3x3 mean over known cells (unknown cells unchanged)."""
+    """``(H, W)`` float32: 3x3 mean of ``height (H, W)`` over ``known (H, W)`` cells (unknown cells unchanged)."""
     s = jnp.where(known, height, 0.0)
     n = known.astype(jnp.float32)
     tot = s + sum(_neighbours(s, 0.0))
@@ -94,4 +94,5 @@ def for_planning(state: MapState, policy: str = "fill", smoothing: bool = True, 
 
 
 def grid_of(state: MapState) -> GridSpec:
+    """The window of ``state`` as a :class:`GridSpec` (:meth:`MapState.grid`)."""
     return state.grid()

@@ -29,13 +29,13 @@ INT_MIN = jnp.iinfo(jnp.int32).min
 
 
 def float_key(x: jax.Array) -> jax.Array:
-    """Order-preserving map float32 -> int32 (so integer max/min, which are exact, order float values)."""
+    """Order-preserving map float32 -> int32, any shape (so integer max/min, which are exact, order float values)."""
     bits = jax.lax.bitcast_convert_type(x.astype(jnp.float32), jnp.int32)
     return jnp.where(bits < 0, bits ^ jnp.int32(0x7FFFFFFF), bits)
 
 
 def key_float(k: jax.Array) -> jax.Array:
-    """Inverse of :func:`float_key`."""
+    """Inverse of :func:`float_key`: int32 -> float32, same shape."""
     bits = jnp.where(k < 0, k ^ jnp.int32(0x7FFFFFFF), k)
     return jax.lax.bitcast_convert_type(bits, jnp.float32)
 
@@ -94,8 +94,7 @@ def suffix_min(t: jax.Array) -> jax.Array:
     """``out[a, k] = min(t[a, k:])`` for int32 ``t`` of shape ``(A, K)``, as two small reductions.
 
     Same result as ``lax.cummin(t, axis=1, reverse=True)``. That one is a reduce-window, which XLA fuses into the
-    per-cell lookups of :func:`lowest_ray` and so recomputes for every read (seen on an H100: a 36 us kernel at
-    200²); reductions are never fused into their consumers, so here the lookups read two stored minima. Blocks of
+    per-cell lookups of :func:`lowest_ray` and so recomputes for every read; reductions are never fused into their consumers, so here the lookups read two stored minima. Blocks of
     16 along ``K``: the minimum of each suffix inside its block, then the minimum over the blocks after it.
     """
     a, k = t.shape
@@ -115,7 +114,7 @@ def _azimuth_bin(dx: jax.Array, dy: jax.Array, n_azimuth: int) -> jax.Array:
 
 
 def cell_half_width_bins(r: jax.Array, resolution: float, n_azimuth: int) -> jax.Array:
-    """Half the angular width of a cell at range ``r``, in azimuth bins, capped by the sparse table."""
+    """int32, shape of ``r``: half the angular width of a cell at range ``r`` (m), in azimuth bins, capped by the sparse table."""
     m = jnp.floor(resolution / (2 * jnp.maximum(r, 1e-6)) * (n_azimuth / (2 * math.pi)))
     return jnp.clip(m, 0, (1 << (RMQ_LEVELS - 1)) - 1).astype(jnp.int32)
 
@@ -158,7 +157,7 @@ def lowest_ray(
 def surface_cos(
     elevation: jax.Array, valid: jax.Array, slope: jax.Array, ux: jax.Array, uy: jax.Array, resolution: float
 ) -> jax.Array:
-    """``|cos|`` of the angle between a ray (horizontal direction ``(ux, uy)``, slope) and the cell normal.
+    """``(H, W)`` float32 ``|cos|`` of the angle between a ray (horizontal direction ``(ux, uy)``, slope) and the cell normal.
 
     The normal comes from min-mod differences of the elevation (per axis the smaller one-sided slope, 0 where
     they disagree in sign), so a plateau's edge cell or a lone spike reads as flat and can be cleared, while

@@ -39,7 +39,8 @@ class SimConfig:
 def scenario_params(terrain: Terrain | None = None, resolution: float = 0.04, window_m: float | None = None,
                     camera: DepthCamera = DepthCamera()) -> MapParams:
     """Map parameters matched to the simulated camera: point variance ``(c z²)² + floor`` (stereo noise plus the
-    spread of heights inside one cell), a map that covers ``terrain`` (or a ``window_m`` square window)."""
+    spread of heights inside one cell), a map of ``(H, W)`` cells that covers ``terrain`` (or a ``window_m``
+    square window)."""
     if window_m is not None:
         n = int(round(window_m / resolution))
         shape = (n, n)
@@ -85,14 +86,15 @@ def trajectory(terrain: Terrain, cfg: SimConfig) -> np.ndarray:
 
 
 def truth_on(state: MapState, terrain: Terrain) -> np.ndarray:
-    """Ground truth at the window's cell centres (the renderer's bilinear surface), NaN off the terrain."""
+    """``(H, W)`` float64 ground truth (m) at the window's cell centres (the renderer's bilinear surface), NaN off the terrain."""
     grid = state.grid()
     xs, ys = grid.cell_centers()
     return height_at(terrain.height, terrain.grid, xs, ys)
 
 
 def map_metrics(state: MapState, terrain: Terrain | None) -> dict:
-    """RMSE and max error on observed cells against truth; coverage of the window (and of the terrain)."""
+    """RMSE and max error (m) of the ``(H, W)`` world elevation on observed cells against truth; coverage of the
+    window (and of the terrain), as a dict of floats."""
     elev = np.asarray(state.world_elevation())
     valid = np.isfinite(elev)
     out = {"observed_cells": int(valid.sum()), "coverage": float(valid.mean())}
@@ -116,7 +118,7 @@ def map_terrain(terrain: Terrain, cfg: SimConfig = SimConfig(), params: MapParam
 
     With ``window`` the map is robot-centric and follows the robot with :func:`move_to`; otherwise it is one
     fixed window centred on the terrain (``params.shape`` should cover it, see :func:`scenario_params`).
-    Returns the final state and stats (frames, points, seconds spent in ``update``, points per second).
+    Returns the final state (layers ``(6, H, W)``, ``params.shape``) and stats (frames, points, seconds spent in ``update``, points per second).
     """
     params = params or scenario_params(terrain, camera=cfg.camera)
     traj = trajectory(terrain, cfg)
@@ -159,6 +161,6 @@ def map_terrain(terrain: Terrain, cfg: SimConfig = SimConfig(), params: MapParam
 
 
 def planning_grid_like(state: MapState, grid: GridSpec) -> bool:
-    """Whether the map window coincides with ``grid`` cell for cell."""
+    """Whether the ``(H, W)`` map window coincides with ``grid`` cell for cell."""
     g = state.grid()
     return g.shape == grid.shape and abs(g.resolution - grid.resolution) < 1e-9 and np.allclose(g.origin, grid.origin)

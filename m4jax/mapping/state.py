@@ -185,32 +185,32 @@ class MapState:
 
     @property
     def elevation(self) -> jax.Array:
-        """Fused height relative to ``center_z`` (m); 0 where unknown."""
+        """``(H, W)`` float32 fused height relative to ``center_z`` (m); 0 where unknown."""
         return self.layers[0]
 
     @property
     def variance(self) -> jax.Array:
-        """Variance of ``elevation`` (m²); ``initial_variance`` where unknown."""
+        """``(H, W)`` float32 variance of ``elevation`` (m²); ``initial_variance`` where unknown."""
         return self.layers[1]
 
     @property
     def is_valid(self) -> jax.Array:
-        """Confidence in [0, 1]; a cell is valid when ``is_valid >= 0.5``. Rays that pass below lower it."""
+        """``(H, W)`` float32 confidence in [0, 1]; a cell is valid when ``is_valid >= 0.5``. Rays that pass below lower it."""
         return self.layers[2]
 
     @property
     def time(self) -> jax.Array:
-        """Seconds since the cell was last hit by a point."""
+        """``(H, W)`` float32 seconds since the cell was last hit by a point."""
         return self.layers[3]
 
     @property
     def upper_bound(self) -> jax.Array:
-        """For unknown cells crossed by a ray: the terrain is at most this high (relative to ``center_z``)."""
+        """``(H, W)`` float32 m: for unknown cells crossed by a ray, the terrain is at most this high (relative to ``center_z``)."""
         return self.layers[4]
 
     @property
     def is_upper_bound(self) -> jax.Array:
-        """1 where ``upper_bound`` holds information, else 0."""
+        """``(H, W)`` float32: 1 where ``upper_bound`` holds information, else 0."""
         return self.layers[5]
 
     @property
@@ -230,6 +230,7 @@ class MapState:
 
     @property
     def shape(self) -> tuple[int, int]:
+        """``(H, W)`` cells of the window (static)."""
         return tuple(self.layers.shape[1:])  # type: ignore[return-value]
 
     def grid(self) -> GridSpec:
@@ -238,15 +239,16 @@ class MapState:
         return GridSpec(self.resolution, self.shape, (ox, oy))
 
     def center_xy(self) -> jax.Array:
-        """World x-y of the window centre (float32)."""
+        """``(2,)`` float32: world x-y of the window centre (m)."""
         h, w = self.shape
         return (self.origin_cell.astype(jnp.float32) + jnp.array([w / 2, h / 2], jnp.float32)) * self.resolution
 
     def world_elevation(self) -> jax.Array:
-        """Elevation in world metres (NaN where the cell is not valid)."""
+        """``(H, W)`` float32 elevation in world metres (NaN where the cell is not valid)."""
         return jnp.where(self.is_valid >= 0.5, self.elevation + self.center_z, jnp.nan)
 
     def valid_mask(self) -> jax.Array:
+        """``(H, W)`` bool: ``is_valid >= 0.5``."""
         return self.is_valid >= 0.5
 
 
@@ -258,7 +260,8 @@ def _origin_for(center_xy, resolution: float, shape: tuple[int, int]) -> np.ndar
 
 
 def init_state(params: MapParams, center=(0.0, 0.0, 0.0), stamp: float = 0.0) -> MapState:
-    """An empty map window centred on world ``center`` = ``(x, y, z)`` (x-y snapped to the cell lattice)."""
+    """An empty map window of ``params.shape`` ``(H, W)`` centred on world ``center`` = ``(x, y)`` or ``(x, y, z)``
+    metres (x-y snapped to the cell lattice)."""
     center = np.asarray(center, dtype=np.float64).reshape(-1)
     if center.shape not in ((2,), (3,)) or not np.isfinite(center).all():
         raise ValueError(f"init_state: center must be a finite (x, y) or (x, y, z), got {center!r}")
@@ -314,7 +317,7 @@ _move_to_jit = jax.jit(_move_to, static_argnums=(2,))
 
 
 def move_to(state: MapState, position, params: MapParams | None = None) -> MapState:
-    """Re-centre the window on world ``position`` = ``(x, y, z)``: shift all layers by whole cells, reset the
+    """Re-centre the window on world ``position`` = ``(3,)`` ``(x, y, z)`` metres: shift all layers by whole cells, reset the
     strips that enter, and offset heights by the change of ``z``. A non-finite position leaves the map as is
     inside jit; at this Python boundary it raises."""
     position = jnp.asarray(position, jnp.float32).reshape(-1)

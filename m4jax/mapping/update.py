@@ -54,7 +54,7 @@ QSCALE = float(1 << QBITS)
 
 @jdc.pytree_dataclass
 class UpdateInfo:
-    """Counts from one update (int32 scalars unless noted)."""
+    """Counts from one update: int32 ``()`` scalars unless noted."""
 
     n_valid: jax.Array
     """Points that passed the validity tests (anywhere)."""
@@ -125,8 +125,9 @@ def _at(layer: jax.Array, idx: jax.Array, fill: float) -> jax.Array:
 
 
 def _write_in_place(*layers: jax.Array) -> jax.Array:
-    """The (6, H, W) output written layer by layer in place. On the CPU a stack (a concatenate) fuses the whole
-    per-cell stage, ray-table lookups included, into one loop that recomputes it for every layer (3x slower)."""
+    """The ``(6, H, W)`` output written layer by layer in place. On the CPU a stack (a concatenate) fuses the whole
+    per-cell stage, ray-table lookups included, into one loop that recomputes it for every layer (several times
+    slower)."""
     out = jnp.zeros((len(layers), *layers[0].shape), jnp.float32)
     for k, layer in enumerate(layers):
         out = jax.lax.dynamic_update_slice(out, layer[None], (k, 0, 0))
@@ -179,7 +180,7 @@ def _update(layers: jax.Array, origin_cell: jax.Array, scalars: jax.Array, point
     # -- pass 1: per-cell anchors (max height, min height, max weight) as exact integer maxima, and in the same
     # scatter the polar table of least ray slopes (a min, written as the max of the bitwise-not keys). Points
     # that contribute nothing get an out-of-bounds index and are dropped: a shared dummy slot would serialise
-    # the atomics of every padded or rejected point on one address (seen on an H100: 30 us per scatter).
+    # the atomics of every padded or rejected point on one address (on a GPU, a slow scatter).
     wgt = 1.0 / var
     n_table = p.n_azimuth * p.n_range
     size1 = 3 * hw + (n_table if p.enable_visibility_cleanup else 0)
@@ -292,8 +293,8 @@ _NO_COUNTS = (np.int32(0),) * 7  # host constants: no device buffers on the hot 
 
 def update_padded(state: MapState, points: jax.Array, mask: jax.Array, pose7: jax.Array, stamp: jax.Array, p: MapParams,
                   counts: bool = True) -> tuple[MapState, UpdateInfo]:
-    """The jitted core on padded arrays: ``points (N,3)``, ``mask (N,)``, ``pose7`` wxyz_xyz, ``stamp`` -> ``(state,
-    UpdateInfo)``. Static shapes; use :func:`update` for any cloud size. ``counts=False`` skips the point/cell counts
+    """The jitted core on padded arrays: ``points (N, 3)`` float32 sensor frame (m), ``mask (N,)`` bool, ``pose7
+    (7,)`` float32 wxyz_xyz sensor-to-world, ``stamp ()`` float32 s (NaN = last + dt) -> ``(state, UpdateInfo)``. Static shapes; use :func:`update` for any cloud size. ``counts=False`` skips the point/cell counts
     of :class:`UpdateInfo` (they read as 0; ``drift`` is still set). Traceable, so it can sit inside a user's jit."""
     layers, scalars, drift, n = update_core(state.layers, state.origin_cell, state.scalars, points, mask, pose7, stamp,
                                             p=p, res=state.resolution, counts=counts)
@@ -310,7 +311,8 @@ def bucket_size(n: int, smallest: int = 4096) -> int:
 
 
 def pose_to_wxyz_xyz(sensor_pose) -> np.ndarray:
-    """Accept a jaxlie SE3, a ``(4, 4)`` matrix or a ``(7,)`` wxyz_xyz vector; check it at the boundary."""
+    """A jaxlie SE3, a ``(4, 4)`` matrix or a ``(7,)`` wxyz_xyz vector -> ``(7,)`` float32 wxyz_xyz, checked
+    (finite, orthonormal rotation, quaternion norm near 1) at the boundary."""
     if isinstance(sensor_pose, jaxlie.SE3):
         vec = np.asarray(sensor_pose.wxyz_xyz, dtype=np.float64)
     else:
@@ -340,7 +342,8 @@ def pose_to_wxyz_xyz(sensor_pose) -> np.ndarray:
 
 def update(state: MapState, points, sensor_pose, params: MapParams, stamp: float | None = None, mask=None, with_info: bool = False):
     """Fuse one cloud. ``points``: ``(N, 3)`` in the sensor frame (NaN/inf rows are ignored); ``sensor_pose``:
-    sensor-to-world SE(3) (jaxlie.SE3, ``(4, 4)`` or wxyz_xyz); ``stamp``: cloud time (s), default last+dt.
+    sensor-to-world SE(3) (jaxlie.SE3, ``(4, 4)`` or ``(7,)`` wxyz_xyz); ``stamp``: cloud time (s), default last+dt;
+    ``mask``: ``(N,)`` bool, False rows ignored.
 
     Pads the cloud to a static bucket size (:func:`bucket_size`) so only a few shapes are ever compiled.
     Returns the new state (and :class:`UpdateInfo` when ``with_info``).
