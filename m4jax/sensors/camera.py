@@ -52,10 +52,12 @@ class DepthCamera:
 
     @property
     def fx(self) -> float:
+        """Horizontal focal length in pixels."""
         return self.width / 2 / math.tan(math.radians(self.hfov_deg) / 2)
 
     @property
     def fy(self) -> float:
+        """Vertical focal length in pixels."""
         return self.height / 2 / math.tan(math.radians(self.vfov_deg) / 2)
 
     def pixel_rays(self) -> np.ndarray:
@@ -68,7 +70,7 @@ class DepthCamera:
 
 def mount(xyz=(0.0, 0.0, 0.0), pitch_deg: float = 0.0, yaw_deg: float = 0.0, facing: str = "forward") -> jaxlie.SE3:
     """Body-to-optical transform of a camera at ``xyz`` (body frame), looking ``facing`` ("forward" or "down"),
-    pitched down by ``pitch_deg`` and yawed left by ``yaw_deg``."""
+    pitched down by ``pitch_deg`` and yawed left by ``yaw_deg``: a jaxlie SE3 (a ``(7,)`` wxyz_xyz float32)."""
     if facing == "forward":
         base = _OPTICAL_IN_BODY
     elif facing == "down":
@@ -82,17 +84,19 @@ def mount(xyz=(0.0, 0.0, 0.0), pitch_deg: float = 0.0, yaw_deg: float = 0.0, fac
 
 
 def forward_mount() -> jaxlie.SE3:
-    """The M4's front RealSense: 0.25 m ahead of and 0.15 m above the body origin, pitched 25 degrees down."""
+    """The M4's front RealSense: 0.25 m ahead of and 0.15 m above the body origin, pitched 25 degrees down
+    (body-to-optical SE3, a ``(7,)`` wxyz_xyz)."""
     return mount((0.25, 0.0, 0.15), pitch_deg=25.0)
 
 
 def down_mount() -> jaxlie.SE3:
-    """The bottom camera added for flight (thesis §4.1), under the body looking straight down."""
+    """The bottom camera added for flight (thesis §4.1), under the body looking straight down (body-to-optical
+    SE3, a ``(7,)`` wxyz_xyz)."""
     return mount((0.0, 0.0, -0.05), facing="down")
 
 
 def body_pose(x: float, y: float, z: float, yaw: float) -> jaxlie.SE3:
-    """Level body pose at world ``(x, y, z)`` with heading ``yaw`` (rad)."""
+    """Level body-to-world pose at world ``(x, y, z)`` metres with heading ``yaw`` (rad): SE3, a ``(7,)`` wxyz_xyz."""
     return jaxlie.SE3.from_rotation_and_translation(jaxlie.SO3.from_z_radians(yaw), jnp.asarray([x, y, z], jnp.float32))
 
 
@@ -102,7 +106,8 @@ def _surface_z(height: jax.Array, origin: jax.Array, resolution: float, x: jax.A
 
 
 def height_at(height, grid: GridSpec, x, y) -> np.ndarray:
-    """The renderer's surface (bilinear between cell centres) at world ``(x, y)``; NaN outside the map."""
+    """The renderer's surface (bilinear between cell centres) of ``height (H, W)`` metres on ``grid`` at world
+    ``x``, ``y`` (m, any equal shapes): float32 heights of that shape, NaN outside the map."""
     z = _surface_z(jnp.asarray(height, jnp.float32), jnp.asarray(grid.origin, jnp.float32), grid.resolution,
                   jnp.asarray(x, jnp.float32), jnp.asarray(y, jnp.float32))
     z = np.asarray(z)
@@ -158,17 +163,18 @@ _render_jit = jax.jit(_render, static_argnums=(0, 1))
 
 
 def render_depth(cam: DepthCamera, height, grid: GridSpec, camera_pose: jaxlie.SE3, key) -> jax.Array:
-    """Depth image ``(cam.height, cam.width)`` (m along the optical axis; NaN = no return) of the height map
-    ``height`` on ``grid`` seen from ``camera_pose`` (optical-to-world)."""
+    """Depth image ``(cam.height, cam.width)`` float32 (m along the optical axis; NaN = no return) of the height
+    map ``height (H, W)`` (m) on ``grid`` seen from ``camera_pose`` (optical-to-world); ``key``: a PRNG key for the
+    depth noise."""
     return _render_jit(cam, float(grid.resolution), jnp.asarray(height, jnp.float32),
                        jnp.asarray(grid.origin, jnp.float32), jnp.asarray(camera_pose.wxyz_xyz, jnp.float32), key)
 
 
 def depth_to_points(cam: DepthCamera, depth: jax.Array) -> jax.Array:
-    """Optical-frame points ``(height*width, 3)`` from a depth image (NaN rows where there is no return)."""
+    """Optical-frame points ``(height*width, 3)`` float32 (m) from a ``(height, width)`` depth image (NaN rows where there is no return)."""
     return jnp.asarray(cam.pixel_rays()) * jnp.asarray(depth).reshape(-1, 1)
 
 
 def simulate_cloud(cam: DepthCamera, height, grid: GridSpec, camera_pose: jaxlie.SE3, key) -> jax.Array:
-    """Sensor-frame point cloud ``(height*width, 3)`` of one frame; invalid pixels are NaN."""
+    """Sensor-frame point cloud ``(height*width, 3)`` float32 (m) of one frame of ``height (H, W)`` on ``grid``; invalid pixels are NaN."""
     return depth_to_points(cam, render_depth(cam, height, grid, camera_pose, key))

@@ -24,8 +24,8 @@ def spawn_mask(xs: np.ndarray) -> np.ndarray:
 
 
 def crop_to_hfield(crop, xs, xp=np):
-    """Crop ``(n, n)`` metres -> (hfield data ``(n*n,)`` in [0, 1], spawn height of the ground under the footprint
-    above the crop min); ``xp`` is ``np`` or ``jnp``."""
+    """Crop ``(n, n)`` metres -> (hfield data ``(n*n,)`` in [0, 1], ``()`` spawn height (m) of the ground under the
+    footprint above the crop min); ``xs``: ``(n,)`` sample offsets (m); ``xp`` is ``np`` or ``jnp``."""
     lo = crop.min()
     rel = crop - lo
     data = xp.clip(rel / HFIELD_Z_SCALE, 0.0, 1.0)

@@ -22,6 +22,8 @@ from m4jax.sim.modes import mode_ctrl
 
 @jdc.pytree_dataclass
 class RolloutState:
+    """The state of one rollout (vmapped: every field gains a leading ``(B,)`` axis); scalars are ``()``."""
+
     data: mjx.Data
     hfield: jax.Array
     """``(n*n,)`` height-field data of this environment."""
@@ -32,11 +34,13 @@ class RolloutState:
     x_stuck: jax.Array
     """Chassis x at the start of the stuck tail."""
     energy: jax.Array
+    """float32 mechanical energy so far in the window (J)."""
     min_up: jax.Array
+    """float32 least z of the chassis up axis so far."""
 
 
 def initial_qpos(cfg: LabelConfig, ground_m) -> np.ndarray:
-    """Start pose: at the crop centre, heading +x, wheels ``SPAWN_CLEARANCE_M`` above ``ground_m``, hips posed.
+    """Start pose ``(15,)`` qpos and the spawn height above ground (m): at the crop centre, heading +x, wheels ``SPAWN_CLEARANCE_M`` above ``ground_m``, hips posed.
 
     ``ground_m`` is the highest terrain under the footprint in height-field coordinates (metres).
     """
@@ -65,12 +69,14 @@ class M4Env:
         self._nv_free = 6
 
     def reset(self, hfield: jax.Array, ground_m: jax.Array) -> RolloutState:
+        """Drop the robot on ``hfield`` ``(n*n,)`` (height-field data in [0, 1]) above ``ground_m`` ``()`` metres."""
         qpos = self._q0.at[2].set(ground_m + self._z_above_ground)
         data = self.d0.replace(qpos=qpos, ctrl=self._ctrl)
         zero = jnp.zeros((), jnp.float32)
         return RolloutState(data, hfield, jnp.zeros((), jnp.int32), zero, zero, zero, jnp.ones((), jnp.float32))
 
     def step(self, s: RolloutState) -> RolloutState:
+        """One physics step under the mode's constant control, updating the window's running summaries."""
         cfg = self.cfg
         m = self.mx.replace(hfield_data=s.hfield)
         d = mjx.step(m, s.data)

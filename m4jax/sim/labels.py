@@ -14,8 +14,8 @@ label = advance_m > advance_frac * v * window_s  and  min_up > cos(tip_deg)  and
         tail_m > stuck_frac * v * stuck_s.
 
 Chavez-Garcia et al. 2018 (0.15 m/s, 20 s runs, a label every 0.75 s window, threshold 0.10 m) labels many windows per long
-run; we run one short rollout per label from a fresh drop, which vmaps over independent terrain crops and
-keeps every label's patch centred on its own start.
+run; here each label has its own short rollout from a fresh drop, which vmaps over independent terrain crops
+and keeps every label's patch centred on its own start.
 """
 
 from __future__ import annotations
@@ -60,14 +60,17 @@ class LabelConfig:
 
     @property
     def ground_mode(self) -> GroundMode:
+        """The :class:`GroundMode` named by ``mode``."""
         return get_mode(self.mode)
 
     @property
     def dt(self) -> float:
+        """Physics timestep (s)."""
         return self.model.timestep_s
 
     @property
     def n_settle(self) -> int:
+        """Steps of the settle phase before the label window."""
         return int(round(self.settle_s / self.dt))
 
     @property
@@ -82,17 +85,21 @@ class LabelConfig:
 
     @property
     def advance_threshold_m(self) -> float:
+        """Least advance over the window (m) for a positive label."""
         return self.advance_frac * self.ground_mode.speed_mps * self.window_s
 
     @property
     def tail_threshold_m(self) -> float:
+        """Least advance over the stuck tail (m) for a positive label."""
         return self.stuck_frac * self.ground_mode.speed_mps * self.stuck_s
 
     def to_dict(self) -> dict:
+        """The config as nested plain dicts (JSON-ready)."""
         return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict) -> LabelConfig:
+        """Inverse of :meth:`to_dict`."""
         d = dict(d)
         d["model"] = ModelConfig(**d["model"])
         return cls(**d)
@@ -100,13 +107,18 @@ class LabelConfig:
 
 @dataclasses.dataclass(frozen=True)
 class LabelResult:
-    """Per-rollout summary arrays (numpy, leading axis = rollout)."""
+    """Per-rollout summary arrays (numpy, leading axis = rollout): ``(N,)`` unless noted."""
 
     label: np.ndarray
+    """``(N,)`` bool: the label (traversable in this mode)."""
     advance_m: np.ndarray
+    """``(N,)`` chassis advance along the heading over the label window (m)."""
     tail_m: np.ndarray
+    """``(N,)`` advance over the stuck tail (m)."""
     min_up: np.ndarray
+    """``(N,)`` least z component of the chassis up axis (cos of the largest tilt)."""
     energy_J: np.ndarray
+    """``(N,)`` mechanical energy over the window (J)."""
     final_pos: np.ndarray
     """``(N, 3)`` chassis position at the end, height-field frame (x = heading)."""
 
@@ -129,7 +141,8 @@ def validity(cfg: LabelConfig, advance, tail, energy, xp=np):
 
 
 def apply_recipe(cfg: LabelConfig, advance, tail, min_up, xp=np):
-    """The boolean label from the rollout summary (works on numpy or jax arrays)."""
+    """The boolean label from the rollout summary: ``advance``, ``tail`` (m) and ``min_up``, equal shapes such as
+    ``(N,)``, give a bool array of that shape (numpy or jax, by ``xp``)."""
     ok = (advance > cfg.advance_threshold_m) & (min_up > np.cos(np.deg2rad(cfg.tip_deg)))
     ok = ok & (tail > cfg.tail_threshold_m)
     return ok & xp.isfinite(advance)

@@ -47,6 +47,7 @@ MODES: dict[str, GroundMode] = {
 
 
 def get_mode(name: str) -> GroundMode:
+    """The :class:`GroundMode` called ``name`` in :data:`MODES` (``KeyError`` naming the choices otherwise)."""
     try:
         return MODES[name]
     except KeyError:

@@ -3,7 +3,7 @@
 ``Labeler(cfg)(crops)`` runs one rollout per crop on MJX and returns a :class:`LabelResult`;
 ``reference_labels(cfg, crops)`` runs the identical recipe on C MuJoCo, one ``MjModel`` per crop.
 Both start from the same state and hold the same constant control, so they differ only by the engines'
-contact and solver details (see tests/test_sim_mjx_vs_c.py for the measured agreement).
+contact and solver details (tests/test_sim_mjx.py checks the agreement).
 
 Sharding: the batch axis is split over a 1-D ``jax.sharding.Mesh`` of the local devices. Work goes in
 chunks of ``per_device_batch * n_devices`` rollouts, so every device always runs the same compiled
@@ -61,6 +61,7 @@ class Labeler:
 
     @property
     def chunk(self) -> int:
+        """Rollouts per compiled call: ``per_device_batch`` times the number of devices."""
         return self.per_device_batch * len(self.devices)
 
     def _crop_one(self, terrains, tidx, x, y, yaw):
@@ -129,7 +130,8 @@ _LABELERS: dict = {}
 
 
 def label_batch(cfg: LabelConfig, crops, devices=None, per_device_batch: int = 256):
-    """Convenience: MJX labels for ``crops`` with a cached :class:`Labeler` (compiled once per config)."""
+    """MJX labels for ``crops`` ``(B, n, n)`` metres (``n = cfg.model.hfield_cells``) with a cached
+    :class:`Labeler` (compiled once per config); a :class:`LabelResult` of ``(B,)`` arrays."""
     key = (cfg, tuple(devices) if devices else None, per_device_batch)
     if key not in _LABELERS:
         _LABELERS[key] = Labeler(cfg, devices, per_device_batch)
@@ -137,7 +139,8 @@ def label_batch(cfg: LabelConfig, crops, devices=None, per_device_batch: int = 2
 
 
 def reference_labels(cfg: LabelConfig, crops) -> LabelResult:
-    """The identical recipe on C MuJoCo (float64), one rollout per crop."""
+    """The identical recipe on C MuJoCo (float64), one rollout per ``(B, n, n)`` crop (metres); a
+    :class:`LabelResult` of ``(B,)`` arrays."""
     crops = _check_crops(cfg, crops).astype(np.float64)
     m = load_model(cfg.model)
     m.hfield_size[0, 2] = HFIELD_Z_SCALE

@@ -59,7 +59,7 @@ def _fade(t: np.ndarray) -> np.ndarray:
 
 
 def gradient_noise(rng: np.random.Generator, shape: tuple[int, int], wavelength_cells: float) -> np.ndarray:
-    """One octave of Perlin gradient noise in [-1, 1]: random unit gradients every ``wavelength_cells``.
+    """``shape`` ``(H, W)`` float64: one octave of Perlin gradient noise in [-1, 1], random unit gradients every ``wavelength_cells``.
 
     Gradient (not value) noise, because value noise shows its lattice as blocks. The lattice gets a random
     sub-cell offset so octaves line up neither with each other nor with the grid.
@@ -91,7 +91,8 @@ def fractal_noise(
     wavelengths_m: Sequence[float],
     persistence: float = 0.5,
 ) -> np.ndarray:
-    """Sum of gradient-noise octaves (longest wavelength first, weight ``persistence**k``), scaled into [-1, 1]."""
+    """``shape`` ``(H, W)`` float64: sum of gradient-noise octaves (longest wavelength first, weight
+    ``persistence**k``), scaled into [-1, 1]."""
     out = np.zeros(shape, dtype=np.float64)
     weights = [persistence**k for k in range(len(wavelengths_m))]
     for wk, lam in zip(weights, wavelengths_m):
@@ -174,7 +175,7 @@ def generate(
     wall_length: Range = (1.0, 6.0),
     density: dict[str, float] | None = None,
 ) -> np.ndarray:
-    """A seeded procedural height map in metres.
+    """A seeded procedural ``(H, W)`` float32 height map in metres.
 
     Args:
         seed: Non-negative integer; the same seed and options give the same map, bit for bit.

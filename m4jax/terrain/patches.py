@@ -37,7 +37,8 @@ def _bilinear(height, res, px, py, xp):
 
 
 def crop_np(height: np.ndarray, res: float, x: float, y: float, yaw: float, xs: np.ndarray) -> np.ndarray:
-    """``(n, n)`` float64 crop of ``height`` (metres) around world ``(x, y)`` with heading ``yaw``."""
+    """``(n, n)`` float64 crop of ``height (H, W)`` (metres, cell size ``res``) around world ``(x, y)`` with
+    heading ``yaw``, sampled at the ``(n,)`` offsets ``xs`` (m) along and across the heading."""
     u, v = np.meshgrid(xs, xs)  # u varies along axis 1 (forward), v along axis 0 (left)
     c, s = np.cos(yaw), np.sin(yaw)
     px = x + c * u - s * v
@@ -46,7 +47,7 @@ def crop_np(height: np.ndarray, res: float, x: float, y: float, yaw: float, xs: 
 
 
 def crop_jax(height: jax.Array, res: float, x, y, yaw, xs: np.ndarray) -> jax.Array:
-    """jax twin of :func:`crop_np` (float32, jit/vmap-able)."""
+    """jax twin of :func:`crop_np`: ``(n, n)`` float32 from ``height (H, W)`` (jit/vmap-able)."""
     u, v = np.meshgrid(xs, xs)
     c, s = jnp.cos(yaw), jnp.sin(yaw)
     px = x + c * u - s * v

@@ -18,7 +18,7 @@ def _xy(grid: GridSpec):
 
 
 def hilly() -> Terrain:
-    """§4.3.1: uneven terrain of smooth hills; some are too steep to drive, all cost energy to climb."""
+    """``(160, 240)`` cells at 0.1 m, §4.3.1: uneven terrain of smooth hills; some are too steep to drive, all cost energy to climb."""
     grid = GridSpec(RES, (160, 240))
     x, y = _xy(grid)
     rng = np.random.default_rng(7)
@@ -35,7 +35,7 @@ def hilly() -> Terrain:
 
 
 def step() -> Terrain:
-    """Case 1: a raised plateau of steps across the whole map (no flat way round); start before, goal after."""
+    """``(120, 240)`` cells at 0.1 m, case 1: a raised plateau of steps across the whole map (no flat way round); start before, goal after."""
     grid = GridSpec(RES, (120, 240))
     x, _ = _xy(grid)
     h = np.zeros(grid.shape)
@@ -46,7 +46,7 @@ def step() -> Terrain:
 
 
 def enclosure() -> Terrain:
-    """Case 2: a walled 6 m square with gaps narrower than the robot; the goal is inside."""
+    """``(160, 200)`` cells at 0.1 m, case 2: a walled 6 m square with gaps narrower than the robot; the goal is inside."""
     grid = GridSpec(RES, (160, 200))
     x, y = _xy(grid)
     h = np.zeros(grid.shape)
@@ -64,7 +64,7 @@ def enclosure() -> Terrain:
 
 
 def maze() -> Terrain:
-    """Case 3: 1 m walls make a maze whose goal is reachable on the ground; a flat 2.4 m pad tops the first
+    """Case 3 (0.1 m cells, ``(H, W)`` heights in metres): 1 m walls make a maze whose goal is reachable on the ground; a flat 2.4 m pad tops the first
     obstacle, so landing there is possible but never worth it."""
     grid = GridSpec(RES, (160, 240))
     x, y = _xy(grid)
@@ -86,7 +86,7 @@ SCENARIOS: tuple[str, ...] = tuple(_BUILDERS)
 
 
 def scenario(name: str) -> Terrain:
-    """Build the named scenario: one of ``SCENARIOS``."""
+    """Build the named scenario, one of ``SCENARIOS``: a :class:`Terrain` with an ``(H, W)`` float32 height map (m)."""
     try:
         return _BUILDERS[name]()
     except KeyError:
