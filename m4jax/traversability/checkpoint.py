@@ -37,7 +37,7 @@ def steps(directory: str | os.PathLike) -> list[int]:
 
 
 def save(directory: str | os.PathLike, step: int, state, keep: int = 2) -> Path:
-    """Write ``state`` (a pytree of arrays) as the checkpoint of ``step``; keep the newest ``keep`` files.
+    """Write ``state`` (a pytree of arrays of any shapes, e.g. ``(3, 3, 1, C)``) as the checkpoint of ``step``; keep the newest ``keep`` files.
 
     Returns:
         The checkpoint's path.

@@ -20,6 +20,8 @@ from m4jax._filters import box_mean, max_filter, min_filter
 
 @dataclasses.dataclass(frozen=True)
 class ClassicalParams:
+    """Thresholds of the geometric score (static: changing one recompiles)."""
+
     max_slope_deg: float = 25.0
     """Steepest slope the wheels climb."""
     max_step_m: float = 0.12

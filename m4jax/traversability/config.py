@@ -109,7 +109,8 @@ def footprint_mask(config: NetConfig) -> np.ndarray:
 
 
 def param_shapes(config: NetConfig) -> dict[str, tuple[int, ...]]:
-    """Names and shapes of the net's parameters (what a weights file must hold), without building it."""
+    """``{name: shape}`` of the net's float32 parameters (what a weights file must hold), without building it,
+    e.g. ``conv_d1: (3, 3, 1, C)``, ``readout: (P, P, M)``."""
     c, m, p, nd = config.channels, len(config.modes), config.patch_cells, len(config.dilations)
     shapes = {f"conv_d{d}": (3, 3, 1, c) for d in config.dilations}
     shapes["readout"] = (p, p, m)

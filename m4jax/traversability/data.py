@@ -64,7 +64,8 @@ class LabelSet:
 
 
 def load_labels(directory: str | os.PathLike, mode: str | None = None, verify: bool = True) -> LabelSet:
-    """Read and check a label dataset directory (format above); rows with ``valid == 0`` are dropped.
+    """Read and check a label dataset directory (format above) into a :class:`LabelSet` (``(N, P, P)`` float32
+    patches, ``(N,)`` labels); rows with ``valid == 0`` are dropped.
 
     ``mode``: the manifest must be for this ground mode. ``verify``: check each shard's sha256 against the
     manifest. Raises ``FileNotFoundError`` (no manifest, a missing shard) or ``ValueError`` (anything malformed).
@@ -125,7 +126,8 @@ def load_labels(directory: str | os.PathLike, mode: str | None = None, verify: b
 
 
 def split_by_seed(terrain_seed: np.ndarray, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Indices ``(train, val)``: a seeded random ``val_fraction`` of the distinct terrain seeds is held out."""
+    """Indices ``(train (N_t,), val (N_v,))`` int64 into ``terrain_seed`` ``(N,)``: a seeded random
+    ``val_fraction`` of the distinct terrain seeds is held out."""
     seeds = np.unique(terrain_seed)
     if len(seeds) < 2:
         raise ValueError(f"need patches from >= 2 terrain seeds to hold terrain out, got {len(seeds)}")
@@ -139,8 +141,8 @@ def split_by_seed(terrain_seed: np.ndarray, val_fraction: float, seed: int) -> t
 
 
 def synthetic_rule(patches: np.ndarray, resolution: float, region: np.ndarray, max_step_m: float = 0.06) -> np.ndarray:
-    """A known labelling rule for tests: traversable iff no height jump over 1-2 cells inside ``region``
-    exceeds ``max_step_m``. Brute-force NumPy, independent of the net."""
+    """A known labelling rule for tests: ``(N,)`` uint8, 1 iff no height jump over 1-2 cells of the ``(N, P, P)``
+    patches (m) inside ``region`` ``(P, P)`` bool exceeds ``max_step_m``. Brute-force NumPy, independent of the net."""
     p = np.pad(patches, ((0, 0), (2, 2), (2, 2)), mode="edge")
     n, h, w = patches.shape
     worst = np.zeros_like(patches)
@@ -153,7 +155,8 @@ def synthetic_rule(patches: np.ndarray, resolution: float, region: np.ndarray, m
 def write_synthetic_dataset(directory: str | os.PathLike, n: int, *, seed: int = 0, patch_cells: int = 16,
                             resolution: float = 0.05, terrains: int = 8, shard_size: int = 4096,
                             mode: str = "drive") -> Path:
-    """Write a label dataset (format above) of ``n`` rows whose labels follow :func:`synthetic_rule`; returns ``directory``.
+    """Write a label dataset (format above) of ``n`` rows (``(n, P, P)`` patches, ``P = patch_cells``) whose labels
+    follow :func:`synthetic_rule`; returns ``directory``.
 
     Patches are cut, at random centres and headings, out of :func:`m4jax.terrain.generate.generate` maps
     (``terrains`` seeds), rotated so the heading is +x and centre-subtracted, like the MJX labeller does.
@@ -257,7 +260,7 @@ def _rebuild_terrain(args):
 
 
 def read_compact(path: str | os.PathLike, workers: int = 0) -> LabelSet:
-    """Inverse of :func:`write_compact`: regenerate the patches (in ``workers`` processes, 0 = one per CPU) and
+    """Inverse of :func:`write_compact` (a :class:`LabelSet` with ``(N, P, P)`` patches): regenerate the patches (in ``workers`` processes, 0 = one per CPU) and
     verify them; ``ValueError`` if they differ from the originals."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor

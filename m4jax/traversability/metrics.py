@@ -11,7 +11,8 @@ import numpy as np
 
 
 def roc_auc(score: np.ndarray, label: np.ndarray) -> float:
-    """Area under the ROC curve (Mann-Whitney U with average ranks for ties); NaN if one class is absent."""
+    """Area under the ROC curve of ``score`` ``(N,)`` against ``label`` ``(N,)`` bool (Mann-Whitney U with
+    average ranks for ties); NaN if one class is absent."""
     from scipy.stats import rankdata
 
     score, label = np.asarray(score, dtype=np.float64), np.asarray(label).astype(bool)
@@ -23,7 +24,8 @@ def roc_auc(score: np.ndarray, label: np.ndarray) -> float:
 
 
 def calibration(prob: np.ndarray, label: np.ndarray, bins: int = 10) -> dict:
-    """Expected calibration error over equal-width bins, Brier score, and the reliability table."""
+    """Expected calibration error over equal-width bins, Brier score, and the reliability table, for ``prob``
+    ``(N,)`` in [0, 1] against ``label`` ``(N,)`` 0/1."""
     prob, label = np.asarray(prob, dtype=np.float64), np.asarray(label, dtype=np.float64)
     idx = np.clip((prob * bins).astype(int), 0, bins - 1)
     table, ece = [], 0.0
@@ -37,7 +39,7 @@ def calibration(prob: np.ndarray, label: np.ndarray, bins: int = 10) -> dict:
 
 
 def metrics(prob: np.ndarray, label: np.ndarray) -> dict:
-    """ROC-AUC, accuracy at 0.5, BCE, ECE, Brier for patch probabilities against 0/1 labels."""
+    """ROC-AUC, accuracy at 0.5, BCE, ECE, Brier for patch probabilities ``prob`` ``(N,)`` against 0/1 labels ``(N,)``."""
     p = np.clip(np.asarray(prob, dtype=np.float64), 1e-7, 1 - 1e-7)
     y = np.asarray(label, dtype=np.float64)
     cal = calibration(p, y)

@@ -44,22 +44,24 @@ class DeepNet(_Net):
 
 
 def build(config: NetConfig, seed: int = 0) -> ShallowNet | DeepNet:
-    """A freshly initialised NNX module for ``config`` (its parameters equal ``init_params(config, seed)``)."""
+    """A freshly initialised NNX module for ``config`` (its parameters equal ``init_params(config, seed)``, shapes
+    as :func:`~m4jax.traversability.config.param_shapes`, e.g. ``readout (P, P, M)``)."""
     cls = ShallowNet if config.arch == "shallow" else DeepNet
     return cls(config, rngs=nnx.Rngs(seed))
 
 
 def params_of(module: nnx.Module) -> dict[str, jax.Array]:
-    """The module's parameters as a flat ``{name: array}`` dict."""
+    """The module's parameters as a flat ``{name: array}`` dict (shapes as ``param_shapes``, e.g. ``(3, 3, 1, C)``)."""
     return dict(nnx.to_pure_dict(nnx.state(module, nnx.Param)))
 
 
 def with_params(module: nnx.Module, params: dict) -> nnx.Module:
-    """``module`` with its parameters replaced by ``params`` (same names), in place; returns it."""
+    """``module`` with its parameters replaced by ``params`` (same names and shapes, e.g. ``(3, 3, 1, C)``), in place; returns it."""
     nnx.update(module, nnx.State({k: nnx.Param(jnp.asarray(v)) for k, v in params.items()}))
     return module
 
 
 def from_net(net) -> ShallowNet | DeepNet:
-    """An NNX module holding the weights of ``net`` (a :class:`~m4jax.traversability.weights.TraversabilityNet`)."""
+    """An NNX module holding the weights of ``net`` (a :class:`~m4jax.traversability.weights.TraversabilityNet`;
+    parameter shapes as ``param_shapes``, e.g. ``readout (P, P, M)``)."""
     return with_params(build(net.config), net.params)

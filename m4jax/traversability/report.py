@@ -83,7 +83,8 @@ def _extra_columns(directory: Path, names: tuple[str, ...]) -> dict[str, np.ndar
 
 def report(cfg: ReportConfig, model: TraversabilityNet | None = None,
            data: LabelSet | None = None) -> dict:
-    """Score held-out patches; write ``report_<mode>.{md,json,png}`` into ``cfg.out``; return the numbers."""
+    """Score held-out ``(N, P, P)`` patches; write ``report_<mode>.{md,json,png}`` into ``cfg.out``; return the
+    numbers (``table``, ``figure`` path, ``results``)."""
     import jax.numpy as jnp
     import matplotlib
 
@@ -180,6 +181,7 @@ def report(cfg: ReportConfig, model: TraversabilityNet | None = None,
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``python -m m4jax.traversability.report [options]``; returns the exit code (2 on bad input)."""
     import tyro
 
     cfg = tyro.cli(ReportConfig, args=list(sys.argv[1:] if argv is None else argv),

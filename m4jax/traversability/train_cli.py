@@ -7,6 +7,7 @@ import sys
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``m4jax train [options]``: train, print the held-out metrics and the exported file; returns the exit code."""
     import tyro
 
     from m4jax.traversability.train import TrainConfig, train
