@@ -375,9 +375,11 @@ class ViewerApp:
     # ---------------------------------------------------------------- lifecycle
     @property
     def url(self) -> str:
+        """The page's address, ``http://host:port``."""
         return f"http://{self.server.get_host()}:{self.server.get_port()}"
 
     def stop(self) -> None:
+        """Stop the playback (if any) and the server."""
         if self.playback is not None:
             self.playback.stop()
         self.server.stop()

@@ -65,10 +65,12 @@ class PlanData:
 
     @property
     def waypoints(self) -> np.ndarray:
+        """``(K, 3)`` float world waypoints (m) of all segments in order."""
         return np.concatenate([w for _, w in self.segments]) if self.segments else np.zeros((0, 3))
 
     @property
     def modes(self) -> tuple[str, ...]:
+        """Mode name per waypoint (``K`` of them)."""
         return tuple(m for m, w in self.segments for _ in range(len(w)))
 
 
@@ -215,7 +217,8 @@ def _mapping_output(d: dict, path: Path, resolution: float | None) -> MapData:
 
 
 def save_plan(path: str | os.PathLike, plan, height: np.ndarray, grid: GridSpec, start, goal) -> None:
-    """Write a plan (anything with ``segments``; a :class:`PlanData` or the planner's ``Plan``) and its map to
+    """Write a plan (anything with ``segments``; a :class:`PlanData` or the planner's ``Plan``) and its ``(H, W)``
+    height map (m) to
     ``path``, an ``.npz`` at exactly that name, atomically (:func:`m4jax._atomic.atomic_path`)."""
     wps, modes, seg = [], [], []
     from m4jax.viewer.scene import _items
@@ -260,7 +263,7 @@ def _segments(wps: np.ndarray, modes: np.ndarray, seg: np.ndarray | None, path) 
 
 
 def load_plan(path: str | os.PathLike) -> tuple[MapData, PlanData]:
-    """Read a plan file written by :func:`save_plan`."""
+    """Read a plan file written by :func:`save_plan`: its map (``(H, W)`` heights) and the plan."""
     path = Path(path)
     d = _open_npz(path, "plan file")
     for key in ("waypoints", "modes"):
@@ -276,7 +279,7 @@ def load_plan(path: str | os.PathLike) -> tuple[MapData, PlanData]:
 
 
 def load_run(path: str | os.PathLike) -> RunLog:
-    """Read a closed-loop run log (layout in the module docstring)."""
+    """Read a closed-loop run log (layout in the module docstring): ``(T,)`` times, ``(T, 7)`` poses, ..."""
     path = Path(path)
     d = _open_npz(path, "run log")
     for key in ("times", "poses", "modes"):
@@ -308,7 +311,7 @@ def load_run(path: str | os.PathLike) -> RunLog:
 
 
 def save_run(path: str | os.PathLike, run: RunLog) -> None:
-    """Write a :class:`RunLog` in the layout :func:`load_run` reads to ``path`` (an ``.npz`` at exactly that name),
+    """Write a :class:`RunLog` (``(T,)`` times, ``(T, 7)`` poses, ...) in the layout :func:`load_run` reads to ``path`` (an ``.npz`` at exactly that name),
     atomically (:func:`m4jax._atomic.atomic_path`)."""
     arrays = dict(times=run.times, poses=run.poses, modes=np.asarray(run.modes, dtype=str), **run.per_frame)
     if run.status:

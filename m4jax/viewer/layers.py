@@ -13,7 +13,7 @@ import numpy as np
 from m4jax.grid import GridSpec
 
 DIRS = ((0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1))
-"""(d_row, d_col) order of the planner's move costs (CONTRACTS.md)."""
+"""(d_row, d_col) order of axis 1 of the planner's ``(M, 8, H, W)`` move costs (:data:`m4jax.planning.DIRS`)."""
 
 
 def move_costs(graph) -> np.ndarray:
@@ -54,8 +54,8 @@ def map_layers(height: np.ndarray, grid: GridSpec, variance: np.ndarray | None =
 
 
 def plan_layers(plan, mode_names, grid: GridSpec) -> dict[str, np.ndarray]:
-    """``cost/<mode>`` and ``value/<mode>`` from a planner ``Plan`` (its ``graph`` and ``value``); layers the
-    plan does not carry are left out."""
+    """``cost/<mode>`` and ``value/<mode>`` ``(H, W)`` layers from a planner ``Plan`` (its ``graph`` and its
+    ``(M, H, W)`` ``value``); layers the plan does not carry are left out."""
     out: dict[str, np.ndarray] = {}
     graph = getattr(plan, "graph", None)
     if graph is not None:

@@ -37,7 +37,8 @@ class Frame:
 
 
 def run_frame(run: RunLog, i: int) -> Frame:
-    """Frame ``i`` of a run (clamped into range). The trail edge from frame j to j+1 takes frame j's mode."""
+    """Frame ``i`` of a run (clamped into range): the pose, the ``(i+1, 3)`` trail and the frame's ``(k, 3)``
+    points. The trail edge from frame j to j+1 takes frame j's mode."""
     i = int(np.clip(i, 0, len(run.times) - 1))
     pos = run.poses[: i + 1, :3]
     trail: dict[str, list] = {}
@@ -77,6 +78,7 @@ class Playback:
         self._thread.start()
 
     def show(self, i: int) -> Frame:
+        """Draw frame ``i`` (robot, trail, cloud) in the scene; returns it."""
         f = run_frame(self.run, i)
         scene = self.app.server.scene
         color = sc.mode_color(f.mode)
@@ -123,4 +125,5 @@ class Playback:
                 self.gui_play.value = False
 
     def stop(self) -> None:
+        """Stop the playback thread."""
         self._stop.set()

@@ -39,7 +39,7 @@ LAYER_CMAPS = {"elevation": "viridis", "variance": "magma", "observed": "gray", 
 
 
 def mode_color(mode: str) -> tuple[int, int, int]:
-    """RGB for a mode name (stable across calls)."""
+    """``(3,)`` RGB tuple (0-255) for a mode name (stable across calls)."""
     if mode in MODE_RGB:
         return MODE_RGB[mode]
     return _FALLBACK[sum(map(ord, mode)) % len(_FALLBACK)]
@@ -75,7 +75,7 @@ def terrain_mesh(height: np.ndarray, grid: GridSpec, stride: int = 1) -> tuple[n
 
 
 def mesh_stride(shape: tuple[int, int], max_vertices: int = 400_000) -> int:
-    """Smallest stride that keeps the mesh under ``max_vertices`` (the browser copes; GLB stays small)."""
+    """Smallest stride that keeps the mesh of an ``(H, W)`` ``shape`` under ``max_vertices`` (the browser copes; GLB stays small)."""
     stride = 1
     while ((shape[0] + stride - 1) // stride) * ((shape[1] + stride - 1) // stride) > max_vertices:
         stride += 1
@@ -96,7 +96,7 @@ class LayerColors:
 
 
 def layer_colors(values: np.ndarray, name: str = "elevation", vmin: float | None = None, vmax: float | None = None) -> LayerColors:
-    """Colour a layer. The range defaults to the 1st-99th percentile of the finite values (so one tall
+    """Colour an ``(H, W)`` layer (RGB per cell). The range defaults to the 1st-99th percentile of the finite values (so one tall
     wall or a huge value-to-go does not wash out the rest); values are clipped to it."""
     import matplotlib
 
@@ -172,7 +172,7 @@ def switch_markers(segments, lift_m: float = 0.05) -> tuple[np.ndarray, list[tup
 
 
 def segments_from_waypoints(waypoints: np.ndarray, modes) -> list[tuple[str, np.ndarray]]:
-    """Split waypoints with a mode per waypoint into maximal same-mode runs (the plan's ``segments``
+    """Split ``(K, 3)`` waypoints with a mode per waypoint into maximal same-mode runs ``[(mode, (k, 3)), ...]`` (the plan's ``segments``
     layout). Consecutive runs do not share a waypoint; :func:`path_segments` draws the join."""
     waypoints = np.asarray(waypoints, dtype=np.float64).reshape(-1, 3)
     modes = [str(m) for m in modes]
@@ -204,9 +204,10 @@ def _surface_z(height: np.ndarray, grid: GridSpec, x: np.ndarray, y: np.ndarray)
 
 
 def ray_heightmap(origin, direction, height: np.ndarray, grid: GridSpec, step_frac: float = 0.25) -> np.ndarray | None:
-    """First point where a ray hits the terrain surface drawn by :func:`terrain_mesh`, or ``None``.
+    """First point ``(3,)`` where a ray (``origin``, ``direction``: ``(3,)``) hits the surface of ``height (H, W)``
+    drawn by :func:`terrain_mesh`, or ``None``.
 
-    viser's ``scene.on_click`` gives a ray, not a hit point. We march along the ray through the box spanned
+    viser's ``scene.on_click`` gives a ray, not a hit point, so this marches along the ray through the box spanned
     by the cell centres and the height range, in steps of ``step_frac`` cells, and bisect the first sign
     change of ``ray_z - surface_z``. Features thinner than a step along the ray can be missed.
 
