@@ -58,6 +58,7 @@ class Switch:
 
     @property
     def energy_J(self) -> float:
+        """Energy of the morph, ``time_s * power_W`` (J)."""
         return self.time_s * self.power_W
 
 
@@ -99,15 +100,18 @@ class EnergyModel:
 
     @property
     def names(self) -> tuple[str, ...]:
+        """Mode names in order: index ``m`` of the planner's ``(M, ...)`` arrays is ``names[m]``."""
         return tuple(m.name for m in self.modes)
 
     def index(self, name: str) -> int:
+        """Index of mode ``name`` along the ``M`` axis (``KeyError`` naming the modes otherwise)."""
         try:
             return self.names.index(name)
         except ValueError:
             raise KeyError(f"unknown mode {name!r}; modes are {self.names}") from None
 
     def replace(self, **changes) -> EnergyModel:
+        """A copy with the given fields changed (:func:`dataclasses.replace`, validated again)."""
         return dataclasses.replace(self, **changes)
 
     def restrict(self, names: tuple[str, ...], ground_goal: bool | None = None) -> EnergyModel:

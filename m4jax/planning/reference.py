@@ -48,8 +48,8 @@ def to_scipy(move, switch) -> sp.csr_matrix:
 
 
 def scipy_graph(move, switch) -> sp.csr_matrix:
-    """The reversed CSR graph of :func:`to_scipy` (edges point from a state to its predecessors), built once per
-    map for :func:`scipy_value`."""
+    """The reversed ``(M*H*W, M*H*W)`` CSR graph of :func:`to_scipy` for ``move (M, 8, H, W)`` and ``switch (M, M,
+    H, W)`` (edges point from a state to its predecessors), built once per map for :func:`scipy_value`."""
     return to_scipy(move, switch).T.tocsr()
 
 

@@ -77,7 +77,7 @@ planner-gpu)."""
 
 
 def default_method(shape_hw: tuple[int, int] | None = None) -> str:
-    """The schedule used when none is given, for maps of ``shape_hw`` cells: on the CPU ``"lines"`` below
+    """The schedule used when none is given, for maps of ``shape_hw`` = ``(H, W)`` cells: on the CPU ``"lines"`` below
     ``TILES_MIN_CELLS`` cells and ``"tiles"`` from there on; on GPUs ``"tiles"``; on other accelerators
     ``"scan"`` below ``GPU_TILES_MIN_CELLS`` and ``"tiles"`` from there."""
     cells = 0 if shape_hw is None else shape_hw[0] * shape_hw[1]

@@ -66,7 +66,8 @@ except (ImportError, AttributeError):  # another JAX: Pallas' own atomic
 
 
 def atomic_min_keys(ref, idx, val, relaxed: bool = True):
-    """``ref[idx] = min(ref[idx], val)`` atomically for float32 ``val >= +0`` (inf allowed; not -0.0 or NaN)."""
+    """``ref[idx] = min(ref[idx], val)`` atomically for float32 ``val >= +0`` (inf allowed; not -0.0 or NaN), in
+    a Pallas GPU kernel: ``ref`` a float32 ref such as ``(n + 1,)``, ``idx`` and ``val`` of equal shapes."""
     if relaxed and HAVE_RELAXED:
         return _relaxed_min(ref, idx, val)
     return plgpu.atomic_min(ref, idx, val)

@@ -31,8 +31,9 @@ def relax_switches(v, switch, base=None):
 
 
 def iterate(step, v0, max_rounds: int):
-    """Apply ``step(v, k)`` (round ``k``) from ``v0`` until a round changes nothing, bit for bit, or
-    ``max_rounds`` rounds ran. Returns ``(v, rounds)``; rounds counts the last, unchanged round too."""
+    """Apply ``step(v, k)`` (round ``k``) from ``v0`` (``(M, H, W)`` float32, or any array ``step`` keeps the
+    shape of) until a round changes nothing, bit for bit, or ``max_rounds`` rounds ran. Returns ``(v, rounds)``;
+    rounds (int32 ``()``) counts the last, unchanged round too."""
 
     def cond(c):
         _, changed, k = c

@@ -270,7 +270,7 @@ GPU_LOCAL_ROUNDS = 1
 
 
 def auto_batch(n_tiles: int, backend: str = "cpu") -> int:
-    """Tiles relaxed at once for a map of ``n_tiles`` tiles. CPU: ~sqrt(tiles) / 2, 4..64 (bigger batches relax
+    """Tiles relaxed at once (an int) for a map of ``n_tiles`` tiles of ``(tile, tile)`` cells. CPU: ~sqrt(tiles) / 2, 4..64 (bigger batches relax
     tiles before their inputs settle, smaller ones pay the per-batch cost more often). Other backends: ~4
     sqrt(tiles), 8..512, since there a batch costs about the same whatever its size."""
     if backend == "cpu":
