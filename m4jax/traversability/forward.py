@@ -85,7 +85,7 @@ def _shallow_hazard(params, config, x, kernels, headings, reduce_max=False):
                 a = jnp.abs(acc)
                 for m in range(w.shape[1]):
                     per_mode[m] = per_mode[m] + w[di * k.shape[-1] + c, m] * a
-        if reduce_max:  # elementwise max over headings as we go: stays one fused loop
+        if reduce_max:  # elementwise max over headings, heading by heading: stays one fused loop
             out = [tuple(per_mode) if not out else tuple(jnp.maximum(a, b) for a, b in zip(out[0], per_mode))]
         else:
             out.append(tuple(per_mode))

@@ -41,11 +41,14 @@ class MapData:
     """A height map to show, with the optional layers and task that a file may carry."""
 
     height: np.ndarray
+    """``(H, W)`` float32 heights (m) on ``grid``."""
     grid: GridSpec
     start: tuple[float, float] | None = None
+    """World ``(x, y)`` of the start (m)."""
     goal: tuple[float, float] | None = None
+    """World ``(x, y)`` of the goal (m)."""
     variance: np.ndarray | None = None
-    """Elevation variance (m^2) from mapping; ``None`` for ground truth."""
+    """``(H, W)`` elevation variance (m^2) from mapping; ``None`` for ground truth."""
     name: str = "map"
     valid: np.ndarray | None = None
     """``(H, W)`` bool: cells the elevation map has observed (``None`` = all). Unobserved cells are drawn
@@ -173,8 +176,9 @@ def _with_extras(height: np.ndarray, grid: GridSpec, d: dict, path, name: str) -
 
 
 def load_map(path: str | os.PathLike, resolution: float | None = None) -> MapData:
-    """A height map file (``.npz`` / ``.npy`` / ``.png`` via :func:`m4jax.terrain.io.load_heightmap`), plus
-    the optional ``variance``, ``start`` and ``goal`` arrays of an ``.npz``.
+    """A height map file (``.npz`` / ``.npy`` / ``.png`` via :func:`m4jax.terrain.io.load_heightmap`) as ``(H, W)``
+    float32 metres, plus the optional ``(H, W)`` ``variance`` and ``(2,)`` ``start`` and ``goal`` arrays of an
+    ``.npz``.
 
     Raises ``ValueError`` / ``FileNotFoundError`` with a message that names the problem (wrong shape, NaN,
     missing resolution, start off the map, ...).
