@@ -120,7 +120,7 @@ def test_clear_errors_at_the_python_boundary():
         update(state, np.zeros((10, 3)), ok_pose, MapParams(shape=(20, 20)))
     with pytest.raises(ValueError, match="not finite"):
         move_to(state, (np.inf, 0.0, 0.0), P)
-    with pytest.raises(ValueError, match="positive finite"):
+    with pytest.raises(ValueError, match="resolution must be a finite number of metres in"):
         MapParams(resolution=-1.0)
     # empty and all-NaN clouds are fine, not errors: the map is unchanged apart from time
     empty = update(PRIMED, np.zeros((0, 3)), ok_pose, P, stamp=0.3)
