@@ -35,6 +35,7 @@ import jax.numpy as jnp
 import jax_dataclasses as jdc
 import jaxlie
 import numpy as np
+from jax.typing import ArrayLike
 
 from m4jax._rotate import rotate
 from m4jax.mapping.raycast import (
@@ -56,18 +57,18 @@ QSCALE = float(1 << QBITS)
 class UpdateInfo:
     """Counts from one update: int32 ``()`` scalars unless noted."""
 
-    n_valid: jax.Array
+    n_valid: ArrayLike
     """Points that passed the validity tests (anywhere)."""
-    n_in_map: jax.Array
+    n_in_map: ArrayLike
     """Valid points inside the window."""
-    n_fused: jax.Array
+    n_fused: ArrayLike
     """Points fused into cells."""
-    n_outliers: jax.Array
-    n_edge_dropped: jax.Array
-    n_hit_cells: jax.Array
-    n_cleared: jax.Array
+    n_outliers: ArrayLike
+    n_edge_dropped: ArrayLike
+    n_hit_cells: ArrayLike
+    n_cleared: ArrayLike
     """Cells a ray passed below this scan."""
-    drift: jax.Array
+    drift: ArrayLike
     """float32: height added to the map by drift compensation (m)."""
 
 
@@ -291,15 +292,16 @@ scalars, or () without counts))``. Few buffers in and out (on a GPU each one cos
 _NO_COUNTS = (np.int32(0),) * 7  # host constants: no device buffers on the hot path
 
 
-def update_padded(state: MapState, points: jax.Array, mask: jax.Array, pose7: jax.Array, stamp: jax.Array, p: MapParams,
+def update_padded(state: MapState, points: ArrayLike, mask: ArrayLike, pose7: ArrayLike, stamp: ArrayLike, p: MapParams,
                   counts: bool = True) -> tuple[MapState, UpdateInfo]:
     """The jitted core on padded arrays: ``points (N, 3)`` float32 sensor frame (m), ``mask (N,)`` bool, ``pose7
     (7,)`` float32 wxyz_xyz sensor-to-world, ``stamp ()`` float32 s (NaN = last + dt) -> ``(state, UpdateInfo)``. Static shapes; use :func:`update` for any cloud size. ``counts=False`` skips the point/cell counts
     of :class:`UpdateInfo` (they read as 0; ``drift`` is still set). Traceable, so it can sit inside a user's jit."""
     layers, scalars, drift, n = update_core(state.layers, state.origin_cell, state.scalars, points, mask, pose7, stamp,
                                             p=p, res=state.resolution, counts=counts)
-    return MapState(layers, state.origin_cell, scalars, state.resolution), UpdateInfo(*(n if counts else _NO_COUNTS),
-                                                                                       drift=drift)
+    n_valid, n_in_map, n_fused, n_outliers, n_edge_dropped, n_hit_cells, n_cleared = n if counts else _NO_COUNTS
+    info = UpdateInfo(n_valid, n_in_map, n_fused, n_outliers, n_edge_dropped, n_hit_cells, n_cleared, drift=drift)
+    return MapState(layers, state.origin_cell, scalars, state.resolution), info
 
 
 def bucket_size(n: int, smallest: int = 4096) -> int:
@@ -350,11 +352,11 @@ def update(state: MapState, points, sensor_pose, params: MapParams, stamp: float
     """
     if tuple(state.shape) != tuple(params.shape) or abs(state.resolution - params.resolution) > 1e-12:
         raise ValueError(f"state is {state.shape} at {state.resolution} m but params say {params.shape} at {params.resolution} m")
-    pts = np.asarray(points, dtype=np.float32) if not isinstance(points, jax.Array) else points
+    pts: jax.Array | np.ndarray = np.asarray(points, dtype=np.float32) if not isinstance(points, jax.Array) else points
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise ValueError(f"points must have shape (N, 3) (x, y, z in the sensor frame), got {tuple(pts.shape)}")
     n = pts.shape[0]
-    m = None if mask is None else np.asarray(mask, bool).reshape(-1)
+    m: jax.Array | np.ndarray | None = None if mask is None else np.asarray(mask, bool).reshape(-1)
     if m is not None and m.shape != (n,):
         raise ValueError(f"mask must have shape ({n},), got {m.shape}")
     pose7 = pose_to_wxyz_xyz(sensor_pose)

@@ -205,6 +205,6 @@ def build_graph(
     needed = {m.traversability for m in energy.modes if m.ground}
     missing = needed - set(traversability)
     if missing:
-        raise ValueError(f"traversability layers {sorted(missing)} are needed by the energy model's ground modes")
+        raise ValueError(f"traversability layers {sorted(missing, key=str)} are needed by the energy model's ground modes")
     trav = {k: jnp.asarray(grid.check_layer(traversability[k], f"traversability[{k!r}]")) for k in needed}
     return _build(h, trav, _numbers(energy), _structure(energy, grid.resolution, preset))

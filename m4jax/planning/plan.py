@@ -115,7 +115,7 @@ def _solve(graph: Graph, goal_rc, goal_mask, method):
     m, _, h, w = graph.move.shape
     gv = goal_values((m, h, w), jnp.asarray(goal_rc), jnp.asarray(goal_mask))
     t0 = time.perf_counter()
-    v, rounds = solve_value(graph.move, graph.switch, gv, method=method or default_method(graph.move.shape[-2:]))
+    v, rounds = solve_value(graph.move, graph.switch, gv, method=method or default_method((h, w)))
     v = np.asarray(v)
     return v, int(rounds), time.perf_counter() - t0
 

@@ -110,8 +110,8 @@ def height_at(height, grid: GridSpec, x, y) -> np.ndarray:
     ``x``, ``y`` (m, any equal shapes): float32 heights of that shape, NaN outside the map."""
     z = _surface_z(jnp.asarray(height, jnp.float32), jnp.asarray(grid.origin, jnp.float32), grid.resolution,
                   jnp.asarray(x, jnp.float32), jnp.asarray(y, jnp.float32))
-    z = np.asarray(z)
-    return np.where(np.isfinite(z), z, np.nan)
+    zn = np.asarray(z)
+    return np.where(np.isfinite(zn), zn, np.nan)
 
 
 def _render(cam: DepthCamera, resolution: float, height, origin, pose7, key):

@@ -68,6 +68,7 @@ def _read_npz(path: Path, key: str | None):
     try:
         with np.load(path, allow_pickle=False) as data:
             names = list(data.files)
+            hkey: str | None
             if key is not None:
                 if key not in names:
                     raise ValueError(f"{path}: no array {key!r}; the file holds {names}")
