@@ -32,15 +32,32 @@ def min_filter(x: jax.Array, k: int) -> jax.Array:
 
 
 def disc_max(x: jax.Array, radius_cells: float, outside: float = -np.inf) -> jax.Array:
-    """Max over a disc footprint; cells outside the map read as ``outside`` (default: they do not count)."""
+    """Max over a disc footprint; cells outside the map read as ``outside`` (default: they do not count).
+
+    The disc is taken row by row (a 1-D window max per distinct half-width, then a vertical shift), so the cost
+    grows with the radius, not its square; a radius beyond the map's diagonal gives the same answer as the
+    diagonal itself (every disc then covers the whole map and reaches past its edge), so it is clamped there.
+    """
+    h, w = x.shape[-2:]
+    radius_cells = min(float(radius_cells), float(np.hypot(h, w)) + 1.0)
     offs = disc_offsets(radius_cells)
     k = int(np.abs(offs).max()) if len(offs) else 0
-    pad = jnp.pad(x, k, constant_values=outside)
-    h, w = x.shape
-    out = jnp.full_like(x, -jnp.inf)
+    half = {}  # drow -> largest |dcol| in the disc (each row of the disc is one contiguous run)
     for dr, dc in offs:
-        out = jnp.maximum(out, jax.lax.dynamic_slice(pad, (k + dr, k + dc), (h, w)))
+        half[int(dr)] = max(half.get(int(dr), 0), abs(int(dc)))
+    pad = jnp.pad(x, k, constant_values=outside)
+    rows = {hw: _window_1d(pad, hw) for hw in sorted(set(half.values()))}
+    out = jnp.full_like(x, -jnp.inf)
+    for dr, hw in half.items():
+        out = jnp.maximum(out, jax.lax.dynamic_slice(rows[hw], (k + dr, k), (h, w)))
     return out
+
+
+def _window_1d(x: jax.Array, half: int) -> jax.Array:
+    """Max over ``2 half + 1`` cells along the last axis (positions past the ends do not count)."""
+    if half <= 0:
+        return x
+    return jax.lax.reduce_window(x, -jnp.inf, jax.lax.max, (1, 2 * half + 1), (1, 1), "SAME")
 
 
 def box_mean(x: jax.Array, k: int) -> jax.Array:

@@ -19,6 +19,10 @@ import numpy as np
 MIN_RESOLUTION_M = 1e-4
 MAX_RESOLUTION_M = 1e4
 """Cell sizes accepted, metres: 0.1 mm up to 10 km (a coarse DEM); outside that, float32 metres lose meaning."""
+MAX_ABS_HEIGHT_M = 1e4
+"""Heights accepted, metres: ``|h| <= 1e4`` (10 km: Everest and the Mariana trench fit). float32 keeps ~1 mm
+there; beyond it a single cell's height (1e10) swamps every sum and difference it enters. Only differences of
+height matter to the planner and the nets: offsetting a whole map leaves every answer unchanged."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,12 +86,19 @@ class GridSpec:
         ys = self.origin[1] + (np.arange(self.shape[0]) + 0.5) * self.resolution
         return np.meshgrid(xs, ys)
 
-    def check_layer(self, layer, name: str = "layer") -> np.ndarray:
-        """Validate a user-supplied ``(H, W)`` layer: right shape, finite. Returns it as float32."""
+    def check_layer(self, layer, name: str = "layer", limit: float = MAX_ABS_HEIGHT_M) -> np.ndarray:
+        """Validate a user-supplied ``(H, W)`` layer: right shape, finite, ``|value| <= limit`` (default
+        :data:`MAX_ABS_HEIGHT_M`). Returns it as float32."""
         arr = np.asarray(layer)
         if arr.shape != self.shape:
             raise ValueError(f"{name} has shape {arr.shape}, expected {self.shape} (rows=y, cols=x) for this grid")
-        return finite_float32(arr, name, "fill holes first, e.g. m4jax.mapping post-processing or np.nan_to_num")
+        out = finite_float32(arr, name, "fill holes first, e.g. m4jax.mapping post-processing or np.nan_to_num")
+        big = np.abs(out) > limit
+        if big.any():
+            first = ", ".join(f"{k} {i}" for k, i in zip(("row", "col"), np.argwhere(big)[0]))
+            raise ValueError(f"{name} has {int(big.sum())} value(s) beyond +-{limit:g} m (first at {first}: "
+                             f"{float(out[big][0]):g}); heights accepted are finite with |h| <= {limit:g} m")
+        return out
 
 
 def finite_float32(arr, what: str, hint: str) -> np.ndarray:

@@ -2,6 +2,7 @@
 
 import math
 
+import numpy as np
 import pytest
 
 from m4jax.grid import GridSpec
@@ -65,3 +66,102 @@ def test_plan_cli_names_a_bad_energy_number(capsys):
     assert main(["--scenario", "step", "--energy.drive-power-W", "0"]) != 0
     err = capsys.readouterr().err
     assert "mode 'drive': power_W must be finite, > 0" in err, err
+
+
+# ---------------------------------------------------------------------------------------- extreme heights
+
+
+def _wall(height, shape=(30, 30)):
+    a = np.zeros(shape, np.float32)
+    a[:, shape[1] // 2] = height
+    return a
+
+
+S, G = (0.6, 1.5), (2.4, 1.5)
+
+
+def _dijkstra_start_value(p, energy):
+    from m4jax.planning.reference import dijkstra_value
+
+    goal_modes = [i for i, m in enumerate(energy.modes) if m.ground]
+    ref = dijkstra_value(np.asarray(p.graph.move), np.asarray(p.graph.switch), p.goal_rc, goal_modes)
+    return min(ref[i, p.start_rc[0], p.start_rc[1]] for i in goal_modes)
+
+
+def test_a_1e4_m_wall_plans_to_the_dijkstra_optimum():
+    from m4jax.planning import plan
+
+    energy = thesis_modes()
+    p = plan(_wall(1e4), GridSpec(0.1, (30, 30)), S, G, energy=energy)  # float32 ties used to stall extraction
+    assert p.reachable and "fly" in p.modes
+    assert p.graph_cost_J == pytest.approx(_dijkstra_start_value(p, energy), rel=1e-5)
+
+
+@pytest.mark.parametrize("offset", [-10.0, 100.0])
+def test_thesis_costmap_ignores_a_height_offset(offset):
+    from m4jax.planning import plan
+
+    energy = thesis_modes().restrict(("drive",))
+    grid = GridSpec(0.1, (30, 30))
+    base = plan(_wall(1.0), grid, S, G, energy=energy, costmap="thesis")
+    moved = plan(_wall(1.0) + offset, grid, S, G, energy=energy, costmap="thesis")
+    assert not base.reachable  # a 1 m wall across the map stops a ground-only robot
+    assert not moved.reachable  # with -10 m it used to drive straight over it (cost 60 - 0.1 < 60)
+    both = thesis_modes()
+    a = plan(_wall(1.0), grid, S, G, energy=both, costmap="thesis")
+    b = plan(_wall(1.0) + offset, grid, S, G, energy=both, costmap="thesis")
+    assert a.reachable and b.graph_cost_J == pytest.approx(a.graph_cost_J, rel=1e-5)
+
+
+@pytest.mark.parametrize("value", [1e10, -2e4])
+def test_heights_beyond_1e4_m_are_refused_by_name(value):
+    from m4jax.planning import plan
+
+    h = np.zeros((100, 100), np.float32)
+    h[50, 50] = value
+    with pytest.raises(ValueError, match=r"height has 1 value\(s\) beyond \+-10000 m .*row 50, col 50"):
+        plan(h, GridSpec(0.1, (100, 100)), (0.6, 1.5), (8.4, 1.5))
+
+
+def test_one_tall_cell_keeps_the_net_score_local():
+    from m4jax.traversability import default_traversability
+
+    grid = GridSpec(0.1, (100, 100))
+    flat = np.zeros((100, 100), np.float32)
+    spike = flat.copy()
+    spike[50, 50] = 1e4
+    a = np.asarray(default_traversability(flat, grid, ["drive"])["drive"])
+    b = np.asarray(default_traversability(spike, grid, ["drive"])["drive"])
+    far = np.ones((100, 100), bool)
+    far[30:71, 30:71] = False
+    assert b[50, 50] < 0.5
+    np.testing.assert_allclose(b[far], a[far], atol=1e-4)
+
+
+def test_a_robot_wider_than_the_map_is_refused_fast():
+    import time
+
+    from m4jax.planning import plan
+
+    t0 = time.perf_counter()
+    with pytest.raises(ValueError, match=r"robot_radius_m=100 is at least half the map's shorter side \(3 m\)"):
+        plan(np.zeros((30, 30), np.float32), GridSpec(0.1, (30, 30)), S, G, energy=thesis_modes(robot_radius_m=100.0))
+    assert time.perf_counter() - t0 < 30  # it ran > 180 s with an unrolled 3-million-offset disc
+
+
+def test_disc_max_by_rows_equals_the_offset_definition():
+    import jax.numpy as jnp
+
+    from m4jax._filters import disc_max, disc_offsets
+
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        h, w = (int(v) for v in rng.integers(1, 14, 2))
+        r = float(rng.choice([0.0, 0.5, 1.0, 2.3, 3.5, 9.0, 50.0]))
+        outside = float(rng.choice([-np.inf, 1.0]))
+        x = rng.normal(size=(h, w)).astype(np.float32)
+        pad = np.pad(x, 60, constant_values=outside)
+        ref = np.full((h, w), -np.inf, np.float32)
+        for dr, dc in disc_offsets(r):
+            ref = np.maximum(ref, pad[60 + dr : 60 + dr + h, 60 + dc : 60 + dc + w])
+        np.testing.assert_array_equal(np.asarray(disc_max(jnp.asarray(x), r, outside)), ref)

@@ -15,10 +15,11 @@ Presets:
   terrain surface, allowed where :func:`ground_forbidden` is false: traversability >= threshold, eroded by the
   robot radius (inflation; the map's edge erodes too: a ground footprint must lie on the map). Flight move = the
   same at the flight altitude (max terrain over the footprint disc + clearance), allowed everywhere on the map.
-* ``"thesis"``: the thesis's Algorithm 1. cost = 60 + 0.01 h where traversability < 0.5 (tagged fly), else
+* ``"thesis"``: the thesis's Algorithm 1. cost = 60 + 0.01 h (h above the map's lowest cell, so a height
+  offset of the whole map changes nothing) where traversability < 0.5 (tagged fly), else
   1 - traversability; cells above 60 spread their cost over the inflation radius (max filter). Ground moves
   are allowed where the inflated cost < 60 and weigh length x (P_d/v_d) x (1 + cost); flight moves weigh
-  length x (P_f/v_f) x cost_fly / 60 with cost_fly = 60 + 0.01 z_fly, so one flown metre ~ 60 driven metres.
+  length x (P_f/v_f) x cost_fly / 60 with cost_fly = 60 + 0.01 z_fly (z_fly above the lowest cell too), so one flown metre ~ 60 driven metres.
   Plans made with it are still *reported* in physical joules.
 """
 
@@ -119,12 +120,13 @@ def _numbers(energy: EnergyModel) -> dict:
 def _mode_layers(height, trav, st: _Structure, num: dict):
     """Per mode: allowed mask, path height z, and a per-cell weight multiplier (1 for the energy preset)."""
     foot_max = disc_max(height, st.radius_cells)
+    rel = height - jnp.min(height)  # the thesis's 0.01 h term reads elevation above the map's lowest cell
     allowed, z, weight = [], [], []
     for ground, layer in zip(st.ground, st.layers):
         if ground:
             score = trav[layer]
             if st.preset == "thesis":
-                cost = jnp.where(score < num["threshold"], 60.0 + 0.01 * height, 1.0 - score)
+                cost = jnp.where(score < num["threshold"], 60.0 + 0.01 * rel, 1.0 - score)
                 high = jnp.where(cost > 60.0, cost, 0.0)
                 cost = jnp.maximum(cost, disc_max(high, st.radius_cells))
                 ok = cost < 60.0
@@ -138,7 +140,7 @@ def _mode_layers(height, trav, st: _Structure, num: dict):
             zf = foot_max + num["clearance"]
             allowed.append(jnp.ones(height.shape, bool))
             z.append(zf)
-            weight.append((60.0 + 0.01 * zf) / 60.0 if st.preset == "thesis" else jnp.ones_like(height))
+            weight.append((60.0 + 0.01 * (zf - jnp.min(height))) / 60.0 if st.preset == "thesis" else jnp.ones_like(height))
     return jnp.stack(allowed), jnp.stack(z), jnp.stack(weight)
 
 

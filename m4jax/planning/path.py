@@ -33,9 +33,10 @@ class Segment:
     length_m: float
 
 
-def extract_states(value: np.ndarray, move: np.ndarray, switch: np.ndarray, start: tuple[int, int, int],
-                   goal_states: set[tuple[int, int, int]]) -> tuple[list[tuple[int, int, int]], float]:
-    """Greedy descent of the value array: the list of (mode, row, col) states and the summed edge cost."""
+def _descend(value, move, switch, start, goal_states):
+    """Greedy descent of ``value``; ``(states, total)``, or ``None`` where it stalls (revisits a state or meets
+    no finite successor), which a value array rounded to float32 can do where edge costs fall below its
+    resolution (e.g. 0.1 J drive moves beside a 1e6 J value behind a 1e4 m wall)."""
     m_count, h, w = value.shape
     state = start
     states = [state]
@@ -59,12 +60,41 @@ def extract_states(value: np.ndarray, move: np.ndarray, switch: np.ndarray, star
                 if tot < best:
                     best, best_next, best_cost = tot, (b, r, c), e
         if best_next is None or not np.isfinite(best) or best_next in seen or len(states) > limit:
-            raise RuntimeError(f"path extraction stalled at state {state}: the value array is not a fixed point")
+            return None
         state = best_next
         seen.add(state)
         states.append(state)
         total += best_cost
     return states, total
+
+
+def _exact_value(move, switch, goal_states) -> np.ndarray:
+    """Cost-to-go ``(M, H, W)`` in float64 by scipy's Dijkstra from ``goal_states`` (the fallback of
+    :func:`extract_states`)."""
+    from scipy.sparse.csgraph import dijkstra
+
+    from m4jax.planning.reference import to_scipy
+
+    m, _, h, w = np.shape(move)
+    g = to_scipy(move, switch).T.tocsr()
+    goals = sorted(mi * h * w + r * w + c for mi, r, c in goal_states)
+    return dijkstra(g, directed=True, indices=goals, min_only=True).reshape(m, h, w)
+
+
+def extract_states(value: np.ndarray, move: np.ndarray, switch: np.ndarray, start: tuple[int, int, int],
+                   goal_states: set[tuple[int, int, int]]) -> tuple[list[tuple[int, int, int]], float]:
+    """Greedy descent of the value array: the list of (mode, row, col) states and the summed edge cost.
+
+    Where the descent of ``value`` stalls on float32 ties (edge costs below the value's resolution), the path
+    is extracted from the exact float64 cost-to-go of the same graph (scipy's Dijkstra) instead; every edge
+    costs > 0 (the energy model's checks), so that descent strictly decreases and cannot cycle.
+    """
+    out = _descend(value, move, switch, start, goal_states)
+    if out is None:
+        out = _descend(_exact_value(move, switch, goal_states), move, switch, start, goal_states)
+    if out is None:
+        raise RuntimeError(f"path extraction stalled from state {start}: the start cannot reach the goal on this graph")
+    return out
 
 
 def _cells_on_segment(grid: GridSpec, p0, p1):

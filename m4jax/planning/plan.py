@@ -157,6 +157,12 @@ def plan(height, grid: GridSpec, start_xy, goal_xy, *, energy: EnergyModel | Non
     allowed = np.asarray(graph.allowed)
     ground = np.array([m.ground for m in energy.modes])
     ground_ok = allowed[ground].any(axis=0)
+    if not ground_ok.any():
+        side = min(grid.size)
+        why = (f"robot_radius_m={energy.robot_radius_m:g} is at least half the map's shorter side ({side:g} m), and a "
+               "ground footprint must lie on the map" if 2 * energy.robot_radius_m >= side else
+               "every cell scores below the traversability threshold or lies within the robot radius of one")
+        raise ValueError(f"no cell of the map is allowed for a ground mode: {why}")
     snapped = {}
     s_rc, d = _snap(ground_ok, s_rc, grid, snap_tolerance_m, "start")
     if d:
