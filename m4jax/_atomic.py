@@ -62,9 +62,14 @@ def atomic_path(path: str | os.PathLike, mode: int = 0o666, suffix: str | None =
         IsADirectoryError, ValueError: ``path`` exists and is not a regular file (:func:`check_target`), before
             anything is written.
         FileNotFoundError: the caller wrote nothing to the temporary path.
+        OSError: writing, flushing or renaming failed (disk full, read-only folder); the message names ``path``
+            and the temporary file is gone.
     """
     path = check_target(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OSError(err.errno, f"cannot write {path}: cannot create its folder ({err.strerror or err})") from err
     suffix = path.suffix if suffix is None else suffix
     tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp{suffix}")
     try:
@@ -77,6 +82,10 @@ def atomic_path(path: str | os.PathLike, mode: int = 0o666, suffix: str | None =
         os.chmod(tmp, mode & ~_umask())
         check_target(path)  # it may have become a directory or a device while the file was written
         os.replace(tmp, path)
+    except OSError as err:  # disk full, folder read-only...: say which file, whatever call failed
+        if isinstance(err, IsADirectoryError | FileNotFoundError) and str(path) in str(err):
+            raise
+        raise OSError(err.errno, f"cannot write {path}: {err.strerror or err}") from err
     finally:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()

@@ -32,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     name, rest = argv[0], argv[1:]
     if name not in COMMANDS:
         print(f"m4jax: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
-        return 2
+        return 64
     target, _ = COMMANDS[name]
     module_name, func_name = target.split(":")
     try:
@@ -40,9 +40,14 @@ def main(argv: list[str] | None = None) -> int:
     except ModuleNotFoundError as err:
         if err.name and module_name.startswith(err.name):
             print(f"m4jax {name}: not available in this version ({err.name} missing)", file=sys.stderr)
-            return 2
+            return 69  # EX_UNAVAILABLE
         raise
-    return int(getattr(module, func_name)(rest) or 0)
+    try:
+        return int(getattr(module, func_name)(rest) or 0)
+    except SystemExit as err:  # tyro's usage errors exit 2, which means "no plan" here: report them as 64
+        if err.code == 2:
+            return 64
+        raise
 
 
 if __name__ == "__main__":

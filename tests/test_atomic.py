@@ -124,6 +124,6 @@ def test_nothing_written_is_an_error_and_keeps_the_old_file(tmp_path):
 def test_plan_cli_refuses_a_device_as_png(capsys):
     from m4jax.planning.cli import main
 
-    assert main(["--scenario", "step", "--png", "/dev/null"]) == 1
+    assert main(["--scenario", "step", "--png", "/dev/null"]) == 74  # m4jax._exit.IO
     assert "not a regular file" in capsys.readouterr().err
     assert os.path.exists("/dev/null") and not os.path.isfile("/dev/null")

@@ -165,3 +165,42 @@ def test_disc_max_by_rows_equals_the_offset_definition():
         for dr, dc in disc_offsets(r):
             ref = np.maximum(ref, pad[60 + dr : 60 + dr + h, 60 + dc : 60 + dc + w])
         np.testing.assert_array_equal(np.asarray(disc_max(jnp.asarray(x), r, outside)), ref)
+
+
+# ---------------------------------------------------------------------------------------- weights checksum
+
+
+def test_shipped_weights_carry_a_matching_checksum():
+    from pathlib import Path
+
+    from safetensors import safe_open
+
+    from m4jax.traversability.weights import CHECKSUM_KEY, load_weights, tensors_sha256
+
+    files = sorted((Path(__file__).resolve().parents[1] / "models").glob("*.safetensors"))
+    assert files
+    for p in files:
+        net = load_weights(p)
+        with safe_open(str(p), framework="numpy") as f:
+            raw = {k: f.get_tensor(k) for k in f.keys()}
+        assert net.metadata[CHECKSUM_KEY] == tensors_sha256(raw), p
+
+
+def test_changed_floats_in_a_weights_file_are_refused(tmp_path):
+    from safetensors import safe_open
+    from safetensors.numpy import save_file
+
+    from m4jax.traversability.weights import load_weights, save_weights, weights_path
+
+    src = weights_path("drive")
+    out = save_weights(tmp_path / "w.safetensors", load_weights(src))
+    assert load_weights(out).params.keys() == load_weights(src).params.keys()
+    with safe_open(str(out), framework="numpy") as f:
+        header = f.metadata()
+        tensors = {k: f.get_tensor(k).copy() for k in f.keys()}
+    name = sorted(tensors)[0]
+    flat = tensors[name].reshape(-1)
+    flat[: max(1, flat.size // 10)] *= 1.5  # 10 % of one tensor's floats
+    save_file(tensors, str(out), metadata=header)
+    with pytest.raises(ValueError, match=r"w\.safetensors: the tensors do not match the file's tensors_sha256"):
+        load_weights(out)

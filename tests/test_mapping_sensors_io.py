@@ -128,8 +128,8 @@ def test_cli_maps_the_bag_and_the_sequence(tmp_path, capsys):
                  "--json", "--resolution", "0.05", "--out", str(tmp_path / "bag")]) == 0
     bag = json.loads(capsys.readouterr().out)
     assert bag["observed_cells"] == seq["observed_cells"] and bag["points_timed"] == seq["points_timed"]
-    assert main(["--json"]) == 2 and main(["--scenario", "nowhere"]) == 2
-    assert main(["--bag", str(DATA / "mapping_bag"), "--cloud-topic", "/odom", "--pose-topic", "/odom"]) == 2
+    assert main(["--json"]) == 64 and main(["--scenario", "nowhere"]) == 64  # m4jax._exit.USAGE
+    assert main(["--bag", str(DATA / "mapping_bag"), "--cloud-topic", "/odom", "--pose-topic", "/odom"]) == 65  # DATA
 
 
 def test_fill_holes_and_smooth_match_numpy():

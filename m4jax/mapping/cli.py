@@ -17,9 +17,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-import tyro
 
-from m4jax.mapping.io import read_bag, read_npz_sequence, save_map, save_png
+from m4jax import _exit
+from m4jax.grid import GridSpec
+from m4jax.mapping.io import read_bag, read_npz_sequence, save_map, save_png, usable_frames
 from m4jax.mapping.simulate import SimConfig, map_metrics, map_terrain, scenario_params, truth_on
 from m4jax.mapping.state import MapParams, init_state, move_to
 from m4jax.mapping.update import update
@@ -86,11 +87,11 @@ def _fit_params(frames, args: MapArgs) -> tuple[MapParams, tuple[float, float, f
         w = np.asarray(jaxlie.SE3(f.pose).apply(pts))[:, :2]
         lo, hi = np.minimum(lo, w.min(0)), np.maximum(hi, w.max(0))
     if not np.isfinite(lo).all():
-        raise SystemExit("m4jax map: no finite points within range in the recording")
+        raise ValueError("no finite points within range in the recording")
     lo, hi = lo - 0.5, hi + 0.5
     shape = (int(math.ceil((hi[1] - lo[1]) / args.resolution)), int(math.ceil((hi[0] - lo[0]) / args.resolution)))
     if shape[0] * shape[1] > args.max_cells:
-        raise SystemExit(f"m4jax map: the data spans {shape} cells at {args.resolution} m (> --max-cells {args.max_cells}); "
+        raise ValueError(f"the data spans {shape} cells at {args.resolution} m (> --max-cells {args.max_cells}); "
                          "use --window or a coarser --resolution")
     center = ((lo + hi) / 2).tolist()
     return MapParams(shape=shape, **base), (center[0], center[1], float(first[2]))
@@ -118,26 +119,42 @@ def _map_recorded(frames, args: MapArgs):
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = tyro.cli(MapArgs, args=list(sys.argv[1:] if argv is None else argv), prog="m4jax map")
+    """``m4jax map``; exit codes as documented in :mod:`m4jax._exit`."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    return _exit.run("m4jax map", lambda: _main(_exit.parse(MapArgs, argv, prog="m4jax map")))
+
+
+def _main(args: MapArgs) -> int:
     sources = [s for s in (args.scenario, args.bag, args.sequence) if s is not None]
     if len(sources) != 1:
-        print("m4jax map: give exactly one of --scenario, --bag or --sequence", file=sys.stderr)
-        return 2
+        raise _exit.CliError(_exit.USAGE, "give exactly one of --scenario, --bag or --sequence")
+    with _exit.usage():
+        GridSpec(args.resolution, (1, 1))  # --resolution: a number of metres in the accepted range
+        for name in ("step", "noise_factor", "noise_power", "noise", "fly_height"):
+            v = float(getattr(args, name))
+            if not math.isfinite(v) or v < 0 or (name == "step" and v <= 0):
+                raise ValueError(f"--{name.replace('_', '-')} must be finite and {'> 0' if name == 'step' else '>= 0'}, got {v!r}")
+        if args.window is not None and not (math.isfinite(args.window) and args.window >= 2 * args.resolution):
+            raise ValueError(f"--window must be a finite size >= 2 cells ({2 * args.resolution:g} m), got {args.window!r}")
+    npz_out, png_out = args.out.with_suffix(".npz"), args.out.with_suffix(".png")
+    _exit.check_output(npz_out, "--out")
+    _exit.check_output(png_out, "--out")
     terrain: Terrain | None = None
     report: dict = {}
-    try:
-        if args.scenario is not None:
-            from m4jax.terrain.scenarios import SCENARIOS, scenario
+    skipped = 0
+    if args.scenario is not None:
+        from m4jax.terrain.scenarios import SCENARIOS, scenario
 
-            if args.scenario not in SCENARIOS:
-                print(f"m4jax map: unknown scenario {args.scenario!r}; choose from {', '.join(SCENARIOS)}", file=sys.stderr)
-                return 2
-            terrain = scenario(args.scenario)
+        if args.scenario not in SCENARIOS:
+            raise _exit.CliError(_exit.USAGE, f"unknown scenario {args.scenario!r}; choose from {', '.join(SCENARIOS)}")
+        terrain = scenario(args.scenario)
+        with _exit.usage():
             cam = DepthCamera(width=args.camera_width, height=args.camera_height, noise_coeff=args.noise)
             cfg = SimConfig(trajectory=args.trajectory, step_m=args.step, fly_height=args.fly_height, camera=cam, seed=args.seed)
             params = scenario_params(terrain, args.resolution, args.window, cam)
-            state, stats = map_terrain(terrain, cfg, params, window=args.window is not None)
-        else:
+        state, stats = map_terrain(terrain, cfg, params, window=args.window is not None)
+    else:
+        with _exit.data():
             if args.bag is not None:
                 frames, report = read_bag(args.bag, args.cloud_topic, args.pose_topic, extrinsic=args.extrinsic)
                 truth_src = None
@@ -146,19 +163,18 @@ def main(argv: list[str] | None = None) -> int:
                 if truth_src:
                     g = truth_src["grid"]
                     terrain = Terrain("sequence truth", truth_src["height"], g, g.center, g.center)
+            frames, skipped = usable_frames(frames)
+            if skipped:
+                print(f"m4jax map: warning: skipped {skipped} cloud(s) whose pose is not finite", file=sys.stderr)
             if not frames:
-                print(f"m4jax map: no clouds with a matching pose ({report})", file=sys.stderr)
-                return 2
+                raise ValueError(f"no clouds with a usable pose ({report or 'sequence'}; {skipped} skipped for a bad pose)")
             state, stats = _map_recorded(frames, args)
-    except (ValueError, FileNotFoundError) as err:
-        print(f"m4jax map: {err}", file=sys.stderr)
-        return 2
+        stats["skipped_bad_pose"] = skipped
     metrics = {**map_metrics(state, terrain), **stats, **({"bag": report} if report else {})}
     metrics["map_shape"] = list(state.shape)
     metrics["resolution_m"] = state.resolution
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    npz = save_map(args.out.with_suffix(".npz"), state)
-    png = save_png(args.out.with_suffix(".png"), state, truth_on(state, terrain) if terrain is not None else None)
+    npz = save_map(npz_out, state)
+    png = save_png(png_out, state, truth_on(state, terrain) if terrain is not None else None)
     metrics["files"] = [str(npz), str(png)]
     if args.json:
         print(json.dumps(metrics, indent=None, sort_keys=True, default=float))

@@ -44,15 +44,42 @@ def _check_pose_rows(poses: np.ndarray, where: str) -> np.ndarray:
     return poses
 
 
+def _load_npz(path: Path) -> dict:
+    """Every array of an ``.npz`` (no pickles), or a ValueError naming ``path`` and what is wrong with it."""
+    import zipfile
+    import zlib
+
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if not hasattr(z, "files"):
+                raise ValueError(f"{path}: not an .npz archive (a bare .npy array)")
+            return {k: z[k] for k in z.files}
+    except ValueError as err:
+        if "pickle" in str(err):  # numpy's advice to load with allow_pickle: not for a sequence file
+            raise ValueError(f"{path}: not a readable .npz sequence (it is not an npz archive, or it holds "
+                             "Python objects, which are never loaded)") from None
+        raise ValueError(f"{path}: not a readable .npz sequence ({err})") from None
+    except (EOFError, zipfile.BadZipFile, zlib.error, OSError) as err:
+        if isinstance(err, PermissionError | IsADirectoryError):
+            raise
+        raise ValueError(f"{path}: not a readable .npz sequence: empty, truncated or corrupt ({err})") from None
+
+
 def read_npz_sequence(path) -> tuple[list[Frame], dict]:
-    """Frames of a sequence ``.npz`` and its optional truth ``{"height", "grid"}`` (empty dict if none)."""
+    """Frames of a sequence ``.npz`` and its optional truth ``{"height", "grid"}`` (empty dict if none).
+
+    Every array is checked against the format above: a ValueError names the file, the array and what is wrong
+    (a torn or empty file, ``stamps`` or ``counts`` that do not match ``poses``, a truth height without its
+    resolution). Frames whose pose is not finite are kept: :func:`usable_frames` drops them with a count.
+    """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no such sequence file: {path}")
-    with np.load(path, allow_pickle=False) as z:
-        keys = set(z.files)
-        if "poses" not in keys or not ({"points"} <= keys or {"points_flat", "counts"} <= keys):
-            raise ValueError(f"{path}: a sequence needs 'poses' and 'points' (or 'points_flat' + 'counts'); has {sorted(keys)}")
+    z = _load_npz(path)
+    keys = set(z)
+    if "poses" not in keys or not ({"points"} <= keys or {"points_flat", "counts"} <= keys):
+        raise ValueError(f"{path}: a sequence needs 'poses' and 'points' (or 'points_flat' + 'counts'); has {sorted(keys)}")
+    try:
         poses = _check_pose_rows(z["poses"], str(path))
         if "points" in keys:
             pts = np.asarray(z["points"], np.float32)
@@ -61,17 +88,48 @@ def read_npz_sequence(path) -> tuple[list[Frame], dict]:
             clouds = list(pts)
         else:
             flat = np.asarray(z["points_flat"], np.float32)
-            counts = np.asarray(z["counts"], np.int64)
-            if flat.ndim != 2 or flat.shape[1] != 3 or counts.sum() != len(flat) or len(counts) != len(poses):
+            counts = np.asarray(z["counts"])
+            if counts.ndim != 1 or len(counts) != len(poses) or not np.issubdtype(counts.dtype, np.integer):
+                raise ValueError(f"{path}: counts must be T = {len(poses)} integers (one per pose), got "
+                                 f"{counts.dtype} {counts.shape}")
+            if (counts < 0).any():
+                raise ValueError(f"{path}: counts must be >= 0, got {int(counts.min())} at cloud "
+                                 f"{int(np.argmin(counts))}")
+            if flat.ndim != 2 or flat.shape[1] != 3 or counts.sum() != len(flat):
                 raise ValueError(f"{path}: points_flat {flat.shape} and counts (sum {counts.sum()}) disagree")
-            clouds = np.split(flat, np.cumsum(counts)[:-1])
-        stamps = np.asarray(z["stamps"], np.float64) if "stamps" in keys else 0.1 * np.arange(len(poses))
+            clouds = np.split(flat, np.cumsum(counts)[:-1]) if len(counts) else []
+        if "stamps" in keys:
+            stamps = np.asarray(z["stamps"], np.float64)
+            if stamps.shape != (len(poses),):
+                raise ValueError(f"{path}: stamps must be (T,) = ({len(poses)},), one per pose, got {stamps.shape}")
+            if not np.isfinite(stamps).all():
+                raise ValueError(f"{path}: stamps hold {int((~np.isfinite(stamps)).sum())} non-finite value(s)")
+        else:
+            stamps = 0.1 * np.arange(len(poses))
         truth = {}
         if "truth_height" in keys:
+            missing = [k for k in ("truth_resolution",) if k not in keys]
+            if missing:
+                raise ValueError(f"{path}: truth_height needs {missing[0]} (metres per cell, a scalar)")
             height = np.asarray(z["truth_height"], np.float32)
-            grid = GridSpec(float(z["truth_resolution"]), height.shape, tuple(np.asarray(z["truth_origin"], float)))
+            res = np.asarray(z["truth_resolution"], np.float64)
+            if res.shape != () or height.ndim != 2:
+                raise ValueError(f"{path}: truth_resolution must be a scalar and truth_height (H, W), got "
+                                 f"{res.shape} and {height.shape}")
+            origin = np.asarray(z.get("truth_origin", (0.0, 0.0)), float)
+            if origin.shape != (2,) or not np.isfinite(origin).all():
+                raise ValueError(f"{path}: truth_origin must be a finite (x, y) pair, got {origin.tolist()}")
+            grid = GridSpec(float(res), height.shape, tuple(origin))
             truth = {"height": grid.check_layer(height, "truth_height"), "grid": grid}
-    return [Frame(c, p.astype(np.float32), float(s)) for c, p, s in zip(clouds, poses, stamps)], truth
+    except (TypeError, OverflowError) as err:  # e.g. strings where numbers belong
+        raise ValueError(f"{path}: an array has the wrong type ({err})") from None
+    return [Frame(c, p.astype(np.float32), float(s)) for c, p, s in zip(clouds, poses, stamps, strict=True)], truth
+
+
+def usable_frames(frames: list[Frame]) -> tuple[list[Frame], int]:
+    """The frames whose pose is finite with a non-zero quaternion, and how many others were dropped."""
+    keep = [f for f in frames if np.isfinite(f.pose).all() and np.linalg.norm(f.pose[:4]) > 1e-6]
+    return keep, len(frames) - len(keep)
 
 
 def write_npz_sequence(path, frames: list[Frame], truth_height=None, truth_grid: GridSpec | None = None) -> Path:
@@ -129,13 +187,23 @@ def _pose7(p, o) -> np.ndarray:
 def read_bag(path, cloud_topic: str, pose_topic: str, extrinsic=None, tf_child: str | None = None,
              max_dt: float = 0.1) -> tuple[list[Frame], dict]:
     """Frames from a ROS 1 (``.bag``) or ROS 2 (folder or ``.db3``/``.mcap``) bag. Returns ``(frames, report)``
-    where ``report`` counts clouds read, matched and skipped (no pose within ``max_dt``)."""
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
-
+    where ``report`` counts clouds read, matched and skipped (no pose within ``max_dt``). A file that is not a
+    bag is a ValueError naming it."""
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"no such bag: {path}")
+    try:
+        return _read_bag(path, cloud_topic, pose_topic, extrinsic, tf_child, max_dt)
+    except (ValueError, FileNotFoundError, PermissionError):
+        raise
+    except Exception as err:  # rosbags' own errors on a file that is not a bag (ReaderError, ...)
+        raise ValueError(f"{path}: not a readable ROS 1 / ROS 2 bag ({type(err).__name__}: {err})") from None
+
+
+def _read_bag(path: Path, cloud_topic, pose_topic, extrinsic, tf_child, max_dt):
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
     bag = path.parent if path.suffix in (".db3", ".mcap") and (path.parent / "metadata.yaml").exists() else path
     clouds: list[tuple[float, str, np.ndarray]] = []
     poses: list[tuple[float, np.ndarray, str]] = []

@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import sys
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
-import tyro
 
-from m4jax._atomic import check_target
+from m4jax import _exit
 from m4jax.grid import GridSpec
 from m4jax.planning.modes import thesis_modes
 from m4jax.planning.plan import Plan, drone_plan, plan
@@ -145,18 +143,29 @@ def _save(path: Path, height, trav, m4: Plan) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = tyro.cli(PlanArgs, args=argv)
-    try:
-        for out in (args.png, args.save):  # refuse a directory or device as output before planning
-            if out is not None:
-                check_target(out)
-        name, height, grid, start, goal = load_task(args)
+    """``m4jax plan``; exit codes as documented in :mod:`m4jax._exit` (0 ok, 2 unreachable, 64/65/66/74 errors)."""
+    return _exit.run("m4jax plan", lambda: _main(_exit.parse(PlanArgs, argv, prog="m4jax plan")))
+
+
+def _main(args: PlanArgs) -> int:
+    for out, what in ((args.png, "--png"), (args.save, "--save")):  # refuse a bad output before planning
+        if out is not None:
+            _exit.check_output(out, what)
+    if args.heightmap is not None:
+        with _exit.data():
+            from m4jax.terrain.io import load_heightmap
+
+            height, grid = load_heightmap(args.heightmap, resolution=args.resolution, scale=args.scale)
+    with _exit.usage():
+        if args.heightmap is not None:
+            if args.start is None or args.goal is None:
+                raise ValueError("--heightmap needs --start X,Y and --goal X,Y")
+            name, start, goal = args.heightmap.stem, _xy(args.start, "start"), _xy(args.goal, "goal")
+        else:
+            name, height, grid, start, goal = load_task(args)
         energy = args.energy.model()
         energy = energy.restrict(tuple(m.strip() for m in args.modes.split(",")))
         m4, drone = run_pair(height, grid, start, goal, energy, args.costmap, args.snap_tolerance_m)
-    except (ValueError, KeyError, FileNotFoundError, OSError) as err:
-        print(f"m4jax plan: error: {err}", file=sys.stderr)
-        return 1
     if args.json:
         out = {"scenario": name, "reachable": m4.reachable, "m4": _metrics(m4),
                "drone": _metrics(drone) if drone is not None else None, "start": list(start), "goal": list(goal), "snapped_m": m4.snapped,
@@ -175,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
 
         trav = default_traversability(height, grid, ["drive"])["drive"]
         _save(args.save, height, trav, m4)
-    return 0 if m4.reachable else 2
+    return _exit.OK if m4.reachable else _exit.NO_PLAN
 
 
 @dataclasses.dataclass
@@ -198,8 +207,12 @@ WHY = {
 
 
 def scenarios_main(argv: list[str] | None = None) -> int:
-    args = tyro.cli(ScenariosArgs, args=argv)
-    energy = args.energy.model()
+    return _exit.run("m4jax scenarios", lambda: _scenarios(_exit.parse(ScenariosArgs, argv, prog="m4jax scenarios")))
+
+
+def _scenarios(args: ScenariosArgs) -> int:
+    with _exit.usage():
+        energy = args.energy.model()
     rows, out = [], {}
     for name in SCENARIOS:
         t = scenario(name)

@@ -73,7 +73,7 @@ def _cell(grid: GridSpec, xy, label: str) -> tuple[int, int]:
     if not bool(grid.contains(xy)):
         lo, (sx, sy) = grid.origin, grid.size
         raise ValueError(
-            f"{label} {tuple(xy)} is off the map: x must be in [{lo[0]}, {lo[0] + sx}), y in [{lo[1]}, {lo[1] + sy})"
+            f"{label} ({xy[0]:g}, {xy[1]:g}) is off the map: x must be in [{lo[0]}, {lo[0] + sx}), y in [{lo[1]}, {lo[1] + sy})"
         )
     r, c = grid.world_to_cell(xy)
     return int(r), int(c)

@@ -4,7 +4,9 @@ A weights file is safetensors (no pickle): one float32 tensor per parameter, nam
 :func:`m4jax.traversability.config.param_shapes`, and string metadata: ``format`` = :data:`FORMAT`,
 ``config`` = :meth:`NetConfig.to_json <m4jax.traversability.config.NetConfig.to_json>`, and every other key a
 JSON-encoded value (``mode``, ``modes``, ``resolution_m``, ``metrics``, ``data_hash``, ``trained_on``,
-``train_config``, ...). Shipped weights live in ``models/traversability_<mode>[_<variant>].safetensors``.
+``train_config``, ...), among them ``tensors_sha256``: :func:`tensors_sha256` of the tensors, written by
+:func:`save_weights` and checked by :func:`load_weights` (a file whose floats were changed is refused).
+Shipped weights live in ``models/traversability_<mode>[_<variant>].safetensors``.
 """
 
 from __future__ import annotations
@@ -51,6 +53,21 @@ def as_model(model) -> TraversabilityNet:
     raise TypeError(f"expected a TraversabilityNet (load_weights) or a ShallowNet/DeepNet, got {type(model).__name__}")
 
 
+CHECKSUM_KEY = "tensors_sha256"
+
+
+def tensors_sha256(tensors: dict) -> str:
+    """Hex sha256 over every tensor, by name in sorted order: name, dtype, shape, then the raw bytes."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for name in sorted(tensors):
+        t = np.ascontiguousarray(tensors[name])
+        h.update(f"{name}\0{t.dtype.str}\0{t.shape}\0".encode())
+        h.update(t.tobytes())
+    return h.hexdigest()
+
+
 def save_weights(path: str | os.PathLike, model, metadata: dict | None = None) -> Path:
     """Write ``model`` to a safetensors file (flat float32 tensors + JSON metadata), atomically. No pickle.
 
@@ -65,6 +82,7 @@ def save_weights(path: str | os.PathLike, model, metadata: dict | None = None) -
     meta.setdefault("modes", list(net.config.modes))
     meta["resolution_m"] = net.config.resolution_m
     tensors = {k: np.ascontiguousarray(np.asarray(v, dtype=np.float32)) for k, v in net.params.items()}
+    meta[CHECKSUM_KEY] = tensors_sha256(tensors)
     header = {"format": FORMAT, "config": net.config.to_json()}
     header.update({k: json.dumps(v, sort_keys=True) for k, v in meta.items()})
     path = Path(path)
@@ -79,7 +97,8 @@ def load_weights(path: str | os.PathLike) -> TraversabilityNet:
     Raises:
         FileNotFoundError: no file at ``path``.
         ValueError: unreadable or truncated file, another format, bad metadata, tensors that are not the
-            config's parameters (names, float32 shapes), or non-finite values.
+            config's parameters (names, float32 shapes), non-finite values, or tensors that do not match the
+            file's ``tensors_sha256`` (a file without that key, written before it existed, is not checked).
     """
     from safetensors import SafetensorError, safe_open
 
@@ -100,6 +119,10 @@ def load_weights(path: str | os.PathLike) -> TraversabilityNet:
         meta = {k: json.loads(v) for k, v in header.items() if k not in ("format", "config")}
     except (KeyError, ValueError, TypeError) as err:
         raise ValueError(f"{path}: bad metadata ({err})") from None
+    want = meta.get(CHECKSUM_KEY)
+    if want is not None and want != tensors_sha256(tensors):
+        raise ValueError(f"{path}: the tensors do not match the file's {CHECKSUM_KEY} (the file was changed or "
+                         "corrupted after it was written); re-train or restore it")
     expected = param_shapes(config)
     if set(tensors) != set(expected):
         raise ValueError(f"{path}: tensors {sorted(tensors)} do not match the {config.arch!r} net's "
