@@ -214,3 +214,84 @@ def test_map_bag_on_a_non_bag_file(tmp_path, capsys):
     p.write_bytes(b"this is not a bag" * 10)
     rc, out = _map(["--bag", str(p), "--out", str(tmp_path / "m")], capsys)
     assert rc == _exit.DATA and f"{p}: not a readable ROS 1 / ROS 2 bag" in out.err
+
+
+# ------------------------------------------------------------------------------------------------ label / train
+
+
+def test_second_run_on_a_locked_folder_is_refused(tmp_path, capsys):
+    from m4jax._lock import folder_lock
+    from m4jax.sim.cli import main as label
+    from m4jax.traversability.train_cli import main as train
+
+    out = tmp_path / "labels"
+    with folder_lock(out, "m4jax label") as lock:
+        assert lock.name == ".m4jax.lock" and f'"pid": {os.getpid()}' in lock.read_text()
+        assert label(["--out", str(out), "--n", "4", "--backend", "mujoco", "--quiet"]) == _exit.BUSY
+        err = capsys.readouterr().err
+        assert f"{out} is in use by another run: pid {os.getpid()}" in err and "(m4jax label," in err
+        assert train(["--data", str(out), "--out", str(out)]) == _exit.BUSY
+        assert "is in use by another run" in capsys.readouterr().err
+    assert not (out / ".m4jax.lock").exists()  # released on exit
+
+
+def test_a_stale_lock_is_taken_over(tmp_path):
+    import json
+    import socket
+    import subprocess
+    import sys
+
+    from m4jax._lock import FolderLocked, folder_lock
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (tmp_path / ".m4jax.lock").write_text(json.dumps({"pid": dead.pid, "host": socket.gethostname()}))
+    with folder_lock(tmp_path, "test") as lock:
+        assert json.loads(lock.read_text())["pid"] == os.getpid()
+        with pytest.raises(FolderLocked, match="in use by another run"):
+            with folder_lock(tmp_path, "second"):
+                pass
+
+
+def test_concurrent_trainers_never_both_write(tmp_path):
+    """Many threads racing for one folder: exactly one holds it at a time."""
+    import threading
+
+    from m4jax._lock import FolderLocked, folder_lock
+
+    holders, refused, lock = [], [], threading.Lock()
+    inside = [0]
+
+    def worker():
+        try:
+            with folder_lock(tmp_path, "t"):
+                with lock:
+                    inside[0] += 1
+                    holders.append(inside[0])
+                threading.Event().wait(0.01)
+                with lock:
+                    inside[0] -= 1
+        except FolderLocked:
+            refused.append(1)
+
+    threads = [threading.Thread(target=worker) for _ in range(16)]
+    [t.start() for t in threads]
+    [t.join() for t in threads]
+    assert holders and max(holders) == 1 and len(holders) + len(refused) == 16
+
+
+def test_label_and_train_output_and_input_errors(tmp_path, capsys):
+    from m4jax.sim.cli import main as label
+    from m4jax.traversability.train_cli import main as train
+
+    f = tmp_path / "file"
+    f.write_text("x")
+    assert label(["--out", f"{f}/labels", "--quiet"]) == _exit.IO
+    assert "is not a writable folder" in capsys.readouterr().err
+    assert label(["--out", str(tmp_path / "l"), "--n", "0", "--quiet"]) == _exit.USAGE
+    assert "--n must be >= 1, got 0" in capsys.readouterr().err
+    assert train(["--data", str(tmp_path / "none"), "--out", str(tmp_path / "t")]) == _exit.NO_INPUT
+    assert "--data" in capsys.readouterr().err
+    assert train(["--data", str(tmp_path), "--out", str(f)]) == _exit.IO
+    assert "exists and is not a folder" in capsys.readouterr().err
+    assert label(["--bogus"]) == _exit.USAGE

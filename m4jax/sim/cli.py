@@ -9,10 +9,7 @@
 from __future__ import annotations
 
 import dataclasses
-import sys
 from typing import Literal
-
-import tyro
 
 
 @dataclasses.dataclass
@@ -48,21 +45,34 @@ class Config:
 
 
 def main(argv: list[str]) -> int:
-    c = tyro.cli(Config, args=argv, description=__doc__)
+    """``m4jax label``; exit codes as documented in :mod:`m4jax._exit` (73: another run holds ``--out``)."""
+    from m4jax import _exit
+
+    return _exit.run("m4jax label", lambda: _main(_exit.parse(Config, argv, description=__doc__)))
+
+
+def _main(c: Config) -> int:
+    from m4jax import _exit
+    from m4jax._lock import FolderLocked
     from m4jax.sim.dataset import DatasetConfig, fill_patches, write_dataset
     from m4jax.sim.labels import LabelConfig
     from m4jax.sim.model import ModelConfig
 
-    if c.fill_patches:
-        man = fill_patches(c.out)
-        print(f"patches rebuilt in {c.out}: {sum(s['n'] for s in man['shards'])} labels")
-        return 0
+    _exit.check_output_dir(c.out, "--out")
     try:
-        lcfg = LabelConfig(mode=c.mode, model=ModelConfig(iterations=c.iterations, ls_iterations=c.ls_iterations))
-        dcfg = DatasetConfig(shard_size=c.shard_size, labels_per_terrain=c.labels_per_terrain)
-    except ValueError as err:
-        print(f"m4jax label: {err}", file=sys.stderr)
-        return 2
+        if c.fill_patches:
+            with _exit.data():
+                man = fill_patches(c.out)
+            print(f"patches rebuilt in {c.out}: {sum(s['n'] for s in man['shards'])} labels")
+            return 0
+        with _exit.usage():
+            lcfg = LabelConfig(mode=c.mode, model=ModelConfig(iterations=c.iterations, ls_iterations=c.ls_iterations))
+            dcfg = DatasetConfig(shard_size=c.shard_size, labels_per_terrain=c.labels_per_terrain)
+            for name in ("n", "per_device_batch"):
+                if getattr(c, name) < 1:
+                    raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(c, name)}")
+    except FolderLocked as err:
+        raise _exit.CliError(_exit.BUSY, str(err)) from None
 
     bar = None
     if not c.quiet:
@@ -76,11 +86,15 @@ def main(argv: list[str]) -> int:
             bar.set_postfix(labels_s=f"{stats['labels'] / max(stats['seconds'], 1e-9):.0f}")
 
     try:
-        man = write_dataset(c.out, c.n, lcfg, dcfg, c.seed, backend=c.backend, per_device_batch=c.per_device_batch,
-                            resume=c.resume, patches=c.patches, progress=progress)
-    except (FileExistsError, ValueError) as err:
-        print(f"m4jax label: {err}", file=sys.stderr)
-        return 2
+        with _exit.usage():  # settings that contradict the run already in --out, an existing dataset
+            try:
+                man = write_dataset(c.out, c.n, lcfg, dcfg, c.seed, backend=c.backend,
+                                    per_device_batch=c.per_device_batch, resume=c.resume, patches=c.patches,
+                                    progress=progress)
+            except FileExistsError as err:
+                raise ValueError(str(err)) from None
+    except FolderLocked as err:
+        raise _exit.CliError(_exit.BUSY, str(err)) from None
     finally:
         if bar is not None:
             bar.close()

@@ -148,8 +148,34 @@ def write_dataset(
 
     ``progress(k, stats)`` is called after every chunk of ``k`` labels (stats: labels done, positives, seconds);
     an exception raised from it stops the run like a kill would. ``backend`` is ``"mjx"`` (batched, sharded over
-    ``devices``, default all local) or ``"mujoco"`` (C MuJoCo on the host, one rollout at a time).
+    ``devices``, default all local) or ``"mujoco"`` (C MuJoCo on the host, one rollout at a time). One run per
+    folder: a second concurrent run on ``out`` raises :class:`m4jax._lock.FolderLocked`.
     """
+    from m4jax._lock import folder_lock
+
+    if n < 1:
+        raise ValueError(f"n must be >= 1, got {n}")
+    if backend not in ("mjx", "mujoco"):
+        raise ValueError(f"backend must be 'mjx' or 'mujoco', got {backend!r}")
+    with folder_lock(out, "m4jax label"):
+        return _write_dataset(out, n, lcfg, dcfg, seed, backend=backend, per_device_batch=per_device_batch,
+                              devices=devices, resume=resume, patches=patches, progress=progress)
+
+
+def _write_dataset(
+    out: str | Path,
+    n: int,
+    lcfg: LabelConfig = LabelConfig(),
+    dcfg: DatasetConfig = DatasetConfig(),
+    seed: int = 0,
+    *,
+    backend: str = "mjx",
+    per_device_batch: int = 1024,
+    devices=None,
+    resume: bool = False,
+    patches: bool = True,
+    progress: Callable[[int, dict], None] | None = None,
+) -> dict:
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n}")
     if backend not in ("mjx", "mujoco"):
@@ -254,8 +280,18 @@ def read_dataset(path: str | Path) -> tuple[dict, dict[str, np.ndarray]]:
 
 
 def fill_patches(path: str | Path) -> dict:
-    """Rebuild the ``patches`` of a dataset written with ``patches=False`` (deterministic, host only)."""
+    """Rebuild the ``patches`` of a dataset written with ``patches=False`` (deterministic, host only); holds the
+    folder's lock like :func:`write_dataset`."""
+    from m4jax._lock import folder_lock
+
     path = Path(path)
+    if not (path / "manifest.json").is_file():
+        raise FileNotFoundError(f"{path}: no label dataset here (no manifest.json)")
+    with folder_lock(path, "m4jax label --fill-patches"):
+        return _fill_patches(path)
+
+
+def _fill_patches(path: Path) -> dict:
     man = json.loads((path / "manifest.json").read_text())
     lcfg = LabelConfig.from_dict(man["config"]["label"])
     dcfg = DatasetConfig(**man["config"]["dataset"])

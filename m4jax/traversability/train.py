@@ -170,8 +170,18 @@ def net_config_for(cfg: TrainConfig, data: LabelSet) -> NetConfig:
 def train(cfg: TrainConfig, data: LabelSet | None = None, log=None) -> dict:
     """Run (or resume) training; export the weights; return ``{"metrics", "export", "steps", "model"}``.
 
-    ``log`` (optional) is called with each metrics record (a dict) as it is written.
+    ``log`` (optional) is called with each metrics record (a dict) as it is written. One run per run folder:
+    a second concurrent run on the same ``out`` raises :class:`m4jax._lock.FolderLocked` (so ``metrics.jsonl``
+    never gets two writers).
     """
+    from m4jax._lock import folder_lock
+
+    cfg.check_export()
+    with folder_lock(cfg.run_dir(), "m4jax train"):
+        return _train(cfg, data, log)
+
+
+def _train(cfg: TrainConfig, data: LabelSet | None, log) -> dict:
     from tqdm import tqdm
 
     from m4jax.traversability import checkpoint

@@ -4,20 +4,32 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
 
 
 def main(argv: list[str] | None = None) -> int:
-    import tyro
+    """``m4jax train``; exit codes as documented in :mod:`m4jax._exit` (73: another run holds ``--out``)."""
+    from m4jax import _exit
+    from m4jax.traversability.train import TrainConfig
 
-    from m4jax.traversability.train import TrainConfig, train
+    argv = list(sys.argv[1:] if argv is None else argv)
+    desc = "Train the traversability net on MJX label shards; export models/traversability_<mode>.safetensors."
+    return _exit.run("m4jax train", lambda: _main(_exit.parse(TrainConfig, argv, prog="m4jax train", description=desc)))
 
-    cfg = tyro.cli(TrainConfig, args=list(sys.argv[1:] if argv is None else argv), prog="m4jax train",
-                   description="Train the traversability net on MJX label shards; export models/traversability_<mode>.safetensors.")
+
+def _main(cfg) -> int:
+    from m4jax import _exit
+    from m4jax._lock import FolderLocked
+    from m4jax.traversability.train import train
+
+    _exit.check_output_dir(cfg.run_dir(), "--out")
+    if cfg.data is not None and not Path(cfg.data).exists():
+        raise _exit.CliError(_exit.NO_INPUT, f"--data {cfg.data}: no such folder")
     try:
-        result = train(cfg)
-    except (ValueError, FileNotFoundError) as err:
-        print(f"m4jax train: {err}", file=sys.stderr)
-        return 2
+        with _exit.usage():
+            result = train(cfg)
+    except FolderLocked as err:
+        raise _exit.CliError(_exit.BUSY, str(err)) from None
     m = result["metrics"]
     keys = ("step", "val_auc", "val_acc", "val_ece", "val_bce", "classical_min_auc", "classical_mean_auc")
     print(json.dumps({k: m[k] for k in keys if k in m}))
