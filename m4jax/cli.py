@@ -43,7 +43,8 @@ def main(argv: list[str] | None = None) -> int:
             return 69  # EX_UNAVAILABLE
         raise
     try:
-        return int(getattr(module, func_name)(rest) or 0)
+        rc = int(getattr(module, func_name)(rest) or 0)
+        return 64 if name == "bench" and rc == 2 else rc  # bench's 2 is its usage error (it has no "no plan")
     except SystemExit as err:  # tyro's usage errors exit 2, which means "no plan" here: report them as 64
         if err.code == 2:
             return 64

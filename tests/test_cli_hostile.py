@@ -295,3 +295,12 @@ def test_label_and_train_output_and_input_errors(tmp_path, capsys):
     assert train(["--data", str(tmp_path), "--out", str(f)]) == _exit.IO
     assert "exists and is not a folder" in capsys.readouterr().err
     assert label(["--bogus"]) == _exit.USAGE
+
+
+def test_run_bench_and_view_exit_codes(tmp_path, capsys):
+    from m4jax.cli import main
+
+    assert main(["run", "--scenario", "nowhere"]) == _exit.USAGE
+    assert main(["bench", "no-such-bench"]) == _exit.USAGE  # bench's own 2, mapped by the dispatcher
+    assert main(["view", "--map", str(tmp_path / "none.npz")]) == _exit.NO_INPUT
+    assert "m4jax view: error:" in capsys.readouterr().err

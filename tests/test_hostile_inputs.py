@@ -54,10 +54,12 @@ def test_grid_resolution_outside_the_accepted_range(res):
 
 @pytest.mark.parametrize("port", [-1, 70000])
 def test_view_rejects_a_port_outside_tcp(port):
+    from m4jax._exit import USAGE, CliError
     from m4jax.viewer.cli import ViewConfig, build_app
 
-    with pytest.raises(SystemExit, match="0..65535"):
+    with pytest.raises(CliError, match="0..65535") as e:
         build_app(ViewConfig(scenario="step", port=port))
+    assert e.value.code == USAGE
 
 
 def test_plan_cli_names_a_bad_energy_number(capsys):

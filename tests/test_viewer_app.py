@@ -1,7 +1,6 @@
 """The viewer server without a browser: what it holds after GUI events (sliders, Plan, clicks, bad input)."""
 
 import time
-import urllib.request
 
 import numpy as np
 import pytest
@@ -132,26 +131,22 @@ def test_bad_map_file_from_the_page(app, step, tmp_path):
     app.set_map(io.MapData(step.height, step.grid, step.start, step.goal, None, "step"))
 
 
-def test_cli_serves_a_page_even_when_the_map_is_bad(tmp_path):
+def test_cli_exits_on_a_bad_input_instead_of_serving(tmp_path, capsys):
+    from m4jax._exit import DATA, NO_INPUT, USAGE, CliError
+
     bad = tmp_path / "bad.npz"
     np.savez(bad, height=np.zeros(10), resolution=0.1)
-    app = build_app(ViewConfig(map=bad, port=0))
-    try:
-        assert app.map is None and "could not open the input" in app.messages[0] and "dimension" in app.messages[0]
-        assert app.server.get_host() == "127.0.0.1"
-        with urllib.request.urlopen(app.url, timeout=10) as r:
-            assert r.status == 200
-        app.replan()
-        assert "no map loaded" in app.messages[0]
-    finally:
-        app.stop()
-    with pytest.raises(SystemExit):
-        build_app(ViewConfig(scenario="nope", port=0))
-    with pytest.raises(SystemExit):
-        build_app(ViewConfig(scenario="step", map=bad, port=0))
-    with pytest.raises(SystemExit) as e:
-        main(["--help"])
-    assert e.value.code == 0
+    with pytest.raises(CliError, match="dimension") as e:
+        build_app(ViewConfig(map=bad, port=0))
+    assert e.value.code == DATA
+    assert main(["--map", str(bad), "--port", "0"]) == DATA
+    assert "m4jax view: error:" in capsys.readouterr().err
+    assert main(["--plan", str(tmp_path / "none.npz"), "--port", "0"]) == NO_INPUT
+    assert main(["--run", str(tmp_path), "--port", "0"]) in (DATA, NO_INPUT)
+    assert main(["--scenario", "nope"]) == USAGE
+    assert main(["--scenario", "step", "--map", str(bad)]) == USAGE
+    assert main(["--scenario", "step", "--port", "70000"]) == USAGE
+    assert main(["--help"]) == 0
 
 
 def test_plan_file_and_run_playback(step, tmp_path):

@@ -8,8 +8,6 @@ import sys
 from pathlib import Path
 from typing import Literal
 
-import tyro
-
 from m4jax.loop.run import LoopConfig, run
 from m4jax.loop.world import WorldConfig
 from m4jax.planning.cli import THESIS_TABLE, _table
@@ -100,16 +98,23 @@ def verdicts(results: dict) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = tyro.cli(RunArgs, args=argv)
+    """``m4jax run``; exit codes as documented in :mod:`m4jax._exit` (2: a robot did not reach its goal)."""
+    from m4jax import _exit
+
+    return _exit.run("m4jax run", lambda: _main(_exit.parse(RunArgs, argv, prog="m4jax run")))
+
+
+def _main(args: RunArgs) -> int:
+    from m4jax import _exit
+
     names = SCENARIOS if args.all else (args.scenario,)
     robots = ("m4", "drone") if args.all or args.robot == "both" else (args.robot,)
     results: dict = {}
-    try:
+    with _exit.usage():
         for name in names:
+            if name not in SCENARIOS:
+                raise ValueError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}")
             results[name] = {robot: _one(name, robot, args) for robot in robots}
-    except (ValueError, KeyError, FileNotFoundError) as err:
-        print(f"m4jax run: error: {err}", file=sys.stderr)
-        return 1
     if args.json:
         print(json.dumps(results))
     else:
@@ -120,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         print("\nactuator J: wheels + hips |tau qdot| + rotors P_hover (f / f_hover)^1.5 (see docs/loop.md); "
               "model J: the planner's energy model on the executed path; plan J: the plan on the true map.")
     ok = all(s["success"] for r in results.values() for s in r.values())
-    return 0 if ok else 3
+    return _exit.OK if ok else _exit.NO_PLAN
 
 
 if __name__ == "__main__":

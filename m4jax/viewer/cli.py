@@ -3,10 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-import sys
 from pathlib import Path
-
-import tyro
 
 
 @dataclasses.dataclass
@@ -30,51 +27,59 @@ class ViewConfig:
 
 
 def build_app(cfg: ViewConfig):
-    """The app ``main`` serves. A file that fails to load still gives a running page with the error shown."""
+    """The app ``main`` serves, after loading every input: bad options or an unreadable ``--map``/``--plan``/``--run``
+    raise :class:`m4jax._exit.CliError` (usage 64, bad data 65, missing file 66) before any server starts. Files
+    chosen later in the running page report their errors in the page instead."""
+    from m4jax import _exit
     from m4jax.viewer import io
     from m4jax.viewer.app import ViewerApp
 
     if not 0 <= cfg.port <= 65535:
-        raise SystemExit(f"m4jax view: --port must be a TCP port in 0..65535 (0 = any free port), got {cfg.port}")
+        raise _exit.CliError(_exit.USAGE, f"--port must be a TCP port in 0..65535 (0 = any free port), got {cfg.port}")
     chosen = [k for k in ("scenario", "map", "plan") if getattr(cfg, k) is not None]
     if len(chosen) > 1:
-        raise SystemExit(f"m4jax view: pass one of --scenario, --map, --plan (got {', '.join(chosen)})")
+        raise _exit.CliError(_exit.USAGE, f"pass one of --scenario, --map, --plan (got {', '.join(chosen)})")
     if not chosen and cfg.run is None:
-        raise SystemExit("m4jax view: pass --scenario NAME, --map FILE, --plan FILE or --run LOG")
+        raise _exit.CliError(_exit.USAGE, "pass --scenario NAME, --map FILE, --plan FILE or --run LOG")
     m = plan = run = None
-    error = None
-    try:
-        if cfg.scenario is not None:
-            from m4jax.terrain.scenarios import SCENARIOS, scenario
+    if cfg.scenario is not None:
+        from m4jax.terrain.scenarios import SCENARIOS, scenario
 
-            if cfg.scenario not in SCENARIOS:
-                raise SystemExit(f"m4jax view: unknown scenario {cfg.scenario!r}; choose from {', '.join(SCENARIOS)}")
-            t = scenario(cfg.scenario)
-            m = io.MapData(t.height, t.grid, t.start, t.goal, None, t.name)
-        elif cfg.map is not None:
-            m = io.load_map(cfg.map, resolution=cfg.resolution)
-        elif cfg.plan is not None:
-            m, plan = io.load_plan(cfg.plan)
-        if cfg.run is not None:
-            run = io.load_run(cfg.run)
-            if m is None:
-                m = run.map
-            if m is None:
-                raise ValueError(f"{cfg.run}: the run log carries no map (height + resolution); add --scenario or --map")
-    except (ValueError, FileNotFoundError) as err:
-        error = f"could not open the input: {err}"
-        print(f"m4jax view: {error}", file=sys.stderr)
-        run = None if m is None else run
-    return ViewerApp(m, plan=plan, run=run, host=cfg.host, port=cfg.port, error=error,
+        if cfg.scenario not in SCENARIOS:
+            raise _exit.CliError(_exit.USAGE, f"unknown scenario {cfg.scenario!r}; choose from {', '.join(SCENARIOS)}")
+        t = scenario(cfg.scenario)
+        m = io.MapData(t.height, t.grid, t.start, t.goal, None, t.name)
+    with _exit.data():
+        try:
+            if cfg.map is not None:
+                m = io.load_map(cfg.map, resolution=cfg.resolution)
+            elif cfg.plan is not None:
+                m, plan = io.load_plan(cfg.plan)
+            if cfg.run is not None:
+                run = io.load_run(cfg.run)
+                if m is None:
+                    m = run.map
+                if m is None:
+                    raise ValueError(f"{cfg.run}: the run log carries no map (height + resolution); add --scenario or --map")
+        except (TypeError, OSError) as err:  # e.g. a folder or a device given as the file
+            if isinstance(err, FileNotFoundError | PermissionError | IsADirectoryError):
+                raise
+            raise ValueError(f"could not open the input: {err}") from None
+    return ViewerApp(m, plan=plan, run=run, host=cfg.host, port=cfg.port, error=None,
                      plan_on_start=plan is None and run is None)
 
 
 def main(argv: list[str]) -> int:
-    cfg = tyro.cli(ViewConfig, args=argv, prog="m4jax view")
-    app = build_app(cfg)
-    print(f"m4jax viewer: {app.url}  (Ctrl-C to stop)")
-    try:
-        app.server.sleep_forever()
-    except KeyboardInterrupt:
-        app.stop()
-    return 0
+    """``m4jax view``; exits non-zero (64/65/66, :mod:`m4jax._exit`) on bad input instead of serving a page."""
+    from m4jax import _exit
+
+    def serve(cfg: ViewConfig) -> int:
+        app = build_app(cfg)
+        print(f"m4jax viewer: {app.url}  (Ctrl-C to stop)")
+        try:
+            app.server.sleep_forever()
+        except KeyboardInterrupt:
+            app.stop()
+        return 0
+
+    return _exit.run("m4jax view", lambda: serve(_exit.parse(ViewConfig, argv, prog="m4jax view")))
