@@ -1,4 +1,4 @@
-"""Exit codes of every ``m4jax`` command (docs/cli-exit-codes.md), and the one place errors become them.
+"""Exit codes of every ``m4jax`` command (docs/exit-codes.md), and the one place errors become them.
 
 ====  ==========  ===============================================================================================
 code  name        meaning

@@ -1,7 +1,11 @@
 """Seeded fuzz of m4jax's boundaries: every case ends ``ok``, ``error`` (clean) or ``BAD``.
 
 Targets: :func:`m4jax.planning.plan` (energy numbers, heights, shapes, resolutions, starts and goals, costmap
-presets, mode sets), the mapping :func:`m4jax.mapping.update`, and the height-map loader on corrupted files.
+presets, mode sets), the mapping :func:`m4jax.mapping.update`, the height-map loader on corrupted files, the
+``m4jax plan`` and ``m4jax map`` CLIs in-process (random flags and files: ok when the exit code is a documented one,
+the error one clean line, no temporary file left), the closed loop :func:`m4jax.loop.run.run` on tiny generated
+terrains with hostile start / goal / energy (a few simulated seconds), and the label writer (MJX and C MuJoCo
+backends, tiny batches, hostile counts and configs).
 
 - ``ok``: the call returned, and its answer checks out against an independent reference: a plan's value at
   the start equals scipy's Dijkstra on the graph it solved (relative 1e-4, same reachability), its reported
@@ -51,11 +55,17 @@ def _raised_by_us(err: BaseException) -> bool:
     return bool(tb) and "/m4jax/" in tb[-1].filename.replace("\\", "/")
 
 
+class CleanExit(Exception):
+    """A CLI case that exited with a documented error code and one clean line: outcome ``error``."""
+
+
 def _classify(case: Case, fn, slow_s: float) -> Case:
     t0 = time.perf_counter()
     try:
         problem = fn()
         case.outcome, case.detail = ("BAD", problem) if problem else ("ok", "")
+    except CleanExit as err:
+        case.outcome, case.detail = "error", str(err)[:300]
     except CLEAN as err:
         clean = _raised_by_us(err) and str(err).strip()
         case.outcome = "error" if clean else "BAD"
@@ -267,10 +277,221 @@ def _loader_case(rng, tmp: Path):
     return desc, run
 
 
-TARGETS = {"plan": _plan_case, "update": _update_case, "loader": _loader_case}
+# ------------------------------------------------------------------------------------------------ CLIs
 
 
-def fuzz(cases: int, seed: int, targets=("plan", "update", "loader"), slow_s: float = 60.0, tmp: Path | None = None,
+def _exit_ok(rc: int, err: str, allowed: set[int]) -> str | None:
+    """A CLI case is fine when it exits with a documented code and, for an error, prints one clean line."""
+    if rc not in allowed:
+        return f"exit {rc} not among {sorted(allowed)}; stderr: {err[-300:]}"
+    if rc not in (0, 2) and "Traceback" in err:
+        return f"exit {rc} with a traceback: {err[-300:]}"
+    if "allow_pickle" in err:
+        return f"numpy's allow_pickle advice leaked: {err[-300:]}"
+    return None
+
+
+def _call_cli(main, argv) -> tuple[int, str]:
+    import contextlib
+
+    buf_out, buf_err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(buf_out), contextlib.redirect_stderr(buf_err):
+        rc = main(argv)
+    return int(rc), buf_err.getvalue()
+
+
+def _cli_plan_case(rng, tmp: Path):
+    h = np.zeros((24, 32), np.float32)
+    kind = rng.choice(["flat", "wall", "huge", "nan", "garbage", "missing", "1d"])
+    path = tmp / f"p_{rng.integers(1 << 30)}.npz"
+    if kind == "wall":
+        h[:, 16] = float(rng.choice([1.0, 1e4]))
+    if kind == "huge":
+        h[3, 3] = 1e10
+    if kind == "nan":
+        h[5, 5] = np.nan
+    if kind == "garbage":
+        path.write_bytes(rng.bytes(int(rng.integers(0, 200))))
+    elif kind == "1d":
+        np.savez(path, height=h[0], resolution=0.1)
+    elif kind != "missing":
+        np.savez(path, height=h + float(rng.choice([0.0, 0.0, -10.0, 500.0])), resolution=0.1)
+    argv = ["--heightmap", str(path), "--json"]
+    pt = lambda: f"{rng.choice([0.5, 1.5, 2.9, 99.0, -1.0])},{rng.choice([0.5, 1.2, 2.3])}"  # noqa: E731
+    if rng.random() < 0.9:
+        argv += ["--start", pt(), "--goal", pt()]
+    flags = {"--energy.drive-power-W": ["0", "-1", "nan", "inf", "1e-3", "5"],
+             "--energy.robot-radius-m": ["0", "0.1", "100", "-1", "nan"], "--energy.clearance-m": ["0", "nan", "3"],
+             "--energy.climb-efficiency": ["0", "1", "-1", "2"], "--modes": ["drive", "fly", "drive,fly", "walk", ""],
+             "--costmap": ["energy", "thesis", "bogus"], "--snap-tolerance-m": ["0", "0.5", "-1"],
+             "--png": [str(tmp), "/dev/full", str(path) + "/x.png", str(tmp / "o.png")],
+             "--save": [str(tmp), str(tmp / "o.npz")], "--bogus": [""], "--resolution": ["0", "0.1"]}
+    for flag, values in flags.items():
+        if rng.random() < 0.15:
+            v = str(rng.choice(values))
+            argv += [flag] + ([v] if v else [])
+    desc = f"m4jax plan {' '.join(argv)} (file: {kind})"
+
+    def run():
+        from m4jax.planning.cli import main
+
+        rc, err = _call_cli(main, argv)
+        problem = _exit_ok(rc, err, {0, 2, 64, 65, 66, 74}) or _leftover(tmp)
+        if problem is None and rc not in (0, 2):
+            raise CleanExit(f"exit {rc}: {err.strip().splitlines()[-1] if err.strip() else ''}")
+        return problem
+
+    return desc, run
+
+
+def _leftover(tmp: Path) -> str | None:
+    left = [p.name for p in tmp.rglob("*") if ".tmp" in p.name]
+    return f"temporary files left behind: {left}" if left else None
+
+
+def _cli_map_case(rng, tmp: Path):
+    t = int(rng.integers(1, 4))
+    pts = rng.normal(0, 1, (t, 30, 3)).astype(np.float32)
+    pts[..., 2] = -1.0 - np.abs(pts[..., 2])
+    poses = np.tile(np.array([1.0, 0, 0, 0, 0, 0, 1.0]), (t, 1))
+    arrays = {"points": pts, "poses": poses, "stamps": 0.1 * np.arange(t)}
+    kind = rng.choice(["ok", "empty", "truncated", "random", "stamps2d", "stamps_short", "truth_nores", "neg_counts",
+                       "nan_pose", "all_nan_pose", "no_poses", "pickle"])
+    path = tmp / f"s_{rng.integers(1 << 30)}.npz"
+    if kind == "stamps2d":
+        arrays["stamps"] = np.zeros((t, 2))
+    elif kind == "stamps_short":
+        arrays["stamps"] = np.zeros(max(t - 1, 0))
+    elif kind == "truth_nores":
+        arrays["truth_height"] = np.zeros((8, 8))
+    elif kind == "neg_counts":
+        arrays = {"points_flat": np.zeros((3, 3), np.float32), "counts": np.array([4] + [-1] * (t - 1) if t > 1 else [-3]),
+                  "poses": poses}
+    elif kind == "nan_pose":
+        arrays["poses"][0, 4] = np.nan
+    elif kind == "all_nan_pose":
+        arrays["poses"][:] = np.nan
+    elif kind == "no_poses":
+        del arrays["poses"]
+    elif kind == "pickle":
+        arrays["points"] = np.array([{}], dtype=object)
+    np.savez(path, **arrays)
+    if kind == "empty":
+        path.write_bytes(b"")
+    elif kind == "truncated":
+        path.write_bytes(path.read_bytes()[: int(rng.integers(1, 200))])
+    elif kind == "random":
+        path.write_bytes(rng.bytes(int(rng.integers(1, 300))))
+    argv = ["--sequence", str(path), "--json", "--out", str(tmp / f"m_{rng.integers(1 << 30)}")]
+    if rng.random() < 0.2:
+        argv += ["--resolution", str(rng.choice(["0", "-1", "nan", "0.05", "1e-9"]))]
+    if rng.random() < 0.1:
+        argv[-1] = str(rng.choice([str(tmp), "/dev/full", str(path) + "/m"]))
+    if rng.random() < 0.1:
+        argv += ["--scenario", "step"]
+    desc = f"m4jax map {' '.join(argv)} (file: {kind})"
+
+    def run():
+        from m4jax.mapping.cli import main
+
+        rc, err = _call_cli(main, argv)
+        problem = _exit_ok(rc, err, {0, 64, 65, 66, 74}) or _leftover(tmp)
+        if problem is None and rc == 0 and kind in ("stamps2d", "stamps_short", "neg_counts", "truth_nores", "empty",
+                                                     "truncated", "random", "all_nan_pose", "no_poses", "pickle"):
+            return f"a {kind} sequence was accepted"
+        if problem is None and rc != 0:
+            raise CleanExit(f"exit {rc}: {err.strip().splitlines()[-1] if err.strip() else ''}")
+        return problem
+
+    return desc, run
+
+
+# ------------------------------------------------------------------------------------------------ closed loop
+
+
+def _loop_case(rng):
+    from m4jax.grid import GridSpec
+
+    shape = (40, 40)
+    h = np.zeros(shape, np.float32)
+    kind = rng.choice(["flat", "wall", "bump", "pit"])
+    if kind == "wall":
+        h[:, 20] = float(rng.choice([0.5, 1.5]))
+    elif kind == "bump":
+        yy, xx = np.mgrid[0:40, 0:40]
+        h += 0.3 * np.exp(-((yy - 20) ** 2 + (xx - 20) ** 2) / 30.0)
+    elif kind == "pit":
+        h[15:25, 15:25] = -0.5
+    grid = GridSpec(0.1, shape)
+
+    def pt():
+        k = rng.choice(["in"] * 6 + ["edge", "off", "nan"])
+        if k == "in":
+            return (float(rng.uniform(0.6, 3.4)), float(rng.uniform(0.6, 3.4)))
+        return {"edge": (0.01, 0.01), "off": (9.0, 9.0), "nan": (math.nan, 1.0)}[k]
+
+    start, goal = pt(), pt()
+    energy_kw = _energy_kw(rng)
+    robot = str(rng.choice(["m4", "drone"]))
+    max_t = float(rng.choice([1.0, 2.0]))
+    desc = f"loop terrain={kind} start={start} goal={goal} robot={robot} energy={energy_kw} max_time_s={max_t}"
+
+    def run():
+        from m4jax.loop.run import LoopConfig
+        from m4jax.loop.run import run as loop_run
+        from m4jax.planning import thesis_modes
+        from m4jax.terrain import Terrain
+
+        energy = thesis_modes(**energy_kw)
+        terrain = Terrain(f"fuzz-{kind}", h, grid, start, goal)
+        out = loop_run(terrain, LoopConfig(robot=robot, map="truth", max_time_s=max_t), energy=energy)
+        if not isinstance(out, dict) or "success" not in out:
+            return f"run returned {type(out).__name__} without 'success'"
+        e = out.get("energy_actuator_J", 0.0)
+        if e is not None and not np.isfinite(e):
+            return f"non-finite actuator energy {e}"
+        return None
+
+    return desc, run
+
+
+# ------------------------------------------------------------------------------------------------ labels
+
+
+def _label_case(rng, tmp: Path):
+    out = tmp / f"labels_{rng.integers(1 << 30)}"
+    n = int(rng.choice([1, 4, 0, -2]))
+    kw = {"shard_size": int(rng.choice([4, 2, 0])), "labels_per_terrain": int(rng.choice([4, 1, 0]))}
+    mode = str(rng.choice(["drive", "drive", "crouch", "hop"]))
+    it = int(rng.choice([4, 4, 0, -1]))
+    backend = str(rng.choice(["mujoco", "mujoco", "mujoco", "mjx"]))
+    desc = f"label n={n} mode={mode} {kw} iterations={it} backend={backend} out={out}"
+
+    def run():
+        from m4jax.sim.dataset import DatasetConfig, read_dataset, write_dataset
+        from m4jax.sim.labels import LabelConfig
+        from m4jax.sim.model import ModelConfig
+
+        lcfg = LabelConfig(mode=mode, model=ModelConfig(iterations=it, ls_iterations=4))
+        man = write_dataset(out, n, lcfg, DatasetConfig(**kw), 0, backend=backend, per_device_batch=2,
+                            patches=True)
+        _, arrays = read_dataset(out)
+        lab = np.asarray(arrays["label"])
+        if len(lab) != n or not np.isin(lab, (0, 1)).all() or not man["complete"]:
+            return f"dataset of {len(lab)} labels (asked {n}), complete={man['complete']}"
+        if (out / ".m4jax.lock").exists():
+            return "lock file left behind"
+        return None
+
+    return desc, run
+
+
+TARGETS = {"plan": _plan_case, "update": _update_case, "loader": _loader_case, "cli-plan": _cli_plan_case,
+           "cli-map": _cli_map_case, "loop": _loop_case, "label": _label_case}
+WITH_TMP = {"loader", "cli-plan", "cli-map", "label"}
+
+
+def fuzz(cases: int, seed: int, targets=("plan", "update", "loader", "cli-plan", "cli-map"), slow_s: float = 60.0, tmp: Path | None = None,
          log=None) -> list[Case]:
     """Run ``cases`` cases per target from ``seed``; return every case with its outcome."""
     import tempfile
@@ -281,7 +502,7 @@ def fuzz(cases: int, seed: int, targets=("plan", "update", "loader"), slow_s: fl
         for i in range(cases):
             rng = np.random.default_rng([seed, i, len(target)])
             make = TARGETS[target]
-            desc, fn = make(rng, tmp) if target == "loader" else make(rng)
+            desc, fn = make(rng, tmp) if target in WITH_TMP else make(rng)
             case = _classify(Case(target, i, desc), fn, slow_s)
             out.append(case)
             if log is not None:
@@ -302,7 +523,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", type=int, default=200, help="cases per target")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--targets", default="plan,update,loader")
+    ap.add_argument("--targets", default="plan,update,loader,cli-plan,cli-map,loop,label",
+                    help=f"comma list of {', '.join(TARGETS)}")
     ap.add_argument("--slow-s", type=float, default=60.0, help="a case slower than this is BAD (compiles included)")
     args = ap.parse_args(argv)
     cases = fuzz(args.cases, args.seed, tuple(args.targets.split(",")), args.slow_s)
