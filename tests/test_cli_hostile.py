@@ -304,3 +304,11 @@ def test_run_bench_and_view_exit_codes(tmp_path, capsys):
     assert main(["bench", "no-such-bench"]) == _exit.USAGE  # bench's own 2, mapped by the dispatcher
     assert main(["view", "--map", str(tmp_path / "none.npz")]) == _exit.NO_INPUT
     assert "m4jax view: error:" in capsys.readouterr().err
+
+
+def test_label_shard_size_zero_is_a_usage_error(tmp_path, capsys):
+    from m4jax.sim.cli import main as label
+
+    # found by the fuzz: DatasetConfig(shard_size=0) divided by zero
+    assert label(["--out", str(tmp_path / "l"), "--shard-size", "0", "--labels-per-terrain", "1", "--quiet"]) == _exit.USAGE
+    assert "shard_size=0 must be a positive multiple of labels_per_terrain=1" in capsys.readouterr().err

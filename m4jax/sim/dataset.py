@@ -56,7 +56,7 @@ class DatasetConfig:
     """Keyword options for m4jax.terrain.generate.generate (empty = its defaults: the generator's mix)."""
 
     def __post_init__(self) -> None:
-        if self.labels_per_terrain < 1 or self.shard_size % self.labels_per_terrain:
+        if self.labels_per_terrain < 1 or self.shard_size < 1 or self.shard_size % self.labels_per_terrain:
             raise ValueError(f"shard_size={self.shard_size} must be a positive multiple of labels_per_terrain={self.labels_per_terrain}")
         if self.terrain_cells < 8:
             raise ValueError("terrain_cells must be >= 8")
