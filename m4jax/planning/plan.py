@@ -79,7 +79,7 @@ def _cell(grid: GridSpec, xy, label: str) -> tuple[int, int]:
     if not bool(grid.contains(xy)):
         lo, (sx, sy) = grid.origin, grid.size
         raise ValueError(
-            f"{label} {tuple(xy)} is off the map: x must be in [{lo[0]}, {lo[0] + sx}), y in [{lo[1]}, {lo[1] + sy})"
+            f"{label} ({xy[0]:g}, {xy[1]:g}) is off the map: x must be in [{lo[0]}, {lo[0] + sx}), y in [{lo[1]}, {lo[1] + sy})"
         )
     r, c = grid.world_to_cell(xy)
     return int(r), int(c)
@@ -166,6 +166,12 @@ def plan(height, grid: GridSpec, start_xy, goal_xy, *, energy: EnergyModel | Non
     allowed = np.asarray(graph.allowed)
     ground = np.array([m.ground for m in energy.modes])
     ground_ok = allowed[ground].any(axis=0)
+    if not ground_ok.any():
+        side = min(grid.size)
+        why = (f"robot_radius_m={energy.robot_radius_m:g} is at least half the map's shorter side ({side:g} m), and a "
+               "ground footprint must lie on the map" if 2 * energy.robot_radius_m >= side else
+               "every cell scores below the traversability threshold or lies within the robot radius of one")
+        raise ValueError(f"no cell of the map is allowed for a ground mode: {why}")
     snapped = {}
     s_rc, d = _snap(ground_ok, s_rc, grid, snap_tolerance_m, "start")
     if d:
