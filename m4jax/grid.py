@@ -59,6 +59,7 @@ class GridSpec:
 
     @property
     def center(self) -> tuple[float, float]:
+        """World ``(x, y)`` of the grid's centre, metres."""
         return (self.origin[0] + self.size[0] / 2, self.origin[1] + self.size[1] / 2)
 
     def world_to_cell(self, xy):

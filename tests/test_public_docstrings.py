@@ -32,16 +32,7 @@ NO_ARRAYS = {
 }
 """Exported functions that neither take nor return arrays, with the reason."""
 
-PENDING = {
-    "m4jax.GridSpec.center",  # m4jax/grid.py
-    "m4jax.planning.Plan.summary",  # m4jax/planning/plan.py
-    "m4jax.planning.drone_plan",  # m4jax/planning/plan.py
-    "m4jax.sim.fill_patches",  # m4jax/sim/dataset.py
-    "m4jax.sim.read_dataset",  # m4jax/sim/dataset.py
-    "m4jax.terrain.save_heightmap",  # m4jax/terrain/io.py
-    "m4jax.traversability.load_weights",  # m4jax/traversability/weights.py
-    "m4jax.traversability.save_weights",  # m4jax/traversability/weights.py
-}
+PENDING: set[str] = set()
 """Known gaps in modules changed elsewhere at the same time; each must still fail (remove it once fixed)."""
 
 DIM = r"(?:\.\.\.|[A-Z]\w*|\d+|[A-Za-z_]\w*(?:\s*[-+*/.]\s*\w+)+|n|k|nu)"

@@ -53,6 +53,8 @@ class Plan:
     """The extracted ``(mode, row, col)`` states, start to goal."""
 
     def summary(self) -> dict:
+        """JSON-ready numbers of the plan: reachable, energy J, time s, length m, mode switches and per-segment
+        rows (mode, energy, time, length, the ``(N, 3)`` waypoints' count); ``None`` numbers when unreachable."""
         return {
             "reachable": self.reachable,
             "energy_J": round(self.energy_J, 3) if self.reachable else None,
@@ -195,7 +197,16 @@ def plan(height, grid: GridSpec, start_xy, goal_xy, *, energy: EnergyModel | Non
 def drone_plan(height, grid: GridSpec, start_xy, goal_xy, *, energy: EnergyModel | None = None,
                fly_mode: str = "fly", prune: bool = True, method: str | None = None, **_ignored) -> Plan:
     """The thesis's comparison: the same planner restricted to flight. The drone takes off vertically at the
-    start, flies at altitude (terrain max over its footprint + clearance), and lands vertically at the goal."""
+    start, flies at altitude (terrain max over its footprint + clearance), and lands vertically at the goal.
+
+    Args:
+        height: ``(H, W)`` finite terrain heights on ``grid`` (metres, axis 0 = y).
+        start_xy, goal_xy: world ``(x, y)`` metres, inside the grid.
+        energy: the energy model whose ``fly_mode`` prices the flight (default: :func:`thesis_modes`).
+
+    Returns:
+        A :class:`Plan` in one mode: ``(N, 3)`` waypoints from the ground at the start to the ground at the goal.
+    """
     energy = energy or thesis_modes()
     mode = energy.modes[energy.index(fly_mode)]
     if mode.ground:

@@ -265,7 +265,8 @@ def _write_dataset(
 
 
 def read_dataset(path: str | Path) -> tuple[dict, dict[str, np.ndarray]]:
-    """Load a dataset: (manifest, arrays concatenated over shards). Checks every shard's sha256."""
+    """Load a dataset: ``(manifest, arrays)`` with every array concatenated over the shards (``patches``
+    ``(N, P, P)`` float32, ``label (N,)`` uint8, ...). Checks every shard's sha256."""
     path = Path(path)
     man = json.loads((path / "manifest.json").read_text())
     parts = []
@@ -280,8 +281,8 @@ def read_dataset(path: str | Path) -> tuple[dict, dict[str, np.ndarray]]:
 
 
 def fill_patches(path: str | Path) -> dict:
-    """Rebuild the ``patches`` of a dataset written with ``patches=False`` (deterministic, host only); holds the
-    folder's lock like :func:`write_dataset`."""
+    """Rebuild the ``(n, P, P)`` float32 ``patches`` of each shard of a dataset written with ``patches=False``
+    (deterministic, host only); holds the folder's lock like :func:`write_dataset`. Returns the manifest."""
     from m4jax._lock import folder_lock
 
     path = Path(path)

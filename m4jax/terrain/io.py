@@ -194,7 +194,7 @@ def load_heightmap(
 
 
 def save_heightmap(path: str | os.PathLike, height, grid: GridSpec, *, scale: float | None = None) -> Path:
-    """Write a height map atomically (temporary file in the same folder, then ``os.replace``).
+    """Write an ``(H, W)`` height map (metres on ``grid``) atomically (temporary file beside it, then a rename).
 
     ``.npz`` stores ``height`` (float32, row 0 = smallest y), ``resolution`` and ``origin``; it loads back
     exactly. ``.png`` stores 16-bit grey, flipped so the image top is the largest y, with

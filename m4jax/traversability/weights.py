@@ -69,7 +69,8 @@ def tensors_sha256(tensors: dict) -> str:
 
 
 def save_weights(path: str | os.PathLike, model, metadata: dict | None = None) -> Path:
-    """Write ``model`` to a safetensors file (flat float32 tensors + JSON metadata), atomically. No pickle.
+    """Write ``model`` to a safetensors file (flat float32 tensors of :func:`param_shapes`'s shapes, e.g. the
+    ``(3, 3, 1, C)`` kernels, + JSON metadata), atomically. No pickle.
 
     ``metadata`` is merged over the model's own; ``mode`` and ``modes`` default to the config's, and
     ``resolution_m`` is always the config's. The file is world-readable (``0o666`` before the umask).
@@ -92,7 +93,8 @@ def save_weights(path: str | os.PathLike, model, metadata: dict | None = None) -
 
 
 def load_weights(path: str | os.PathLike) -> TraversabilityNet:
-    """Read a weights file written by :func:`save_weights`; a clear ``ValueError`` if it is not one.
+    """Read a weights file written by :func:`save_weights` (float32 tensors, e.g. ``(3, 3, 1, C)`` kernels); a
+    clear ``ValueError`` if it is not one.
 
     Raises:
         FileNotFoundError: no file at ``path``.
