@@ -3,7 +3,7 @@
 A crop is what one rollout drives on and, cut to its centre, the dataset patch. Crop sample ``[i, j]`` sits at
 local ``(u, v) = (xs[j], xs[i])`` (u forward along the heading, v to the left; ``xs`` are the sample offsets
 in metres, e.g. :func:`m4jax.sim.model.hfield_xy`), i.e. world ``p + R(yaw) (u, v)``; heights come from the
-terrain by bilinear interpolation (edge cells clamp). Terrain arrays follow :mod:`m4jax.grid`:
+terrain by :func:`m4jax.grid.bilinear` (edge cells clamp). Terrain arrays follow :mod:`m4jax.grid`:
 ``height[row=y, col=x]``, cell centres at ``(col + 0.5) * res``.
 
 Both a jax version (runs on the device inside the batched rollout) and a float64 numpy version (the reference,
@@ -16,24 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-
-def _bilinear(height, res, px, py, xp):
-    """Bilinear sample of ``height`` ``(H, W)`` at world points ``(px, py)`` (equal shapes), edge cells clamped;
-    ``xp`` is ``np`` or ``jnp``."""
-    h, w = height.shape
-    cf = px / res - 0.5
-    rf = py / res - 0.5
-    c0 = xp.clip(xp.floor(cf), 0, w - 2)
-    r0 = xp.clip(xp.floor(rf), 0, h - 2)
-    tc = xp.clip(cf - c0, 0.0, 1.0)
-    tr = xp.clip(rf - r0, 0.0, 1.0)
-    c0 = c0.astype(np.int32)
-    r0 = r0.astype(np.int32)
-    h00 = height[r0, c0]
-    h01 = height[r0, c0 + 1]
-    h10 = height[r0 + 1, c0]
-    h11 = height[r0 + 1, c0 + 1]
-    return (h00 * (1 - tc) + h01 * tc) * (1 - tr) + (h10 * (1 - tc) + h11 * tc) * tr
+from m4jax.grid import bilinear
 
 
 def crop_np(height: np.ndarray, res: float, x: float, y: float, yaw: float, xs: np.ndarray) -> np.ndarray:
@@ -43,7 +26,7 @@ def crop_np(height: np.ndarray, res: float, x: float, y: float, yaw: float, xs: 
     c, s = np.cos(yaw), np.sin(yaw)
     px = x + c * u - s * v
     py = y + s * u + c * v
-    return _bilinear(np.asarray(height, np.float64), res, px, py, np)
+    return bilinear(np.asarray(height, np.float64), (0.0, 0.0), res, px, py, xp=np)
 
 
 def crop_jax(height: jax.Array, res: float, x, y, yaw, xs: np.ndarray) -> jax.Array:
@@ -52,7 +35,7 @@ def crop_jax(height: jax.Array, res: float, x, y, yaw, xs: np.ndarray) -> jax.Ar
     c, s = jnp.cos(yaw), jnp.sin(yaw)
     px = x + c * u - s * v
     py = y + s * u + c * v
-    return _bilinear(height, res, px, py, jnp)
+    return bilinear(height, (0.0, 0.0), res, px, py, xp=jnp)
 
 
 def patch_from_crop(crop, patch_cells: int, xp=np):
