@@ -12,13 +12,14 @@ GPU tables exactly as they were.
 from __future__ import annotations
 
 import importlib
-import os
 import re
 import subprocess
 import sys
 import time
 import traceback
 from pathlib import Path
+
+from m4jax._atomic import write_text
 
 BENCHES = ("planner", "mapping", "labels", "net")
 
@@ -111,9 +112,7 @@ def write_header(path: str | Path, block: str) -> Path:
     # An HTML anchor per section so the header's index links work on GitHub.
     rest = re.sub(r'<a id="[\w.-]+"></a>\n(?=<!-- bench:)', "", rest)
     rest = re.sub(r"(?m)^<!-- bench:([\w.-]+) -->$", r'<a id="\1"></a>\n<!-- bench:\1 -->', rest)
-    tmp = path.with_suffix(".md.tmp")
-    tmp.write_text(block.rstrip() + "\n\n" + rest)
-    os.replace(tmp, path)
+    write_text(path, block.rstrip() + "\n\n" + rest)
     return path
 
 

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 import zipfile
 from pathlib import Path
 
@@ -225,13 +224,8 @@ def save_heightmap(path: str | os.PathLike, height, grid: GridSpec, *, scale: fl
         def write(f):
             np.savez(f, height=height, resolution=np.float64(grid.resolution), origin=np.asarray(grid.origin))
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    from m4jax._atomic import atomic_path
+
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        write(f)
     return path
