@@ -8,7 +8,7 @@ import numpy as np
 
 
 def disc_offsets(radius_cells: float) -> np.ndarray:
-    """Integer (drow, dcol) offsets inside a disc of the given radius in cells (always includes (0, 0))."""
+    """``(K, 2)`` int ``(drow, dcol)`` offsets inside a disc of ``radius_cells`` (always includes ``(0, 0)``)."""
     k = int(np.floor(radius_cells))
     dr, dc = np.mgrid[-k : k + 1, -k : k + 1]
     inside = dr**2 + dc**2 <= radius_cells**2 + 1e-9
@@ -23,28 +23,47 @@ def _window(x: jax.Array, k: int, op, init) -> jax.Array:
 
 
 def max_filter(x: jax.Array, k: int) -> jax.Array:
-    """Max over a (2k+1)^2 square window; cells outside the map do not count."""
+    """``(H, W)`` -> ``(H, W)``: max over a ``(2k+1, 2k+1)`` square window; cells outside the map do not count."""
     return _window(x, k, jax.lax.max, -jnp.inf)
 
 
 def min_filter(x: jax.Array, k: int) -> jax.Array:
+    """``(H, W)`` -> ``(H, W)``: min over a ``(2k+1, 2k+1)`` square window; cells outside the map do not count."""
     return _window(x, k, jax.lax.min, jnp.inf)
 
 
 def disc_max(x: jax.Array, radius_cells: float, outside: float = -np.inf) -> jax.Array:
-    """Max over a disc footprint; cells outside the map read as ``outside`` (default: they do not count)."""
+    """``(H, W)`` -> ``(H, W)``: max over a disc of ``radius_cells`` around each cell; cells outside the map read
+    as ``outside`` (default: they do not count).
+
+    The disc is taken row by row (a 1-D window max per distinct half-width, then a vertical shift), so the cost
+    grows with the radius, not its square; a radius beyond the map's diagonal gives the same answer as the
+    diagonal itself (every disc then covers the whole map and reaches past its edge), so it is clamped there.
+    """
+    h, w = x.shape[-2:]
+    radius_cells = min(float(radius_cells), float(np.hypot(h, w)) + 1.0)
     offs = disc_offsets(radius_cells)
     k = int(np.abs(offs).max()) if len(offs) else 0
-    pad = jnp.pad(x, k, constant_values=outside)
-    h, w = x.shape
-    out = jnp.full_like(x, -jnp.inf)
+    half = {}  # drow -> largest |dcol| in the disc (each row of the disc is one contiguous run)
     for dr, dc in offs:
-        out = jnp.maximum(out, jax.lax.dynamic_slice(pad, (k + dr, k + dc), (h, w)))
+        half[int(dr)] = max(half.get(int(dr), 0), abs(int(dc)))
+    pad = jnp.pad(x, k, constant_values=outside)
+    rows = {hw: _window_1d(pad, hw) for hw in sorted(set(half.values()))}
+    out = jnp.full_like(x, -jnp.inf)
+    for dr, hw in half.items():
+        out = jnp.maximum(out, jax.lax.dynamic_slice(rows[hw], (k + dr, k), (h, w)))
     return out
 
 
+def _window_1d(x: jax.Array, half: int) -> jax.Array:
+    """Max over ``2 half + 1`` cells along the last axis (positions past the ends do not count)."""
+    if half <= 0:
+        return x
+    return jax.lax.reduce_window(x, -jnp.inf, jax.lax.max, (1, 2 * half + 1), (1, 1), "SAME")
+
+
 def box_mean(x: jax.Array, k: int) -> jax.Array:
-    """Mean over a (2k+1)^2 window, normalised by the number of in-map cells."""
+    """``(H, W)`` float -> ``(H, W)``: mean over a ``(2k+1, 2k+1)`` window, normalised by the number of in-map cells."""
     if k <= 0:
         return x
     s = jax.lax.reduce_window(x, 0.0, jax.lax.add, (2 * k + 1, 2 * k + 1), (1, 1), "SAME")

@@ -35,6 +35,7 @@ import jax.numpy as jnp
 import jax_dataclasses as jdc
 import jaxlie
 import numpy as np
+from jax.typing import ArrayLike
 
 from m4jax._rotate import rotate
 from m4jax.mapping.raycast import (
@@ -54,20 +55,20 @@ QSCALE = float(1 << QBITS)
 
 @jdc.pytree_dataclass
 class UpdateInfo:
-    """Counts from one update (int32 scalars unless noted)."""
+    """Counts from one update: int32 ``()`` scalars unless noted."""
 
-    n_valid: jax.Array
+    n_valid: ArrayLike
     """Points that passed the validity tests (anywhere)."""
-    n_in_map: jax.Array
+    n_in_map: ArrayLike
     """Valid points inside the window."""
-    n_fused: jax.Array
+    n_fused: ArrayLike
     """Points fused into cells."""
-    n_outliers: jax.Array
-    n_edge_dropped: jax.Array
-    n_hit_cells: jax.Array
-    n_cleared: jax.Array
+    n_outliers: ArrayLike
+    n_edge_dropped: ArrayLike
+    n_hit_cells: ArrayLike
+    n_cleared: ArrayLike
     """Cells a ray passed below this scan."""
-    drift: jax.Array
+    drift: ArrayLike
     """float32: height added to the map by drift compensation (m)."""
 
 
@@ -125,8 +126,9 @@ def _at(layer: jax.Array, idx: jax.Array, fill: float) -> jax.Array:
 
 
 def _write_in_place(*layers: jax.Array) -> jax.Array:
-    """The (6, H, W) output written layer by layer in place. On the CPU a stack (a concatenate) fuses the whole
-    per-cell stage, ray-table lookups included, into one loop that recomputes it for every layer (3x slower)."""
+    """The ``(6, H, W)`` output written layer by layer in place. On the CPU a stack (a concatenate) fuses the whole
+    per-cell stage, ray-table lookups included, into one loop that recomputes it for every layer (several times
+    slower)."""
     out = jnp.zeros((len(layers), *layers[0].shape), jnp.float32)
     for k, layer in enumerate(layers):
         out = jax.lax.dynamic_update_slice(out, layer[None], (k, 0, 0))
@@ -179,7 +181,7 @@ def _update(layers: jax.Array, origin_cell: jax.Array, scalars: jax.Array, point
     # -- pass 1: per-cell anchors (max height, min height, max weight) as exact integer maxima, and in the same
     # scatter the polar table of least ray slopes (a min, written as the max of the bitwise-not keys). Points
     # that contribute nothing get an out-of-bounds index and are dropped: a shared dummy slot would serialise
-    # the atomics of every padded or rejected point on one address (seen on an H100: 30 us per scatter).
+    # the atomics of every padded or rejected point on one address (on a GPU, a slow scatter).
     wgt = 1.0 / var
     n_table = p.n_azimuth * p.n_range
     size1 = 3 * hw + (n_table if p.enable_visibility_cleanup else 0)
@@ -290,15 +292,16 @@ scalars, or () without counts))``. Few buffers in and out (on a GPU each one cos
 _NO_COUNTS = (np.int32(0),) * 7  # host constants: no device buffers on the hot path
 
 
-def update_padded(state: MapState, points: jax.Array, mask: jax.Array, pose7: jax.Array, stamp: jax.Array, p: MapParams,
+def update_padded(state: MapState, points: ArrayLike, mask: ArrayLike, pose7: ArrayLike, stamp: ArrayLike, p: MapParams,
                   counts: bool = True) -> tuple[MapState, UpdateInfo]:
-    """The jitted core on padded arrays: ``points (N,3)``, ``mask (N,)``, ``pose7`` wxyz_xyz, ``stamp`` -> ``(state,
-    UpdateInfo)``. Static shapes; use :func:`update` for any cloud size. ``counts=False`` skips the point/cell counts
+    """The jitted core on padded arrays: ``points (N, 3)`` float32 sensor frame (m), ``mask (N,)`` bool, ``pose7
+    (7,)`` float32 wxyz_xyz sensor-to-world, ``stamp ()`` float32 s (NaN = last + dt) -> ``(state, UpdateInfo)``. Static shapes; use :func:`update` for any cloud size. ``counts=False`` skips the point/cell counts
     of :class:`UpdateInfo` (they read as 0; ``drift`` is still set). Traceable, so it can sit inside a user's jit."""
     layers, scalars, drift, n = update_core(state.layers, state.origin_cell, state.scalars, points, mask, pose7, stamp,
                                             p=p, res=state.resolution, counts=counts)
-    return MapState(layers, state.origin_cell, scalars, state.resolution), UpdateInfo(*(n if counts else _NO_COUNTS),
-                                                                                       drift=drift)
+    n_valid, n_in_map, n_fused, n_outliers, n_edge_dropped, n_hit_cells, n_cleared = n if counts else _NO_COUNTS
+    info = UpdateInfo(n_valid, n_in_map, n_fused, n_outliers, n_edge_dropped, n_hit_cells, n_cleared, drift=drift)
+    return MapState(layers, state.origin_cell, scalars, state.resolution), info
 
 
 def bucket_size(n: int, smallest: int = 4096) -> int:
@@ -310,7 +313,8 @@ def bucket_size(n: int, smallest: int = 4096) -> int:
 
 
 def pose_to_wxyz_xyz(sensor_pose) -> np.ndarray:
-    """Accept a jaxlie SE3, a ``(4, 4)`` matrix or a ``(7,)`` wxyz_xyz vector; check it at the boundary."""
+    """A jaxlie SE3, a ``(4, 4)`` matrix or a ``(7,)`` wxyz_xyz vector -> ``(7,)`` float32 wxyz_xyz, checked
+    (finite, orthonormal rotation, quaternion norm near 1) at the boundary."""
     if isinstance(sensor_pose, jaxlie.SE3):
         vec = np.asarray(sensor_pose.wxyz_xyz, dtype=np.float64)
     else:
@@ -340,18 +344,19 @@ def pose_to_wxyz_xyz(sensor_pose) -> np.ndarray:
 
 def update(state: MapState, points, sensor_pose, params: MapParams, stamp: float | None = None, mask=None, with_info: bool = False):
     """Fuse one cloud. ``points``: ``(N, 3)`` in the sensor frame (NaN/inf rows are ignored); ``sensor_pose``:
-    sensor-to-world SE(3) (jaxlie.SE3, ``(4, 4)`` or wxyz_xyz); ``stamp``: cloud time (s), default last+dt.
+    sensor-to-world SE(3) (jaxlie.SE3, ``(4, 4)`` or ``(7,)`` wxyz_xyz); ``stamp``: cloud time (s), default last+dt;
+    ``mask``: ``(N,)`` bool, False rows ignored.
 
     Pads the cloud to a static bucket size (:func:`bucket_size`) so only a few shapes are ever compiled.
     Returns the new state (and :class:`UpdateInfo` when ``with_info``).
     """
     if tuple(state.shape) != tuple(params.shape) or abs(state.resolution - params.resolution) > 1e-12:
         raise ValueError(f"state is {state.shape} at {state.resolution} m but params say {params.shape} at {params.resolution} m")
-    pts = np.asarray(points, dtype=np.float32) if not isinstance(points, jax.Array) else points
+    pts: jax.Array | np.ndarray = np.asarray(points, dtype=np.float32) if not isinstance(points, jax.Array) else points
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise ValueError(f"points must have shape (N, 3) (x, y, z in the sensor frame), got {tuple(pts.shape)}")
     n = pts.shape[0]
-    m = None if mask is None else np.asarray(mask, bool).reshape(-1)
+    m: jax.Array | np.ndarray | None = None if mask is None else np.asarray(mask, bool).reshape(-1)
     if m is not None and m.shape != (n,):
         raise ValueError(f"mask must have shape ({n},), got {m.shape}")
     pose7 = pose_to_wxyz_xyz(sensor_pose)

@@ -54,6 +54,8 @@ class Plan:
     """The extracted ``(mode, row, col)`` states, start to goal."""
 
     def summary(self) -> dict:
+        """JSON-ready numbers of the plan: reachable, energy J, time s, length m, mode switches and per-segment
+        rows (mode, energy, time, length, the ``(N, 3)`` waypoints' count); ``None`` numbers when unreachable."""
         return {
             "reachable": self.reachable,
             "energy_J": round(self.energy_J, 3) if self.reachable else None,
@@ -80,7 +82,7 @@ def _cell(grid: GridSpec, xy, label: str) -> tuple[int, int]:
     if not bool(grid.contains(xy)):
         lo, (sx, sy) = grid.origin, grid.size
         raise ValueError(
-            f"{label} {tuple(xy)} is off the map: x must be in [{lo[0]}, {lo[0] + sx}), y in [{lo[1]}, {lo[1] + sy})"
+            f"{label} ({xy[0]:g}, {xy[1]:g}) is off the map: x must be in [{lo[0]}, {lo[0] + sx}), y in [{lo[1]}, {lo[1] + sy})"
         )
     r, c = grid.world_to_cell(xy)
     return int(r), int(c)
@@ -116,7 +118,7 @@ def _solve(graph: Graph, goal_rc, goal_mask, method):
     m, _, h, w = graph.move.shape
     gv = goal_values((m, h, w), jnp.asarray(goal_rc), jnp.asarray(goal_mask))
     t0 = time.perf_counter()
-    v, rounds = solve_value(graph.move, graph.switch, gv, method=method or default_method(graph.move.shape[-2:]))
+    v, rounds = solve_value(graph.move, graph.switch, gv, method=method or default_method((h, w)))
     v = np.asarray(v)
     return v, int(rounds), time.perf_counter() - t0
 
@@ -168,6 +170,12 @@ def plan(height, grid: GridSpec, start_xy, goal_xy, *, energy: EnergyModel | Non
     allowed = np.asarray(graph.allowed)
     ground = np.array([m.ground for m in energy.modes])
     ground_ok = allowed[ground].any(axis=0)
+    if not ground_ok.any():
+        side = min(grid.size)
+        why = (f"robot_radius_m={energy.robot_radius_m:g} is at least half the map's shorter side ({side:g} m), and a "
+               "ground footprint must lie on the map" if 2 * energy.robot_radius_m >= side else
+               "every cell scores below the traversability threshold or lies within the robot radius of one")
+        raise ValueError(f"no cell of the map is allowed for a ground mode: {why}")
     snapped = {}
     s_rc, d = _snap(ground_ok, s_rc, grid, snap_tolerance_m, "start")
     if d:
@@ -191,7 +199,17 @@ def plan(height, grid: GridSpec, start_xy, goal_xy, *, energy: EnergyModel | Non
 def drone_plan(height, grid: GridSpec, start_xy, goal_xy, *, energy: EnergyModel | None = None,
                fly_mode: str = "fly", prune: bool = True, method: str | None = None, **_ignored) -> Plan:
     """The thesis's comparison: the same planner restricted to flight. The drone takes off vertically at the
-    start, flies at altitude (terrain max over its footprint + clearance), and lands vertically at the goal."""
+    start, flies at altitude (terrain max over its footprint + clearance), and lands vertically at the goal.
+
+    Args:
+        height: ``(H, W)`` finite terrain heights on ``grid`` (metres, axis 0 = y).
+        start_xy, goal_xy: world ``(x, y)`` metres, inside the grid.
+        energy: the energy model whose ``fly_mode`` prices the flight (default: the calibrated M4,
+            :func:`~m4jax.planning.calibrated.calibrated_modes`).
+
+    Returns:
+        A :class:`Plan` in one mode: ``(N, 3)`` waypoints from the ground at the start to the ground at the goal.
+    """
     energy = energy or calibrated_modes()
     mode = energy.modes[energy.index(fly_mode)]
     if mode.ground:

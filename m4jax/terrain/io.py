@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 import zipfile
 from pathlib import Path
 
@@ -68,6 +67,7 @@ def _read_npz(path: Path, key: str | None):
     try:
         with np.load(path, allow_pickle=False) as data:
             names = list(data.files)
+            hkey: str | None
             if key is not None:
                 if key not in names:
                     raise ValueError(f"{path}: no array {key!r}; the file holds {names}")
@@ -193,7 +193,7 @@ def load_heightmap(
 
 
 def save_heightmap(path: str | os.PathLike, height, grid: GridSpec, *, scale: float | None = None) -> Path:
-    """Write a height map atomically (temporary file in the same folder, then ``os.replace``).
+    """Write an ``(H, W)`` height map (metres on ``grid``) atomically (temporary file beside it, then a rename).
 
     ``.npz`` stores ``height`` (float32, row 0 = smallest y), ``resolution`` and ``origin``; it loads back
     exactly. ``.png`` stores 16-bit grey, flipped so the image top is the largest y, with
@@ -224,13 +224,8 @@ def save_heightmap(path: str | os.PathLike, height, grid: GridSpec, *, scale: fl
         def write(f):
             np.savez(f, height=height, resolution=np.float64(grid.resolution), origin=np.asarray(grid.origin))
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    from m4jax._atomic import atomic_path
+
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        write(f)
     return path
