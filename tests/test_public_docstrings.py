@@ -24,6 +24,8 @@ OPTIONAL = {"m4jax.sim": "mujoco", "m4jax.viewer": "viser"}
 NO_ARRAYS = {
     "m4jax.mapping.bucket_size": "maps a point count to a padded point count",
     "m4jax.planning.thesis_modes": "builds an EnergyModel from scalars",
+    "m4jax.planning.calibrated_modes": "builds an EnergyModel from the scalars of models/energy_m4.json",
+    "m4jax.planning.energy_model": "builds an EnergyModel by name",
     "m4jax.sim.load_model": "returns an MjModel from a config of scalars",
     "m4jax.sim.write_dataset": "writes files from a config; returns the output folder",
     "m4jax.traversability.default_model": "returns a net (or None) for a layer name",
