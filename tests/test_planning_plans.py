@@ -124,5 +124,5 @@ def test_cli_json_and_exit_codes(capsys, tmp_path):
     saved = np.load(tmp_path / "p.npz", allow_pickle=False)
     assert saved["move"].shape == (2, 8, 30, 40) and saved["value"].shape == (2, 30, 40)
     assert (tmp_path / "p.png").stat().st_size > 10_000
-    assert plan_cli(["--heightmap", str(tmp_path / "m.npz"), "--start", "9,9", "--goal", "1,1"]) == 1
+    assert plan_cli(["--heightmap", str(tmp_path / "m.npz"), "--start", "9,9", "--goal", "1,1"]) == 64  # a start off the map is a usage error (docs/exit-codes.md)
     assert "off the map" in capsys.readouterr().err
