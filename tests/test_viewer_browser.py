@@ -121,7 +121,7 @@ def test_slider_in_page_replans(session):
     assert app.energy.modes[app.energy.index("fly")].power_W == 1.0
     assert float(app.gui_fly.value) == 1.0
     page.keyboard.press("End")
-    _wait(lambda: app.energy.modes[app.energy.index("fly")].power_W == 300.0 and not app._plan_lock.locked(), what="300 W")
+    _wait(lambda: app.energy.modes[app.energy.index("fly")].power_W == 3000.0 and not app._plan_lock.locked(), what="3000 W (the slider's end)")
 
 
 def test_plan_button_replans(session):

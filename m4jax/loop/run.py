@@ -76,7 +76,7 @@ class LoopConfig:
     plan_drive_W: float | None = None
     """Experiment only: drive power (W at the drive speed) the M4's loop planner uses instead of the energy
     model's. Default ``None``: the loop plans with the same energy model as ``m4jax plan``, the metrics and the
-    reference plan (before: 15 W, about what the simulated wheels spent per driven metre)."""
+    reference plan."""
     power: Literal["physical", "thesis"] = "physical"
     """Parameter set of the energy meter's power model (:func:`m4jax.energy.power.params`): ``physical`` (DC
     motors, momentum-theory rotors, avionics) or ``thesis`` (1 W drive, 60 W fly, 30 W morph)."""
