@@ -3,6 +3,7 @@
 
 import errno
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -47,12 +48,15 @@ def test_plan_refuses_dev_full_and_a_path_through_a_file(flat, capsys):
     assert rc == _exit.IO and f"--png {flat}/x.png: Not a directory" in err
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into a read-only folder")
-def test_plan_refuses_a_read_only_folder(flat, tmp_path, capsys):
+def test_plan_refuses_a_read_only_folder(flat, tmp_path, capsys, monkeypatch):
     ro = tmp_path / "ro"
     ro.mkdir(mode=0o555)
+    if os.geteuid() == 0:  # root may write anywhere: make the permission check see what a user would
+        real = os.access
+        monkeypatch.setattr(_exit.os, "access", lambda p, m: False if Path(p) == ro else real(p, m))
     rc, err = _plan(["--heightmap", str(flat), *S, "--save", str(ro / "p.npz")], capsys)
     assert rc == _exit.IO and f"folder {ro} is not writable" in err
+    assert list(ro.iterdir()) == []
 
 
 def test_plan_makes_a_missing_folder(flat, tmp_path, capsys):
