@@ -503,7 +503,7 @@ def fuzz(cases: int, seed: int, targets=("plan", "update", "loader", "cli-plan",
             rng = np.random.default_rng([seed, i, len(target)])
             make = TARGETS[target]
             desc, fn = make(rng, tmp) if target in WITH_TMP else make(rng)
-            case = _classify(Case(target, i, desc), fn, slow_s)
+            case = _classify(Case(target, i, f"[seed {seed}, case {i}] {desc}"), fn, slow_s)
             out.append(case)
             if log is not None:
                 log(case)
@@ -519,19 +519,33 @@ def table(cases: list[Case]) -> str:
     return "\n".join(rows)
 
 
+def _worker(args) -> list[Case]:
+    cases, seed, targets, slow_s = args
+    return fuzz(cases, seed, targets, slow_s)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", type=int, default=200, help="cases per target")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--cases", type=int, default=200, help="cases per target (per worker)")
+    ap.add_argument("--seed", type=int, default=0, help="worker k uses seed + k")
+    ap.add_argument("--workers", type=int, default=1, help="processes, each with its own seed")
     ap.add_argument("--targets", default="plan,update,loader,cli-plan,cli-map,loop,label",
                     help=f"comma list of {', '.join(TARGETS)}")
     ap.add_argument("--slow-s", type=float, default=60.0, help="a case slower than this is BAD (compiles included)")
     args = ap.parse_args(argv)
-    cases = fuzz(args.cases, args.seed, tuple(args.targets.split(",")), args.slow_s)
+    targets = tuple(args.targets.split(","))
+    jobs = [(args.cases, args.seed + k, targets, args.slow_s) for k in range(args.workers)]
+    if args.workers == 1:
+        cases = _worker(jobs[0])
+    else:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(args.workers) as ex:
+            cases = [c for part in ex.map(_worker, jobs) for c in part]
     print(table(cases))
     bad = [c for c in cases if c.outcome == "BAD"]
     for c in bad:
-        print(f"BAD {c.target} #{c.seed} ({c.seconds:.1f} s): {c.detail}\n    {c.desc}")
+        print(f"BAD {c.target} ({c.seconds:.1f} s): {c.detail}\n    {c.desc}")
     return 1 if bad else 0
 
 
