@@ -9,7 +9,8 @@ backends, tiny batches, hostile counts and configs).
 
 - ``ok``: the call returned, and its answer checks out against an independent reference: a plan's value at
   the start equals scipy's Dijkstra on the graph it solved (relative 1e-4, same reachability), its reported
-  graph cost equals that value, and a height offset of the whole map leaves the energy-costmap answer unchanged;
+  graph cost equals that value and so does the energy it reports, and a height offset of the whole map leaves
+  the energy-costmap answer unchanged;
   a map update keeps every layer finite.
 - ``error``: a ``ValueError`` / ``KeyError`` / ``FileNotFoundError`` raised by m4jax's own code (the raising
   frame is in the package), with a message.
@@ -201,6 +202,8 @@ def _check_plan(p, energy) -> str | None:
         return f"graph cost {p.graph_cost_J} J != Dijkstra {best} J"
     if not (np.isfinite(p.energy_J) and np.isfinite(p.time_s) and len(p.waypoints) >= 1):
         return f"non-finite plan numbers: energy {p.energy_J}, time {p.time_s}"
+    if not math.isclose(p.energy_J, p.graph_cost_J, rel_tol=1e-5, abs_tol=1e-3):
+        return f"reported energy {p.energy_J} J != the graph cost it minimised {p.graph_cost_J} J"
     return None
 
 
