@@ -37,7 +37,7 @@ from m4jax.bench._report import (
 )
 
 ANCHORS = {
-    # Published figures the tables compare with. scipy and pyastar2d: 2-core CPU VM, one mode, 8-connected
+    # Published figures the tables compare with. scipy and pyastar2d: 2-core CPU, one mode, 8-connected
     # 1000^2 grid.
     "cpu_scipy_solve_1000_s": 0.21,
     "cpu_scipy_build_1000_s": 1.0,
@@ -377,19 +377,19 @@ def report(results: list[dict], methods, cfg: Config, backend: str, meta: dict |
     cal = meta.get("calibration")
     if cal and backend == "cpu":
         n = cal["n"]
-        arows.append([f"scipy Dijkstra solve, {n}² 1 mode (2-core VM)", _ms(ANCHORS["cpu_scipy_solve_1000_s"]),
+        arows.append([f"scipy Dijkstra solve, {n}² 1 mode (2-core CPU)", _ms(ANCHORS["cpu_scipy_solve_1000_s"]),
                       f"{_ms(cal['solve_s'])} (same problem, this host)",
                       f"{cal['solve_s'] / ANCHORS['cpu_scipy_solve_1000_s']:.2f}×"])
-        arows.append([f"scipy sparse build, {n}² 1 mode (2-core VM)", _ms(ANCHORS["cpu_scipy_build_1000_s"]),
+        arows.append([f"scipy sparse build, {n}² 1 mode (2-core CPU)", _ms(ANCHORS["cpu_scipy_build_1000_s"]),
                       f"{_ms(cal['build_s'])} (same problem, this host)",
                       f"{cal['build_s'] / ANCHORS['cpu_scipy_build_1000_s']:.2f}×"])
     r1k = by_n.get(1024)
     if r1k:
         if backend == "cpu":
             for label, key, anchor in (
-                ("scipy Dijkstra solve, 1000² 1 mode (2-core VM)", "scipy_solve_s", ANCHORS["cpu_scipy_solve_1000_s"]),
-                ("scipy sparse build, 1000² 1 mode (2-core VM)", "scipy_build_s", ANCHORS["cpu_scipy_build_1000_s"]),
-                ("pyastar2d, 1000² (2-core VM)", "pyastar2d_s", ANCHORS["cpu_pyastar2d_1000_s"]),
+                ("scipy Dijkstra solve, 1000² 1 mode (2-core CPU)", "scipy_solve_s", ANCHORS["cpu_scipy_solve_1000_s"]),
+                ("scipy sparse build, 1000² 1 mode (2-core CPU)", "scipy_build_s", ANCHORS["cpu_scipy_build_1000_s"]),
+                ("pyastar2d, 1000² (2-core CPU)", "pyastar2d_s", ANCHORS["cpu_pyastar2d_1000_s"]),
                 ("scipy solve beside the CPU sweep prototype, 1024² 1 mode", "scipy_solve_s",
                  ANCHORS["cpu_prototype_scipy_1024_s"]),
             ):

@@ -162,24 +162,8 @@ def write_dataset(
                               devices=devices, resume=resume, patches=patches, progress=progress)
 
 
-def _write_dataset(
-    out: str | Path,
-    n: int,
-    lcfg: LabelConfig = LabelConfig(),
-    dcfg: DatasetConfig = DatasetConfig(),
-    seed: int = 0,
-    *,
-    backend: str = "mjx",
-    per_device_batch: int = 1024,
-    devices=None,
-    resume: bool = False,
-    patches: bool = True,
-    progress: Callable[[int, dict], None] | None = None,
-) -> dict:
-    if n < 1:
-        raise ValueError(f"n must be >= 1, got {n}")
-    if backend not in ("mjx", "mujoco"):
-        raise ValueError(f"backend must be 'mjx' or 'mujoco', got {backend!r}")
+def _write_dataset(out, n, lcfg, dcfg, seed, *, backend, per_device_batch, devices, resume, patches, progress) -> dict:
+    """:func:`write_dataset`'s work, its arguments already checked and the folder's lock held."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     mpath = out / "manifest.json"

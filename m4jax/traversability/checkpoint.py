@@ -3,8 +3,9 @@
 A checkpoint is ``<dir>/step_<NNNNNNNN>.safetensors`` holding the pytree's leaves as tensors ``"00000"``,
 ``"00001"``, ... in :func:`jax.tree_util.tree_flatten` order, with the tree's structure and the step in the
 metadata. Restoring takes a template pytree of the same structure (freshly initialised state) and checks every
-leaf's size and dtype against it (and takes the template's shape), so a checkpoint from another configuration is a clear error, not a silent
-mix-up. A file that cannot be read (a crash mid-copy, a corrupted disk) is skipped for the one before it.
+leaf's size and dtype against it (and takes the template's shape), so a checkpoint from another configuration is
+a clear error, not a silent mix-up. A file that cannot be read (a crash mid-copy, a corrupted disk) is skipped
+for the one before it.
 """
 
 from __future__ import annotations
@@ -58,15 +59,10 @@ def save(directory: str | os.PathLike, step: int, state, keep: int = 2) -> Path:
 
 
 def _read(path: Path, template):
-    from safetensors import SafetensorError, safe_open
+    from m4jax.traversability.weights import read_safetensors
 
     leaves, treedef = jax.tree_util.tree_flatten(template)
-    try:
-        with safe_open(str(path), framework="numpy") as f:
-            meta = f.metadata() or {}
-            tensors = {k: f.get_tensor(k) for k in f.keys()}
-    except (SafetensorError, OSError, ValueError, RuntimeError) as err:
-        raise ValueError(f"{path}: not a readable checkpoint ({err})") from None
+    meta, tensors = read_safetensors(path, "checkpoint")
     if meta.get("format") != FORMAT:
         raise ValueError(f"{path}: not an m4jax checkpoint (format {meta.get('format')!r})")
     if meta.get("treedef") != str(treedef) or len(tensors) != len(leaves):

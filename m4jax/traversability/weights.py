@@ -92,6 +92,17 @@ def save_weights(path: str | os.PathLike, model, metadata: dict | None = None) -
     return path
 
 
+def read_safetensors(path: Path, what: str) -> tuple[dict[str, str], dict[str, np.ndarray]]:
+    """``(metadata, {name: array})`` of a safetensors file; ``ValueError`` naming ``path`` as not a readable ``what``."""
+    from safetensors import SafetensorError, safe_open
+
+    try:
+        with safe_open(str(path), framework="numpy") as f:
+            return f.metadata() or {}, {k: f.get_tensor(k) for k in f.keys()}
+    except (SafetensorError, OSError, ValueError, RuntimeError) as err:
+        raise ValueError(f"{path}: not a readable {what} ({err})") from None
+
+
 def load_weights(path: str | os.PathLike) -> TraversabilityNet:
     """Read a weights file written by :func:`save_weights` (float32 tensors, e.g. ``(3, 3, 1, C)`` kernels); a
     clear ``ValueError`` if it is not one.
@@ -102,17 +113,10 @@ def load_weights(path: str | os.PathLike) -> TraversabilityNet:
             config's parameters (names, float32 shapes), non-finite values, or tensors that do not match the
             file's ``tensors_sha256`` (a file without that key, written before it existed, is not checked).
     """
-    from safetensors import SafetensorError, safe_open
-
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"traversability weights {path} do not exist (train with `m4jax train`)")
-    try:
-        with safe_open(str(path), framework="numpy") as f:
-            header = f.metadata() or {}
-            tensors = {k: f.get_tensor(k) for k in f.keys()}
-    except (SafetensorError, OSError, ValueError, RuntimeError) as err:
-        raise ValueError(f"{path}: not a readable safetensors weights file ({err})") from None
+    header, tensors = read_safetensors(path, "safetensors weights file")
     if header.get("format") != FORMAT:
         raise ValueError(f"{path}: metadata format is {header.get('format')!r}, expected {FORMAT!r}; "
                          "not an m4jax traversability weights file")
