@@ -21,7 +21,7 @@ from pathlib import Path
 
 from m4jax._atomic import write_text
 
-BENCHES = ("planner", "mapping", "labels", "net", "energy")
+BENCHES = ("planner", "mapping", "labels", "net", "energy", "loop")
 
 QUICK_ARGS: dict[str, list[str]] = {
     "planner": ["--quick"],  # 256² and 512² generated maps + the four scenarios, 10 s limits, one repeat
@@ -29,6 +29,7 @@ QUICK_ARGS: dict[str, list[str]] = {
     "labels": ["--no-naive", "--repeat", "1"],  # label-config MJX rows + the C MuJoCo reference, once
     "net": ["--sizes", "200", "1000", "--repeat", "3"],  # skip the 2000² map
     "energy": ["--worlds", "2", "--no-scenarios"],  # two generated worlds, M4 and drone, closed loop
+    "loop": ["--quick"],  # two 10 m x 6 m generated worlds, M4 and drone, sensed map
 }
 """Per-benchmark options that ``m4jax bench all --quick`` passes (each benchmark's own flags)."""
 

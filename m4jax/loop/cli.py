@@ -1,4 +1,5 @@
-"""``m4jax run``: the closed loop from the command line (one scenario, or all four beside the thesis's table 4.1)."""
+"""``m4jax run``: the closed loop from the command line: a thesis scenario (or all four beside the thesis's table
+4.1), a user's height map, or a generated world."""
 
 from __future__ import annotations
 
@@ -9,23 +10,44 @@ from pathlib import Path
 from typing import Literal
 
 from m4jax.loop.run import LoopConfig, run
+from m4jax.loop.tables import mode_table, summary_table, verdicts
 from m4jax.loop.world import WorldConfig
-from m4jax.planning.cli import THESIS_TABLE, _table
-from m4jax.terrain import SCENARIOS
+from m4jax.loop.worlds import WorldSpec
+from m4jax.terrain import SCENARIOS, Terrain
 
 
 @dataclasses.dataclass
 class RunArgs:
-    """Closed loop in MuJoCo: see, map, plan, morph, drive and fly a scenario to its goal, with measured energy."""
+    """Closed loop in MuJoCo: see, map, plan, morph, drive and fly to a goal, with measured energy."""
 
     scenario: Literal["hilly", "step", "enclosure", "maze"] = "step"
+    """Built-in scenario (ignored with --heightmap or --world)."""
     all: bool = False
     """Run every scenario, M4 and drone, and print the table beside the thesis's table 4.1."""
+    heightmap: Path | None = None
+    """Your own map, read as ``m4jax plan --heightmap`` reads it: .npz (array 'height' + 'resolution') or .png
+    (+ --resolution, --scale); needs --start and --goal."""
+    resolution: float | None = None
+    """Metres per cell for --heightmap (required for .png)."""
+    scale: float | None = None
+    """Metres for the brightest pixel of a .png."""
+    start: str | None = None
+    """Start as X,Y metres (--heightmap)."""
+    goal: str | None = None
+    """Goal as X,Y metres (--heightmap)."""
+    world: int | None = None
+    """Seed of a generated world (m4jax.terrain.generate + the tier's structures), start and goal on flattened pads
+    with a ground or flight route, all chosen from the seed."""
+    size: str = "16,12"
+    """Generated world's X,Y extent in metres (--world)."""
+    tier: Literal["open", "cluttered", "walled", "enclosed", "steps"] = "cluttered"
+    """Generated world's difficulty tier (--world)."""
     robot: Literal["m4", "drone", "both"] = "both"
     """Which robot to run (``--all`` always runs both)."""
     map: Literal["truth", "sensed"] = "sensed"
     """``sensed``: the planner sees only what the cameras mapped; ``truth``: the terrain itself."""
     seed: int = 0
+    """Sensor-noise seed."""
     replan_s: float = 2.0
     """Fixed replanning period while driving (s of simulated time)."""
     max_time_s: float | None = None
@@ -37,7 +59,10 @@ class RunArgs:
     """Power model of the energy meter: ``physical`` (DC motors, momentum-theory rotors, avionics; docs/energy.md)
     or ``thesis`` (1 W drive, 60 W fly, 30 W morph, as table 4.1 assumes)."""
     out: Path = Path("runs")
-    """Folder for the run logs ``<scenario>_<robot>_<map>.npz`` (``m4jax view --run FILE`` plays one back)."""
+    """Folder for the run logs ``<name>_<robot>_<map>.npz`` (``m4jax view --run FILE`` plays one back)."""
+    png: Path | None = None
+    """Draw each run (trajectory by mode over the terrain, first and last plan, energy per actuator group over time
+    beside the plan's prediction) to this PNG; with several runs, ``<stem>_<name>_<robot>.png`` beside it."""
     json: bool = False
     """Print the summaries as one JSON object instead of tables."""
     quiet: bool = False
@@ -52,68 +77,69 @@ def _progress(label: str, quiet: bool):
     return cb
 
 
-def _one(name: str, robot: str, args: RunArgs) -> dict:
+def _xy_pair(text: str, label: str) -> tuple[float, float]:
+    from m4jax.planning.cli import _xy
+
+    return _xy(text.replace("x", ","), label)
+
+
+def _terrains(args: RunArgs) -> list[Terrain | str]:
+    """What to run: scenario names, the user's map, or a generated world (validated, :mod:`m4jax._exit` codes)."""
+    from m4jax import _exit
+
+    chosen = [k for k, v in (("--heightmap", args.heightmap), ("--world", args.world), ("--all", args.all or None))
+              if v is not None]
+    if len(chosen) > 1:
+        raise _exit.CliError(_exit.USAGE, f"pass at most one of --heightmap, --world, --all (got {', '.join(chosen)})")
+    if args.heightmap is not None:
+        from m4jax.planning.cli import heightmap_task
+
+        name, height, grid, start, goal = heightmap_task(args.heightmap, args.resolution, args.scale, args.start,
+                                                         args.goal)
+        with _exit.usage():
+            return [Terrain(name, height, grid, start, goal)]
+    if args.start is not None or args.goal is not None:
+        raise _exit.CliError(_exit.USAGE, "--start and --goal go with --heightmap (scenarios and generated worlds "
+                                          "bring their own)")
+    if args.world is not None:
+        from m4jax.loop.worlds import generated_world
+
+        with _exit.usage():
+            return [generated_world(WorldSpec(args.world, _xy_pair(args.size, "size"), args.tier))]
+    return list(SCENARIOS if args.all else (args.scenario,))
+
+
+def _check(terrain: Terrain | str, robots) -> None:
+    """A user's task is refused before the loop starts, with the planner's message: a start or goal off the map or
+    in a forbidden cell (USAGE), or no plan even on the true map (NO_PLAN)."""
+    from m4jax import _exit
+    from m4jax.loop.run import check_task
+
+    if isinstance(terrain, str):
+        return
+    for robot in robots:
+        with _exit.usage():
+            p = check_task(terrain, robot)
+        if not p.reachable:
+            raise _exit.CliError(_exit.NO_PLAN, f"{terrain.name}: the goal {terrain.goal} is unreachable for the "
+                                                f"{robot} from {terrain.start} even on the true map")
+
+
+def _one(terrain: Terrain | str, robot: str, args: RunArgs, png: Path | None) -> dict:
     cfg = LoopConfig(robot=robot, map=args.map, seed=args.seed, replan_s=args.replan_s, max_time_s=args.max_time_s,
                      plan_drive_W=args.plan_drive_W, power=args.power, world=WorldConfig(wheel_damping=args.wheel_damping))
+    name = terrain if isinstance(terrain, str) else terrain.name
     path = args.out / f"{name}_{robot}_{args.map}.npz"
     if not args.quiet:
         print(f"{name} / {robot} / map {args.map} -> {path}", file=sys.stderr, flush=True)
-    s = run(name, cfg, log_path=path, progress=_progress(f"{name} {robot}", args.quiet))
+    s = run(terrain, cfg, log_path=path, progress=_progress(f"{name} {robot}", args.quiet))
     s["log"] = str(path)
+    if png is not None:
+        from m4jax.loop.figure import draw_run
+
+        draw_run(png, path)
+        s["png"] = str(png)
     return s
-
-
-def _fmt(v, nd=0):
-    return "-" if v is None else f"{v:.{nd}f}"
-
-
-def summary_table(results: dict) -> str:
-    """Scenario rows: success, actuator and model energy, plan energy, thesis energy, time, distance, morphs."""
-    rows = []
-    for name, r in results.items():
-        th = THESIS_TABLE.get(name)
-        for robot in ("m4", "drone"):
-            s = r.get(robot)
-            if s is None:
-                continue
-            plan_e = s["planned"]["energy_J"]
-            rows.append((
-                name, robot, "yes" if s["success"] else "NO", _fmt(s["energy_actuator_J"]), _fmt(s["energy_model_J"]),
-                _fmt(plan_e), f"{100 * (plan_e / s['energy_actuator_J'] - 1):+.0f}%" if s["energy_actuator_J"] else "-",
-                _fmt(th and th[robot][0]), _fmt(s["time_s"], 1), _fmt(th and th[robot][1], 2),
-                _fmt(s["distance_m"], 1), _fmt(th and th[robot][2]), s["morphs"], ",".join(m for m in s["modes_used"]),
-            ))
-    header = ("scenario", "robot", "goal", "measured J", "model J", "plan J", "plan vs measured", "thesis J", "time s",
-              "thesis s", "dist m", "thesis m", "morphs", "modes")
-    return _table(rows, header)
-
-
-def mode_table(results: dict) -> str:
-    """Predicted (the plan on the true map) vs measured (the meter) energy per mode, J."""
-    rows = []
-    for name, r in results.items():
-        for robot in ("m4", "drone"):
-            s = r.get(robot)
-            if s is None:
-                continue
-            pred, meas = s.get("predicted_by_mode_J", {}), s["energy_actuator_by_mode_J"]
-            for mode in sorted(set(pred) | set(meas)):
-                p, m = pred.get(mode), meas.get(mode)
-                rows.append((name, robot, mode, _fmt(p), _fmt(m),
-                             f"{100 * (p / m - 1):+.0f}%" if p is not None and m else "-"))
-    return _table(rows, ("scenario", "robot", "mode", "predicted J", "measured J", "predicted vs measured"))
-
-
-def verdicts(results: dict) -> list[str]:
-    out = []
-    for name, r in results.items():
-        m4, dr = r.get("m4"), r.get("drone")
-        if m4 and dr:
-            out.append(f"{name}: M4 measured {m4['energy_actuator_J']:.0f} J vs drone {dr['energy_actuator_J']:.0f} J "
-                       f"({'M4 lower' if m4['energy_actuator_J'] < dr['energy_actuator_J'] else 'M4 NOT lower'}); "
-                       f"model {m4['energy_model_J']:.0f} vs {dr['energy_model_J']:.0f} J; M4 flew: "
-                       f"{'fly' in m4['modes_used']}")
-    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -126,14 +152,24 @@ def main(argv: list[str] | None = None) -> int:
 def _main(args: RunArgs) -> int:
     from m4jax import _exit
 
-    names = SCENARIOS if args.all else (args.scenario,)
+    if args.png is not None:
+        _exit.check_output(args.png, "--png")
+    _exit.check_output_dir(args.out, "--out")
+    terrains = _terrains(args)
     robots = ("m4", "drone") if args.all or args.robot == "both" else (args.robot,)
+    for t in terrains:
+        _check(t, robots)
+    many = len(terrains) * len(robots) > 1
     results: dict = {}
     with _exit.usage():
-        for name in names:
-            if name not in SCENARIOS:
-                raise ValueError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}")
-            results[name] = {robot: _one(name, robot, args) for robot in robots}
+        for t in terrains:
+            name = t if isinstance(t, str) else t.name
+            results[name] = {}
+            for robot in robots:
+                png = args.png
+                if png is not None and many:
+                    png = png.with_name(f"{png.stem}_{name}_{robot}.png")
+                results[name][robot] = _one(t, robot, args, png)
     if args.json:
         print(json.dumps(results))
     else:

@@ -6,6 +6,8 @@ unicode)::
     times (T,), poses (T, 7) x y z qw qx qy qz, modes (T,) str      one frame per log tick (10 Hz)
     tasks (T,) str                      follower task per frame (drive, morph, takeoff, fly, land, idle)
     energy_actuator_J (T,), energy_model_J (T,)   cumulative energies at each frame
+    energy_groups (G,) str, energy_group_J (T, G)  cumulative measured energy per actuator group at each frame
+    predicted_t (n,), predicted_J (n,)  the true-map plan's cumulative energy over its own time (its prediction)
     cloud_points (N, 3), cloud_frame (N,)          camera points (world), subsampled, with their frame
     height, resolution, origin, start, goal        the ground-truth terrain under the run
     plan_waypoints (K, 3), plan_modes (K,)         the plan on the true map from the start (the "planned" row)
@@ -40,6 +42,9 @@ class RunRecorder:
         self.tasks: list[str] = []
         self.e_act: list[float] = []
         self.e_model: list[float] = []
+        self.e_groups: list[list[float]] = []
+        self.group_names: tuple[str, ...] = ()
+        self.predicted: tuple[np.ndarray, np.ndarray] | None = None
         self.cloud: list[np.ndarray] = []
         self.cloud_frame: list[np.ndarray] = []
         self.plans: list[tuple[float, float, np.ndarray, list[str]]] = []
@@ -48,7 +53,12 @@ class RunRecorder:
         self.status = "running"
         self.summary: dict = {}
 
-    def frame(self, t: float, pose7: np.ndarray, mode: str, task: str, e_act: float, e_model: float) -> int:
+    def frame(self, t: float, pose7: np.ndarray, mode: str, task: str, e_act: float, e_model: float,
+              e_groups: dict[str, float] | None = None) -> int:
+        """Append one frame; ``e_groups`` is the meter's cumulative energy per group (J), same keys every frame."""
+        if e_groups is not None:
+            self.group_names = tuple(e_groups)
+            self.e_groups.append([float(v) for v in e_groups.values()])
         self.times.append(float(t))
         self.poses.append(np.asarray(pose7, np.float64).copy())
         self.modes.append(mode)
@@ -86,6 +96,11 @@ class RunRecorder:
             start=np.asarray(t.start, np.float64), goal=np.asarray(t.goal, np.float64),
             status=np.asarray(self.status), summary_json=np.asarray(json.dumps(self.summary)),
         )
+        if self.e_groups and len(self.e_groups) == len(self.times):
+            a["energy_groups"] = np.asarray(self.group_names, dtype=str)
+            a["energy_group_J"] = np.asarray(self.e_groups, np.float64).reshape(len(self.times), -1)
+        if self.predicted is not None:
+            a["predicted_t"], a["predicted_J"] = self.predicted
         if self.cloud:
             a["cloud_points"] = np.concatenate(self.cloud)
             a["cloud_frame"] = np.concatenate(self.cloud_frame)

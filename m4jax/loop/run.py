@@ -34,6 +34,7 @@ import numpy as np
 from m4jax.loop.follow import Follower, FollowerConfig, Task, tasks_from_plan
 from m4jax.loop.log import RunRecorder
 from m4jax.loop.metrics import EnergyMeter, model_energy, path_length, plan_energy_by_mode
+from m4jax.loop.outcome import cause
 from m4jax.loop.queries import (
     drive_score,
     footprint_max_fn,
@@ -81,6 +82,10 @@ class LoopConfig:
     """Parameter set of the energy meter's power model (:func:`m4jax.energy.power.params`): ``physical`` (DC
     motors, momentum-theory rotors, avionics) or ``thesis`` (1 W drive, 60 W fly, 30 W morph)."""
     goal_tol_m: float = 0.35
+    stuck_s: float | None = 60.0
+    """Stop the run as stuck once the robot has not come ``stuck_progress_m`` closer to the goal (its best distance
+    so far) for this long (simulated s); None: run to the time limit."""
+    stuck_progress_m: float = 0.5
     snap_tolerance_m: float = 0.8
     """Start/goal cells the current map forbids snap to the nearest allowed cell within this (m)."""
     world: WorldConfig = WorldConfig()
@@ -112,6 +117,8 @@ class LoopState:
     morphs: int = 0
     plan_wall_s: float = 0.0
     last_plan_error: str = ""
+    last_failed: bool = False
+    """The latest replan failed (no plan, or the planner raised)."""
     first_plan: object = None
     """The loop's first accepted plan."""
     # -- the current plan's progress (hysteresis) ------------------------------------------------------------
@@ -133,6 +140,12 @@ class LoopState:
     pending_pts: np.ndarray | None = None
     """``(n, 3)`` camera points waiting for the next logged frame."""
     final_approach: bool = False
+    best_goal_m: float = float("inf")
+    """Least distance to the goal so far, m (the stuck watchdog)."""
+    best_t: float = 0.0
+    """When ``best_goal_m`` last improved by ``stuck_progress_m``."""
+    stuck: bool = False
+    timed_out: bool = False
     fell: str = ""
     """Why the run stopped off the terrain ("" while it has not)."""
 
@@ -176,6 +189,28 @@ def _make_plan(terrain: Terrain, drone: bool, height, xy, *, snap: float, model:
     return plan(height, terrain.grid, xy, terrain.goal, energy=model, traversability=trav, snap_tolerance_m=snap)
 
 
+def check_task(terrain: Terrain, robot: str = "m4", energy: EnergyModel | None = None):
+    """The robot's plan on the true map from the terrain's start, with no snapping: ``ValueError`` (the planner's
+    message) when the start or goal is off the map or in a cell the loop's ground score forbids. The plan may be
+    unreachable (``Plan.reachable``); :func:`run` refuses such a task."""
+    return _make_plan(terrain, robot == "drone", terrain.height, terrain.start, snap=0.0,
+                      model=energy or calibrated_modes())
+
+
+def predicted_curve(p) -> tuple[np.ndarray, np.ndarray]:
+    """``(t_s, energy_J)`` (n,) each: a plan's cumulative energy at the ends of its segments and switches, in the
+    order it executes them, from ``(0, 0)``; piecewise linear in between."""
+    t, e = [0.0], [0.0]
+    events = list(p.events)
+    for i, seg in enumerate(p.segments):
+        t.append(t[-1] + float(seg.time_s))
+        e.append(e[-1] + float(seg.energy_J))
+        if i < len(events):
+            t.append(t[-1] + float(events[i][3]))
+            e.append(e[-1] + float(events[i][2]))
+    return np.asarray(t), np.asarray(e)
+
+
 def _start(terrain: Terrain, cfg: LoopConfig, energy: EnergyModel, log_path) -> _Run:
     """Build the world, the reference plan on the true map, the map, the follower and the meters."""
     drone = cfg.robot == "drone"
@@ -190,6 +225,7 @@ def _start(terrain: Terrain, cfg: LoopConfig, energy: EnergyModel, log_path) -> 
     if not truth_plan.reachable:
         raise ValueError(f"scenario {terrain.name!r}: the goal is unreachable even on the true map")
     rec.truth_plan = (np.asarray(truth_plan.waypoints, np.float32), list(truth_plan.modes))
+    rec.predicted = predicted_curve(truth_plan)
     mapper = TruthMap(terrain.height, grid) if cfg.map == "truth" else SensedMap(
         grid, RayCameras(cfg.sensors, cfg.seed), ground_z=world.ground_z(terrain.start))
     follower = Follower(world, cfg.follower, flight_posture=drone)
@@ -239,9 +275,11 @@ def _replan(r: _Run, s: LoopState, reason: str):
         p, err = None, e
     s = dataclasses.replace(s, plan_wall_s=s.plan_wall_s + (time.perf_counter() - t0))
     if err is not None:
-        return dataclasses.replace(s, plan_failures=s.plan_failures + 1, last_plan_error=str(err)[:200]), None
+        return dataclasses.replace(s, plan_failures=s.plan_failures + 1, last_plan_error=str(err)[:200],
+                                   last_failed=True), None
     if not p.reachable:
-        return dataclasses.replace(s, plan_failures=s.plan_failures + 1), None
+        return dataclasses.replace(s, plan_failures=s.plan_failures + 1, last_failed=True), None
+    s = dataclasses.replace(s, last_failed=False)
     task = r.follower.task
     if cfg.keep_margin_m is not None and reason == "periodic" and task is not None and task is s.cur_task:
         path = task.waypoints[:, :2]
@@ -285,7 +323,7 @@ def _log_frame(r: _Run, s: LoopState, t: float) -> LoopState:
     if s.last_frame is not None:
         last = s.last_frame
         e_model += model_energy(np.array([last[0], t]), np.stack([last[1], p]), [last[2], mode], r.energy)["total_J"]
-    r.rec.frame(t, pose, mode, r.follower.kind, r.meter.total_J, e_model)
+    r.rec.frame(t, pose, mode, r.follower.kind, r.meter.total_J, e_model, r.meter.J)
     if s.pending_pts is not None:
         r.rec.points(s.pending_pts)
     return dataclasses.replace(s, e_model=e_model, last_frame=(t, p, mode), path_pts=(*s.path_pts, p),
@@ -343,6 +381,18 @@ def _check_fall(r: _Run, s: LoopState) -> LoopState:
     return s
 
 
+def _check_stuck(r: _Run, s: LoopState) -> LoopState:
+    """The stuck watchdog (``LoopConfig.stuck_s``): sets ``stuck`` when the best distance to the goal has not
+    improved by ``stuck_progress_m`` for ``stuck_s``."""
+    cfg = r.cfg
+    dist = float(np.hypot(*(np.asarray(r.terrain.goal) - r.world.data.qpos[:2])))
+    if dist < s.best_goal_m - cfg.stuck_progress_m or not np.isfinite(s.best_goal_m):
+        return dataclasses.replace(s, best_goal_m=dist, best_t=s.t)
+    if cfg.stuck_s is not None and s.t - s.best_t > cfg.stuck_s:
+        return dataclasses.replace(s, stuck=True)
+    return s
+
+
 def _maybe_flush(r: _Run, s: LoopState, progress) -> LoopState:
     """Every ``flush_s`` of simulated time: rewrite the log with the summary so far, and report it."""
     if s.t < s.next_flush:
@@ -391,9 +441,17 @@ def run(terrain: Terrain | str, cfg: LoopConfig = LoopConfig(), energy: EnergyMo
             s = _check_fall(r, s)
             if s.fell:
                 break
+            if s.t >= s.next_log - 1e-9:  # at the log rate
+                s = _check_stuck(r, s)
+                if s.stuck:
+                    break
             s = _maybe_flush(r, s, progress)
+        else:
+            s = dataclasses.replace(s, timed_out=True)
         s = _log_frame(r, s, s.t)
-        r.rec.status = f"failed: {s.fell}" if s.fell else "done"
+        r.rec.status = (f"failed: {s.fell}" if s.fell else
+                        f"failed: stuck (no {cfg.stuck_progress_m:g} m closer to the goal in {cfg.stuck_s:g} s) at "
+                        f"t = {s.t:.2f} s" if s.stuck else "failed: time limit" if s.timed_out else "done")
     except Exception as err:
         r.rec.status = f"crashed: {type(err).__name__}: {err}"
         r.rec.summary = _summary(r, s)
@@ -421,7 +479,7 @@ def _summary(r: _Run, s: LoopState) -> dict:
     on_ground = follower.posture == ("fly" if cfg.robot == "drone" else "drive") and follower.done
     success = bool(rec.status == "done" and follower.done and goal_dist <= cfg.goal_tol_m and R[2, 2] > 0.8 and on_ground)
     fp = s.first_plan
-    return {
+    out = {
         "scenario": terrain.name, "robot": cfg.robot, "map": cfg.map, "seed": cfg.seed, "status": rec.status,
         "success": success, "goal_dist_m": round(goal_dist, 3), "time_s": round(float(s.t), 2),
         "distance_m": round(path_length(pos), 2),
@@ -449,4 +507,7 @@ def _summary(r: _Run, s: LoopState) -> dict:
         "fly_timeouts": follower.fly_timeouts, "plans_kept": s.kept,
         "modes_used": sorted(set(modes)), "wall_s": round(time.perf_counter() - r.wall0, 1),
         "plan_wall_s": round(s.plan_wall_s, 1),
+        "tipped": bool(R[2, 2] <= 0.8), "last_plan_failed": bool(s.last_failed),
     }
+    out["cause"] = cause(out)
+    return out

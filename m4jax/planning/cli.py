@@ -118,6 +118,21 @@ def load_task(args: PlanArgs):
     return t.name, t.height, t.grid, start, goal
 
 
+def heightmap_task(path: Path, resolution: float | None, scale: float | None, start: str | None,
+                   goal: str | None):
+    """``(name, height, grid, start, goal)`` of a user's height map and ``X,Y`` start and goal, as ``--heightmap``
+    reads them: a bad file is a :data:`m4jax._exit.DATA` / ``NO_INPUT`` error, a missing or malformed start or
+    goal a ``USAGE`` error (:class:`m4jax._exit.CliError`)."""
+    with _exit.data():
+        from m4jax.terrain.io import load_heightmap
+
+        height, grid = load_heightmap(path, resolution=resolution, scale=scale)
+    with _exit.usage():
+        if start is None or goal is None:
+            raise ValueError("--heightmap needs --start X,Y and --goal X,Y")
+        return path.stem, height, grid, _xy(start, "start"), _xy(goal, "goal")
+
+
 def run_pair(height, grid: GridSpec, start, goal, energy, costmap="energy", snap=0.0) -> tuple[Plan, Plan | None]:
     m4 = plan(height, grid, start, goal, energy=energy, costmap=costmap, snap_tolerance_m=snap)
     has_fly = any(not m.ground for m in energy.modes)
@@ -173,16 +188,10 @@ def _main(args: PlanArgs) -> int:
         if out is not None:
             _exit.check_output(out, what)
     if args.heightmap is not None:
-        with _exit.data():
-            from m4jax.terrain.io import load_heightmap
-
-            height, grid = load_heightmap(args.heightmap, resolution=args.resolution, scale=args.scale)
+        name, height, grid, start, goal = heightmap_task(args.heightmap, args.resolution, args.scale, args.start,
+                                                         args.goal)
     with _exit.usage():
-        if args.heightmap is not None:
-            if args.start is None or args.goal is None:
-                raise ValueError("--heightmap needs --start X,Y and --goal X,Y")
-            name, start, goal = args.heightmap.stem, _xy(args.start, "start"), _xy(args.goal, "goal")
-        else:
+        if args.heightmap is None:
             name, height, grid, start, goal = load_task(args)
         energy = args.energy.model()
         energy = energy.restrict(tuple(m.strip() for m in args.modes.split(",")))
