@@ -10,6 +10,9 @@ Tasks (``kind``):
 * ``fly``     - a reference point moves along the 3-D flight polyline at the fly speed (it waits when the robot
   lags by more than ``lag_m``); on a sensed map its height never drops below the mapped terrain under the
   footprint plus the clearance (raise-only, so a wall seen late is cleared).
+* ``back``    - blocked while driving (wheels turning, chassis not moving: high-centred on a rail, pressed
+  against a step the map scored drivable): reverse straight for ``backoff_s``, then resume the queue; the blocked
+  spot is reported (:meth:`Follower.pop_blocked`) so the loop can forbid it and replan.
 * ``land``    - vertical descent at ``descent_mps`` above the landing point until the wheels or belly touch the
   ground, then the thrust is ramped out.
 
@@ -69,7 +72,7 @@ def tasks_from_plan(plan, energy: EnergyModel, drone: bool = False) -> list[Task
     return tasks
 
 
-MODE_OF_TASK = {"drive": "drive", "morph": "morph", "takeoff": "fly", "fly": "fly", "land": "fly"}
+MODE_OF_TASK = {"drive": "drive", "back": "drive", "morph": "morph", "takeoff": "fly", "fly": "fly", "land": "fly"}
 """The energy model's mode that each task kind runs in."""
 
 
@@ -106,6 +109,13 @@ class FollowerConfig:
     settle_s: float = 0.3
     """Pause after a morph or touchdown before the next task."""
     yaw_torque_m: float = 0.02
+    blocked_s: float = 2.5
+    """A drive task whose forward command is at least ``blocked_cmd_mps`` while the chassis moves slower than
+    ``blocked_speed_mps`` for this long is blocked (a ``back`` task follows)."""
+    blocked_cmd_mps: float = 0.25
+    blocked_speed_mps: float = 0.05
+    backoff_mps: float = 0.3
+    backoff_s: float = 1.5
     fly_timeout_s: float = 15.0
     """A fly task that has not reached its end after (path length / fly speed) x 2 + this gives up and lands where
     it is (the loop replans on the ground), so a flight blocked by terrain the map did not show cannot hover for
@@ -141,6 +151,9 @@ class Follower:
         self.done = False
         self.failed = ""
         self.fly_timeouts = 0
+        self._blocked_t = 0.0
+        self._blocked: list[tuple[np.ndarray, float]] = []
+        self.blocked_events = 0
 
     # -- queue -------------------------------------------------------------------------------------------------
     def set_tasks(self, tasks: list[Task]) -> None:
@@ -166,6 +179,11 @@ class Follower:
                 spot = self.landing_spot(self.task.waypoints[0, :2])
                 if spot is not None:
                     self.task = Task("land", np.array([[spot[0], spot[1], self.task.waypoints[0, 2]]]))
+
+    def pop_blocked(self) -> list[tuple[np.ndarray, float]]:
+        """``[(xy, yaw), ...]``: where the robot was blocked since the last call (chassis position and heading)."""
+        out, self._blocked = self._blocked, []
+        return out
 
     @property
     def mode(self) -> str:
@@ -209,8 +227,27 @@ class Follower:
         # ground can take: they slip and that slip costs energy); slowing down is immediate.
         v = min(v, self._v + cfg.accel_mps2 * dt * cfg.ground_every)
         self._v = v
+        stalled = v >= cfg.blocked_cmd_mps and speed < cfg.blocked_speed_mps
+        self._blocked_t = self._blocked_t + dt * cfg.ground_every if stalled else 0.0
+        if self._blocked_t > cfg.blocked_s:
+            self._blocked_t = 0.0
+            self._blocked.append((xy, w.yaw()))
+            self.blocked_events += 1
+            self.tasks.insert(0, task)
+            self.task, self.t_task, self._v = Task("back", duration_s=cfg.backoff_s), 0.0, 0.0
+            self._turn = ("drive", 0.0)
+            w.data.ctrl[w.wheel] = 0.0
+            return
         w.data.ctrl[w.wheel] = C.wheel_speeds(v, om, w.wheel_radius_m, cfg.ground)
         w.data.ctrl[w.thrust] = 0.0
+
+    def _back(self, task: Task, dt: float) -> None:
+        w = self.w
+        v = -self.cfg.backoff_mps if self.t_task < task.duration_s else 0.0
+        w.data.ctrl[w.wheel] = C.wheel_speeds(v, 0.0, w.wheel_radius_m, self.cfg.ground)
+        w.data.ctrl[w.thrust] = 0.0
+        if self.t_task >= task.duration_s + self.cfg.settle_s:
+            self._next()
 
     def _morph(self, task: Task, dt: float) -> None:
         w = self.w

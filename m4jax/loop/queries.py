@@ -26,11 +26,34 @@ def drive_score(height, resolution: float):
     return classical_traversability(height, resolution)
 
 
-def forbidden_cells(height: np.ndarray, resolution: float, energy: EnergyModel) -> np.ndarray:
-    """``(H, W)`` bool: cells a ground mode may not enter on this ``(H, W)`` map (score below the threshold,
-    inflated by the robot radius). The map's edge does not inflate here: :func:`path_blocked` asks about cells on
-    the map only."""
-    forb = ground_forbidden(drive_score(height, resolution), energy.traversability_threshold,
+def drive_score_blocked(height, resolution: float, blocked: np.ndarray | None = None):
+    """:func:`drive_score` with the ``(H, W)`` bool cells where the robot was blocked scored 0."""
+    score = drive_score(height, resolution)
+    if blocked is None or not blocked.any():
+        return score
+    return np.where(blocked, 0.0, np.asarray(score)).astype(np.float32)
+
+
+def mark_blocked(blocked: np.ndarray, grid: GridSpec, xy, yaw: float, ahead_m: tuple[float, float] = (0.1, 0.55),
+                 half_width_m: float = 0.25) -> None:
+    """Set (in place) the cells of the ``(H, W)`` mask under the strip ahead of a blocked robot at ``xy``, heading
+    ``yaw``: ``ahead_m`` along the heading from the chassis centre, ``half_width_m`` to each side."""
+    u = np.arange(ahead_m[0], ahead_m[1] + 1e-9, 0.5 * grid.resolution)
+    v = np.arange(-half_width_m, half_width_m + 1e-9, 0.5 * grid.resolution)
+    uu, vv = np.meshgrid(u, v)
+    c, s = np.cos(yaw), np.sin(yaw)
+    pts = np.stack([xy[0] + c * uu - s * vv, xy[1] + s * uu + c * vv], -1).reshape(-1, 2)
+    rc = grid.world_to_cell(pts)
+    ok = (rc[:, 0] >= 0) & (rc[:, 0] < grid.shape[0]) & (rc[:, 1] >= 0) & (rc[:, 1] < grid.shape[1])
+    blocked[rc[ok, 0], rc[ok, 1]] = True
+
+
+def forbidden_cells(height: np.ndarray, resolution: float, energy: EnergyModel,
+                    blocked: np.ndarray | None = None) -> np.ndarray:
+    """``(H, W)`` bool: cells a ground mode may not enter on this ``(H, W)`` map (score below the threshold, or a
+    cell of ``blocked``, inflated by the robot radius). The map's edge does not inflate here: :func:`path_blocked`
+    asks about cells on the map only."""
+    forb = ground_forbidden(drive_score_blocked(height, resolution, blocked), energy.traversability_threshold,
                             energy.robot_radius_m / resolution, edge=False)
     return np.asarray(forb)
 

@@ -36,11 +36,12 @@ from m4jax.loop.log import RunRecorder
 from m4jax.loop.metrics import EnergyMeter, model_energy, path_length, plan_energy_by_mode
 from m4jax.loop.outcome import cause
 from m4jax.loop.queries import (
-    drive_score,
+    drive_score_blocked,
     footprint_max_fn,
     forbidden_cells,
     landing_spot_fn,
     length_left,
+    mark_blocked,
     path_blocked,
 )
 from m4jax.loop.sensing import RayCameras, SensedMap, SensorConfig, TruthMap
@@ -169,6 +170,8 @@ class _Run:
     t_max: float
     z_floor: float
     """Below every ground point: a chassis under it has left the world."""
+    blocked: np.ndarray
+    """``(H, W)`` bool, changed in place: cells where the robot was blocked while driving (forbidden from then on)."""
     wall0: float
 
     @property
@@ -180,12 +183,12 @@ class _Run:
         return next(md.power_W / md.speed_mps for md in self.plan_energy.modes if md.ground)
 
 
-def _make_plan(terrain: Terrain, drone: bool, height, xy, *, snap: float, model: EnergyModel):
+def _make_plan(terrain: Terrain, drone: bool, height, xy, *, snap: float, model: EnergyModel, blocked=None):
     """The robot's plan on ``height`` from ``xy`` to the terrain's goal (the drone's, or the M4's on the loop's
-    ground score)."""
+    ground score, 0 where the robot was ``blocked``)."""
     if drone:
         return drone_plan(height, terrain.grid, xy, terrain.goal, energy=model)
-    trav = {"drive": drive_score(height, terrain.grid.resolution)}
+    trav = {"drive": drive_score_blocked(height, terrain.grid.resolution, blocked)}
     return plan(height, terrain.grid, xy, terrain.goal, energy=model, traversability=trav, snap_tolerance_m=snap)
 
 
@@ -235,7 +238,8 @@ def _start(terrain: Terrain, cfg: LoopConfig, energy: EnergyModel, log_path) -> 
     t_max = cfg.max_time_s or (2.5 if cfg.map == "truth" else 4.0) * truth_plan.time_s + 30.0
     return _Run(terrain=terrain, cfg=cfg, energy=energy, plan_energy=plan_energy, world=world, rec=rec,
                 truth_plan=truth_plan, mapper=mapper, follower=follower, meter=meter, t_max=t_max,
-                z_floor=float(np.min(terrain.height)) - 1.0, wall0=wall0)
+                z_floor=float(np.min(terrain.height)) - 1.0, wall0=wall0,
+                blocked=np.zeros(grid.shape, bool))
 
 
 def _sense(r: _Run, s: LoopState) -> LoopState:
@@ -245,7 +249,7 @@ def _sense(r: _Run, s: LoopState) -> LoopState:
     s = dataclasses.replace(s, pending_pts=r.mapper.observe(r.world, s.t),
                             next_sense=s.next_sense + 1.0 / r.cfg.sensors.rate_hz)
     if r.follower.kind == "drive" and not r.drone:
-        forb = forbidden_cells(r.mapper.height(), r.terrain.grid.resolution, r.energy)
+        forb = forbidden_cells(r.mapper.height(), r.terrain.grid.resolution, r.energy, r.blocked)
         if path_blocked(r.follower.task.waypoints[:, :2], r.world.data.qpos[:2], forb, r.terrain.grid):
             s = dataclasses.replace(s, need_plan=True, invalid_replans=s.invalid_replans + 1)
     return s
@@ -270,7 +274,7 @@ def _replan(r: _Run, s: LoopState, reason: str):
     t0 = time.perf_counter()
     try:
         p, err = _make_plan(r.terrain, r.drone, r.mapper.height(), xy, snap=cfg.snap_tolerance_m,
-                            model=r.plan_energy), None
+                            model=r.plan_energy, blocked=r.blocked), None
     except (ValueError, RuntimeError) as e:  # start/goal forbidden on this map, extraction stall
         p, err = None, e
     s = dataclasses.replace(s, plan_wall_s=s.plan_wall_s + (time.perf_counter() - t0))
@@ -286,7 +290,7 @@ def _replan(r: _Run, s: LoopState, reason: str):
         left = length_left(path, xy)
         advanced = s.cur_left - left
         s = dataclasses.replace(s, cur_left=left)
-        forb = forbidden_cells(r.mapper.height(), r.terrain.grid.resolution, r.energy)
+        forb = forbidden_cells(r.mapper.height(), r.terrain.grid.resolution, r.energy, r.blocked)
         valid = not path_blocked(path, xy, forb, r.terrain.grid, horizon_m=np.inf)
         per_m = r.drive_J_per_m
         remaining = s.cur_E - per_m * (s.cur_L0 - left)
@@ -364,6 +368,9 @@ def _physics_step(r: _Run, s: LoopState, dt: float) -> LoopState:
     mujoco.mj_step(r.world.model, r.world.data)
     r.meter.step(dt, f.mode)
     s = dataclasses.replace(s, t=s.t + dt)
+    for xy, yaw in f.pop_blocked():  # the robot could not drive on: forbid the spot ahead, replan after backing off
+        mark_blocked(r.blocked, r.terrain.grid, xy, yaw)
+        s = dataclasses.replace(s, need_plan=True)
     if f.kind != s.prev_kind:
         s = dataclasses.replace(s, morphs=s.morphs + (s.prev_kind == "morph"), prev_kind=f.kind)
     return s
@@ -504,7 +511,7 @@ def _summary(r: _Run, s: LoopState) -> dict:
         "prediction_error_pct": (round(100.0 * (truth_plan.energy_J / meter.total_J - 1.0), 2)
                                  if meter.total_J > 0 else None),
         "plans": s.plans, "plan_failures": s.plan_failures, "invalid_replans": s.invalid_replans,
-        "fly_timeouts": follower.fly_timeouts, "plans_kept": s.kept,
+        "fly_timeouts": follower.fly_timeouts, "plans_kept": s.kept, "blocked_events": follower.blocked_events,
         "modes_used": sorted(set(modes)), "wall_s": round(time.perf_counter() - r.wall0, 1),
         "plan_wall_s": round(s.plan_wall_s, 1),
         "tipped": bool(R[2, 2] <= 0.8), "last_plan_failed": bool(s.last_failed),
