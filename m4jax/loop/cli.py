@@ -83,9 +83,12 @@ def _xy_pair(text: str, label: str) -> tuple[float, float]:
     return _xy(text.replace("x", ","), label)
 
 
-def _terrains(args: RunArgs) -> list[Terrain | str]:
-    """What to run: scenario names, the user's map, or a generated world (validated, :mod:`m4jax._exit` codes)."""
+def _terrains(args: RunArgs, robots) -> list[Terrain | str]:
+    """What to run: scenario names, the user's map, or a generated world. A user's task is refused before the loop
+    starts, with the planner's message (:mod:`m4jax._exit` codes): a bad file (DATA / NO_INPUT), a start or goal off
+    the map, not finite or in a forbidden cell (USAGE), no plan even on the true map (NO_PLAN)."""
     from m4jax import _exit
+    from m4jax.loop.run import check_task
 
     chosen = [k for k, v in (("--heightmap", args.heightmap), ("--world", args.world), ("--all", args.all or None))
               if v is not None]
@@ -96,6 +99,12 @@ def _terrains(args: RunArgs) -> list[Terrain | str]:
 
         name, height, grid, start, goal = heightmap_task(args.heightmap, args.resolution, args.scale, args.start,
                                                          args.goal)
+        for robot in robots:
+            with _exit.usage():
+                p = check_task(height, grid, start, goal, robot)
+            if not p.reachable:
+                raise _exit.CliError(_exit.NO_PLAN, f"{name}: the goal {goal} is unreachable for the {robot} from "
+                                                    f"{start} even on the true map")
         with _exit.usage():
             return [Terrain(name, height, grid, start, goal)]
     if args.start is not None or args.goal is not None:
@@ -107,22 +116,6 @@ def _terrains(args: RunArgs) -> list[Terrain | str]:
         with _exit.usage():
             return [generated_world(WorldSpec(args.world, _xy_pair(args.size, "size"), args.tier))]
     return list(SCENARIOS if args.all else (args.scenario,))
-
-
-def _check(terrain: Terrain | str, robots) -> None:
-    """A user's task is refused before the loop starts, with the planner's message: a start or goal off the map or
-    in a forbidden cell (USAGE), or no plan even on the true map (NO_PLAN)."""
-    from m4jax import _exit
-    from m4jax.loop.run import check_task
-
-    if isinstance(terrain, str):
-        return
-    for robot in robots:
-        with _exit.usage():
-            p = check_task(terrain, robot)
-        if not p.reachable:
-            raise _exit.CliError(_exit.NO_PLAN, f"{terrain.name}: the goal {terrain.goal} is unreachable for the "
-                                                f"{robot} from {terrain.start} even on the true map")
 
 
 def _one(terrain: Terrain | str, robot: str, args: RunArgs, png: Path | None) -> dict:
@@ -155,10 +148,8 @@ def _main(args: RunArgs) -> int:
     if args.png is not None:
         _exit.check_output(args.png, "--png")
     _exit.check_output_dir(args.out, "--out")
-    terrains = _terrains(args)
     robots = ("m4", "drone") if args.all or args.robot == "both" else (args.robot,)
-    for t in terrains:
-        _check(t, robots)
+    terrains = _terrains(args, robots)
     many = len(terrains) * len(robots) > 1
     results: dict = {}
     with _exit.usage():

@@ -66,6 +66,14 @@ class GroundGains:
     stall_s: float = 1.0
     corner_mps: float = 0.3
     """Speed when reaching a vertex where the robot will stop to turn (``v <= corner + k_stop (d - switch)``)."""
+    heading_switch_m: float = 0.08
+    """Plans with headings: the next leg starts (and its turn in place) once the robot is this close to its vertex."""
+    heading_realign_m: float = 0.5
+    """Plans with headings: a drift above ``turn_start_rad`` stops the robot for an unplanned turn in place only while
+    the leg's end is farther than this (closer, the bearing to it swings with a few cm of offset)."""
+    heading_turn_rad: float = 0.1
+    """Plans with headings: a leg whose planned heading differs from the robot's yaw by more than this starts with a
+    turn in place, at ``min_turn_rad_s`` (the on-the-spot command the energy calibration measures)."""
 
 
 def closest_on_path(path_xy: np.ndarray, p: np.ndarray) -> tuple[int, float, np.ndarray]:
@@ -153,6 +161,68 @@ def ground_command(path_xy: np.ndarray, xy: np.ndarray, yaw: float, prev_err: fl
         if turn > g.turn_start_rad:
             v = min(v, g.corner_mps + g.k_stop * max(float(np.linalg.norm(a_)) - g.switch_m, 0.0))
     return v, w, err, end_dist, ("drive", 0.0)
+
+
+def heading_command(path_xy: np.ndarray, headings: np.ndarray, xy: np.ndarray, yaw: float, prev_err: float, dt: float,
+                    g: GroundGains, state: tuple[str, float, int] = ("drive", 0.0, -1), speed_mps: float = 0.0,
+                    yaw_rate: float | None = None) -> tuple[float, float, float, float, tuple[str, float, int]]:
+    """Command ``(v, w, heading_error, distance_left, state)`` that executes a plan with headings: at each waypoint
+    where the planned heading changes, stop and turn in place to it, then drive straight along the leg.
+
+    ``headings[i]`` is the yaw the plan holds leaving waypoint ``i`` toward ``i + 1`` (a leg whose heading points
+    away from its direction is driven backward). A leg starts once the robot is within ``heading_switch_m`` of its
+    first vertex; if its heading differs from the robot's yaw by more than ``heading_turn_rad``, the robot brakes
+    until slower than ``spin_below_mps`` and turns in place at the constant command ``min_turn_rad_s`` (the rate
+    the energy calibration measures, so a planned turn costs what the plan charged) until within
+    ``turn_done_rad``. While driving, the robot aims its front (or its back, on a backward leg) at the leg's end
+    and drives straight (``w = 0``); a drift above ``turn_start_rad`` farther than ``heading_realign_m`` from the
+    leg's end stops it for a turn in place again. A turn
+    that stalls (as in :func:`ground_command`) falls back to turning while driving. ``state`` is
+    ``(mode, stall_s, leg)``, mode ``"drive"``, ``"turn"`` (planned), ``"align"`` (after a drift) or ``"arc"``."""
+    j, left = next_vertex(path_xy, xy, g.heading_switch_m)
+    j = min(max(j, state[2] + 1), len(path_xy) - 1)  # legs only advance (near a corner the closest leg may flip)
+    end_dist = float(np.linalg.norm(path_xy[-1] - xy))
+    left = max(left, end_dist if left < 1e-6 else left)
+    leg = max(j - 1, 0)
+    vec = path_xy[j] - xy
+    if np.linalg.norm(vec) < 1e-3:
+        return 0.0, 0.0, 0.0, end_dist, ("drive", 0.0, leg)
+    seg = path_xy[min(leg + 1, len(path_xy) - 1)] - path_xy[leg]
+    h = float(headings[leg])
+    backward = bool(np.linalg.norm(seg) > 1e-9 and abs(float(wrap(h - np.arctan2(seg[1], seg[0])))) > np.pi / 2)
+    aim = float(np.arctan2(vec[1], vec[0])) + (np.pi if backward else 0.0)
+    err = float(wrap(aim - yaw))
+    near_end = np.linalg.norm(vec) < g.heading_realign_m and abs(err) < np.pi / 2  # close: no new turns
+    mode, stall, prev_leg = state
+    # "turn": the planned turn at a leg's start, to the leg's heading h; "align": an unplanned turn to the bearing
+    # of the leg's end after a drift; "arc": a stalled turn, turning while driving.
+    if leg != prev_leg:
+        mode, stall = ("turn", 0.0) if abs(float(wrap(h - yaw))) > g.heading_turn_rad else ("drive", 0.0)
+    elif mode == "drive" and abs(err) > g.turn_start_rad and not near_end:
+        mode, stall = "align", 0.0
+    turn_err = float(wrap(h - yaw)) if mode == "turn" else err
+    if mode in ("turn", "align", "arc") and abs(turn_err) < g.turn_done_rad:
+        mode, stall = "drive", 0.0
+    sign = -1.0 if backward else 1.0
+    pd = g.kp_heading * err + g.kd_heading * float(wrap(err - prev_err)) / dt
+    if mode in ("turn", "align"):
+        moving = speed_mps > g.spin_below_mps
+        slow = yaw_rate is not None and abs(yaw_rate) < g.stall_rad_s
+        stall = stall + dt if moving or slow else 0.0
+        if stall > g.stall_s:
+            mode, stall = "arc", 0.0
+        elif moving:
+            return 0.0, 0.0, err, end_dist, (mode, stall, leg)
+        else:
+            return 0.0, float(np.sign(turn_err) * g.min_turn_rad_s), err, end_dist, (mode, stall, leg)
+    if mode == "arc":
+        w = float(np.clip(pd, -g.max_turn_rad_s, g.max_turn_rad_s))
+        v = min(g.speed_mps * max(np.cos(err), 0.0), g.k_stop * left)
+        return sign * v, w, err, end_dist, ("arc", 0.0, leg)
+    v = min(g.speed_mps * max(np.cos(err), 0.0), g.k_stop * left)
+    if j + 1 < len(path_xy) and abs(float(wrap(float(headings[j]) - h))) > g.heading_turn_rad:
+        v = min(v, g.corner_mps + g.k_stop * max(float(np.linalg.norm(vec)) - g.heading_switch_m, 0.0))
+    return sign * v, 0.0, err, end_dist, ("drive", 0.0, leg)
 
 
 def wheel_speeds(v: float, w: float, radius_m: float, g: GroundGains) -> np.ndarray:

@@ -55,11 +55,11 @@ def draw_run(png: str | os.PathLike, log: str | os.PathLike) -> Path:
     im = ax.imshow(h, origin="lower", extent=extent, cmap="gist_earth", alpha=0.85)
     fig.colorbar(im, ax=ax, label="terrain height m", shrink=0.8)
     plans = _plans(d)
-    for (wps, modes), style, lbl in ((plans[0] if plans else None, "--", "first plan"),
-                                     (plans[-1] if len(plans) > 1 else None, ":", "last plan")):
-        del modes
-        if wps is not None:
-            ax.plot(wps[:, 0], wps[:, 1], style, color="white", lw=1.6, alpha=0.9, label=lbl)
+    for k, style, lbl in ((0, "--", "first plan"), (len(plans) - 1, ":", "last plan")):
+        if k < 0 or (k == 0 and lbl == "last plan"):
+            continue
+        wps = plans[k][0]
+        ax.plot(wps[:, 0], wps[:, 1], style, color="white", lw=1.6, alpha=0.9, label=lbl)
     pos, modes = d["poses"][:, :3], np.asarray(d["modes"])
     _draw_path(ax, pos, modes, lw=2.4)
     ax.plot(*d["start"], "^", color="lime", ms=10, mec="k", label="start")

@@ -45,6 +45,9 @@ class Task:
     """Morph time."""
     to_mode: str = ""
     """Posture after a morph: ``"drive"`` or ``"fly"``."""
+    headings: np.ndarray | None = None
+    """``(k,)`` planned yaw leaving each drive waypoint (a plan with headings), or None: the follower picks its own
+    (drive straight at the next vertex, turn on the spot beyond ``GroundGains.turn_start_rad``)."""
 
 
 def tasks_from_plan(plan, energy: EnergyModel, drone: bool = False) -> list[Task]:
@@ -60,7 +63,9 @@ def tasks_from_plan(plan, energy: EnergyModel, drone: bool = False) -> list[Task
     for i, seg in enumerate(segs):
         w = np.asarray(seg.waypoints, float)
         ground = names[seg.mode].ground
-        tasks.append(Task("drive" if ground else "fly", w))
+        h = getattr(seg, "headings", None)  # plans with headings (per waypoint, NaN in flight)
+        h = np.asarray(h, float) if h is not None and len(h) == len(w) and np.isfinite(h).all() else None
+        tasks.append(Task("drive", w, headings=h) if ground else Task("fly", w))
         if i + 1 < len(segs):
             src, dst = seg.mode, segs[i + 1].mode
             sw = next(s for s in energy.switches if s.src == src and s.dst == dst)
@@ -110,10 +115,10 @@ class FollowerConfig:
     """Pause after a morph or touchdown before the next task."""
     yaw_torque_m: float = 0.02
     blocked_s: float = 2.5
-    """A drive task whose forward command is at least ``blocked_cmd_mps`` while the chassis moves slower than
-    ``blocked_speed_mps`` for this long is blocked (a ``back`` task follows)."""
+    """A drive task whose forward command stays at least ``blocked_cmd_mps`` for this long while the chassis moves
+    less than ``blocked_m`` is blocked (a ``back`` task follows)."""
     blocked_cmd_mps: float = 0.25
-    blocked_speed_mps: float = 0.05
+    blocked_m: float = 0.15
     backoff_mps: float = 0.3
     backoff_s: float = 1.5
     fly_timeout_s: float = 15.0
@@ -134,6 +139,7 @@ class Follower:
         self.posture = "fly" if flight_posture else "drive"
         self._err = 0.0
         self._turn = ("drive", 0.0)
+        self._hturn: tuple[str, float, int] = ("drive", 0.0, -1)
         self._v = 0.0
         self._k = 0
         self._s = 0.0
@@ -152,6 +158,8 @@ class Follower:
         self.failed = ""
         self.fly_timeouts = 0
         self._blocked_t = 0.0
+        self._blocked_xy: np.ndarray | None = None
+        self._back_dir = 1.0
         self._blocked: list[tuple[np.ndarray, float]] = []
         self.blocked_events = 0
 
@@ -166,6 +174,7 @@ class Follower:
         self.t_task = 0.0
         self._s = self._sv = self._touch = 0.0
         self._z_ref = None
+        self._hturn = ("drive", 0.0, -1)
         if self.task is None:
             self.done = True
             return
@@ -215,8 +224,13 @@ class Follower:
         xy = w.data.qpos[:2].copy()
         path = task.waypoints[:, :2]
         speed = float(np.hypot(*w.data.qvel[:2]))
-        v, om, err, end, self._turn = C.ground_command(path, xy, w.yaw(), self._err, dt * cfg.ground_every,
-                                                       cfg.ground, self._turn, speed, float(w.data.qvel[5]))
+        if task.headings is not None:
+            v, om, err, end, self._hturn = C.heading_command(path, task.headings, xy, w.yaw(), self._err,
+                                                             dt * cfg.ground_every, cfg.ground, self._hturn, speed,
+                                                             float(w.data.qvel[5]))
+        else:
+            v, om, err, end, self._turn = C.ground_command(path, xy, w.yaw(), self._err, dt * cfg.ground_every,
+                                                           cfg.ground, self._turn, speed, float(w.data.qvel[5]))
         self._err = err
         if end < cfg.reach_m:
             w.data.ctrl[w.wheel] = 0.0
@@ -225,15 +239,22 @@ class Follower:
             return
         # Forward speed ramps up at accel_mps2 (a step to cruise speed spins the wheels up faster than the
         # ground can take: they slip and that slip costs energy); slowing down is immediate.
-        v = min(v, self._v + cfg.accel_mps2 * dt * cfg.ground_every)
+        step = cfg.accel_mps2 * dt * cfg.ground_every
+        v = min(v, max(self._v, 0.0) + step) if v >= 0 else max(v, min(self._v, 0.0) - step)
         self._v = v
-        stalled = v >= cfg.blocked_cmd_mps and speed < cfg.blocked_speed_mps
-        self._blocked_t = self._blocked_t + dt * cfg.ground_every if stalled else 0.0
+        # Blocked: commanded forward for blocked_s and the chassis moved less than blocked_m (it may vibrate in
+        # place at a few cm/s, high-centred on a rail or pressed against a step).
+        pushing = abs(v) >= cfg.blocked_cmd_mps
+        if not pushing or self._blocked_xy is None or np.linalg.norm(xy - self._blocked_xy) > cfg.blocked_m:
+            self._blocked_t, self._blocked_xy = 0.0, (xy if pushing else None)
+        else:
+            self._blocked_t += dt * cfg.ground_every
         if self._blocked_t > cfg.blocked_s:
-            self._blocked_t = 0.0
-            self._blocked.append((xy, w.yaw()))
+            self._blocked_t, self._blocked_xy = 0.0, None
+            self._blocked.append((xy, w.yaw() + (np.pi if v < 0 else 0.0)))  # the spot in the direction of travel
             self.blocked_events += 1
             self.tasks.insert(0, task)
+            self._back_dir = 1.0 if v >= 0 else -1.0  # back off against the direction of travel
             self.task, self.t_task, self._v = Task("back", duration_s=cfg.backoff_s), 0.0, 0.0
             self._turn = ("drive", 0.0)
             w.data.ctrl[w.wheel] = 0.0
@@ -243,7 +264,7 @@ class Follower:
 
     def _back(self, task: Task, dt: float) -> None:
         w = self.w
-        v = -self.cfg.backoff_mps if self.t_task < task.duration_s else 0.0
+        v = -np.sign(self._back_dir) * self.cfg.backoff_mps if self.t_task < task.duration_s else 0.0
         w.data.ctrl[w.wheel] = C.wheel_speeds(v, 0.0, w.wheel_radius_m, self.cfg.ground)
         w.data.ctrl[w.thrust] = 0.0
         if self.t_task >= task.duration_s + self.cfg.settle_s:

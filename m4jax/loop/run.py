@@ -192,12 +192,16 @@ def _make_plan(terrain: Terrain, drone: bool, height, xy, *, snap: float, model:
     return plan(height, terrain.grid, xy, terrain.goal, energy=model, traversability=trav, snap_tolerance_m=snap)
 
 
-def check_task(terrain: Terrain, robot: str = "m4", energy: EnergyModel | None = None):
-    """The robot's plan on the true map from the terrain's start, with no snapping: ``ValueError`` (the planner's
-    message) when the start or goal is off the map or in a cell the loop's ground score forbids. The plan may be
-    unreachable (``Plan.reachable``); :func:`run` refuses such a task."""
-    return _make_plan(terrain, robot == "drone", terrain.height, terrain.start, snap=0.0,
-                      model=energy or calibrated_modes())
+def check_task(height, grid, start, goal, robot: str = "m4", energy: EnergyModel | None = None):
+    """The robot's plan on the true ``(H, W)`` map ``height`` from ``start`` to ``goal``, with no snapping, as the
+    loop makes it: ``ValueError`` (the planner's message) when the start or goal is off the map, not finite, or in a
+    cell the loop's ground score forbids. The plan may be unreachable (``Plan.reachable``); :func:`run` refuses
+    such a task."""
+    energy = energy or calibrated_modes()
+    if robot == "drone":
+        return drone_plan(height, grid, start, goal, energy=energy)
+    return plan(height, grid, start, goal, energy=energy,
+                traversability={"drive": drive_score_blocked(height, grid.resolution)})
 
 
 def predicted_curve(p) -> tuple[np.ndarray, np.ndarray]:
