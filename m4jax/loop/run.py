@@ -87,6 +87,10 @@ class LoopConfig:
     """Stop the run as stuck once the robot has not come ``stuck_progress_m`` closer to the goal (its best distance
     so far) for this long (simulated s); None: run to the time limit."""
     stuck_progress_m: float = 0.5
+    edge_margin_m: float = 0.3
+    """The loop's planner treats this band along the map's edge as forbidden ground (the costmap already keeps the
+    robot radius from the edge): beyond the height field there is nothing, and a robot that overshoots a corner
+    of a path along the edge drives off it."""
     snap_tolerance_m: float = 0.8
     """Start/goal cells the current map forbids snap to the nearest allowed cell within this (m)."""
     world: WorldConfig = WorldConfig()
@@ -243,7 +247,16 @@ def _start(terrain: Terrain, cfg: LoopConfig, energy: EnergyModel, log_path) -> 
     return _Run(terrain=terrain, cfg=cfg, energy=energy, plan_energy=plan_energy, world=world, rec=rec,
                 truth_plan=truth_plan, mapper=mapper, follower=follower, meter=meter, t_max=t_max,
                 z_floor=float(np.min(terrain.height)) - 1.0, wall0=wall0,
-                blocked=np.zeros(grid.shape, bool))
+                blocked=_edge_band(grid, cfg.edge_margin_m))
+
+
+def _edge_band(grid, margin_m: float) -> np.ndarray:
+    """``(H, W)`` bool: the cells within ``margin_m`` of the map's edge."""
+    k = int(np.ceil(margin_m / grid.resolution - 1e-9))
+    band = np.zeros(grid.shape, bool)
+    if k > 0:
+        band[:k], band[-k:], band[:, :k], band[:, -k:] = True, True, True, True
+    return band
 
 
 def _sense(r: _Run, s: LoopState) -> LoopState:
@@ -519,6 +532,7 @@ def _summary(r: _Run, s: LoopState) -> dict:
         "modes_used": sorted(set(modes)), "wall_s": round(time.perf_counter() - r.wall0, 1),
         "plan_wall_s": round(s.plan_wall_s, 1),
         "tipped": bool(R[2, 2] <= 0.8), "last_plan_failed": bool(s.last_failed),
+        "last_plan_error": s.last_plan_error,
     }
     out["cause"] = cause(out)
     return out
