@@ -135,6 +135,14 @@ def test_mark_blocked_marks_the_strip_ahead():
     inside = (u >= 0.15) & (u <= 0.5) & (np.abs(v) <= 0.2)
     far = (u < 0.0) | (u > 0.65) | (np.abs(v) > 0.35)
     assert inside.sum() > 10 and mask[inside].all() and not mask[far].any()
+    # With the map: the rail the strip meets is forbidden along its length within 2.5 m, a separate post is not.
+    h = np.zeros(grid.shape, np.float32)
+    h[:, 25] = 0.15  # a rail at x = 2.55 m across the map
+    h[5, 10] = 0.3  # a post at (1.05, 0.55) m, not connected to it
+    mask = np.zeros(grid.shape, bool)
+    mark_blocked(mask, grid, np.array([2.2, 2.0]), 0.0, height=h)
+    rows = np.flatnonzero(mask[:, 25])
+    assert rows.min() == 0 and rows.max() == 39 and not mask[5, 10]
 
 
 def test_outcome_causes_in_order_of_precedence():

@@ -35,9 +35,12 @@ def drive_score_blocked(height, resolution: float, blocked: np.ndarray | None = 
 
 
 def mark_blocked(blocked: np.ndarray, grid: GridSpec, xy, yaw: float, ahead_m: tuple[float, float] = (0.1, 0.55),
-                 half_width_m: float = 0.25) -> None:
+                 half_width_m: float = 0.25, height: np.ndarray | None = None, raised_m: float = 0.06,
+                 feature_m: float = 2.5) -> None:
     """Set (in place) the cells of the ``(H, W)`` mask under the strip ahead of a blocked robot at ``xy``, heading
-    ``yaw``: ``ahead_m`` along the heading from the chassis centre, ``half_width_m`` to each side."""
+    ``yaw``: ``ahead_m`` along the heading from the chassis centre, ``half_width_m`` to each side; with the map's
+    ``(H, W)`` ``height``, also the raised feature the strip meets (cells more than ``raised_m`` above the ground
+    under the robot, 8-connected to a raised strip cell, within ``feature_m``)."""
     u = np.arange(ahead_m[0], ahead_m[1] + 1e-9, 0.5 * grid.resolution)
     v = np.arange(-half_width_m, half_width_m + 1e-9, 0.5 * grid.resolution)
     uu, vv = np.meshgrid(u, v)
@@ -46,6 +49,30 @@ def mark_blocked(blocked: np.ndarray, grid: GridSpec, xy, yaw: float, ahead_m: t
     rc = grid.world_to_cell(pts)
     ok = (rc[:, 0] >= 0) & (rc[:, 0] < grid.shape[0]) & (rc[:, 1] >= 0) & (rc[:, 1] < grid.shape[1])
     blocked[rc[ok, 0], rc[ok, 1]] = True
+    if height is None:
+        return
+    # The raised feature that stopped the robot (a rail, a bar, a low step the score let pass): every cell within
+    # feature_m of the robot that stands more than raised_m above the ground under it and is connected to a raised
+    # cell of the strip.
+    from scipy import ndimage
+
+    h = np.asarray(height)
+    r, c = grid.world_to_cell(np.asarray(xy, float))
+    k = int(np.ceil(feature_m / grid.resolution))
+    r0, r1, c0, c1 = max(r - k, 0), min(r + k + 1, grid.shape[0]), max(c - k, 0), min(c + k + 1, grid.shape[1])
+    win = h[r0:r1, c0:c1]
+    g = int(np.ceil(0.25 / grid.resolution))
+    ground = float(np.median(h[max(r - g, 0):r + g + 1, max(c - g, 0):c + g + 1]))
+    raised = win > ground + raised_m
+    seeds = np.zeros_like(raised)
+    inside = ok & (rc[:, 0] >= r0) & (rc[:, 0] < r1) & (rc[:, 1] >= c0) & (rc[:, 1] < c1)
+    seeds[rc[inside, 0] - r0, rc[inside, 1] - c0] = True
+    seeds &= raised
+    if not seeds.any():
+        return
+    labels, _ = ndimage.label(raised, structure=np.ones((3, 3)))
+    hit = np.unique(labels[seeds])
+    blocked[r0:r1, c0:c1] |= np.isin(labels, hit[hit > 0])
 
 
 def forbidden_cells(height: np.ndarray, resolution: float, energy: EnergyModel,
@@ -119,8 +146,9 @@ def footprint_max_fn(mapper, radius_m: float, ahead_m: float = 1.5):
 
 def landing_spot_fn(mapper, radius_m: float, search_m: float = 1.0, step_m: float = 0.15):
     """``fn(xy) -> (2,) xy or None``: the nearest cell centre within ``search_m`` of ``xy`` whose disc of
-    ``radius_m`` holds no mapped terrain more than ``step_m`` above the lowest terrain at that cell (so the rotors
-    clear the walls while landing); None if there is none."""
+    ``radius_m`` lies on the map and holds no mapped terrain more than ``step_m`` above the lowest terrain at that
+    cell (so the rotors clear the walls while landing) nor more than ``step_m`` below the highest (so the robot does
+    not land at a cliff's edge, where the first turn on the spot slides it over); None if there is none."""
     from scipy import ndimage
 
     grid = mapper.grid
@@ -131,6 +159,8 @@ def landing_spot_fn(mapper, radius_m: float, search_m: float = 1.0, step_m: floa
     def fn(xy):
         h = mapper.height()
         clear = ndimage.maximum_filter(h, footprint=disc, mode="nearest") - ndimage.minimum_filter(h, size=3) <= step_m
+        clear &= ndimage.maximum_filter(h, size=3) - ndimage.minimum_filter(h, footprint=disc, mode="nearest") <= step_m
+        clear[:k], clear[-k:], clear[:, :k], clear[:, -k:] = False, False, False, False  # the disc on the map
         r, c = grid.world_to_cell(np.asarray(xy, float))
         s = int(np.ceil(search_m / grid.resolution))
         r0, r1 = max(r - s, 0), min(r + s + 1, grid.shape[0])

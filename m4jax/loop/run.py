@@ -145,6 +145,9 @@ class LoopState:
     pending_pts: np.ndarray | None = None
     """``(n, 3)`` camera points waiting for the next logged frame."""
     final_approach: bool = False
+    escape_pending: bool = False
+    """An escape hop (:func:`_escape`) is under way: when its queue is done, replan instead of stopping."""
+    escapes: int = 0
     best_goal_m: float = float("inf")
     """Least distance to the goal so far, m (the stuck watchdog)."""
     best_t: float = 0.0
@@ -279,7 +282,7 @@ def _replan_due(r: _Run, s: LoopState) -> bool:
     can_replan = (f.kind in ("drive", "idle") and f.posture == ("fly" if r.drone else "drive")
                   and not (r.drone and s.plans > 0))
     due = s.need_plan or (not r.drone and s.t >= s.next_plan)
-    return bool(can_replan and due and not (f.done and s.plans))
+    return bool(can_replan and due and not (f.done and s.plans and not s.need_plan))
 
 
 def _replan(r: _Run, s: LoopState, reason: str):
@@ -314,6 +317,41 @@ def _replan(r: _Run, s: LoopState, reason: str):
         if valid and advanced >= cfg.keep_progress_m and p.energy_J > remaining - cfg.keep_margin_m * per_m:
             return dataclasses.replace(s, kept=s.kept + 1), None
     return s, p
+
+
+def _escape(r: _Run, s: LoopState) -> LoopState:
+    """The M4's way out when no plan can start where it stands (its cell and every cell within the snap tolerance
+    forbidden: high-centred on a rail it was blocked by, landed where the map now forbids): morph, fly to the
+    nearest cell the map allows (at least 0.5 m away), land, morph back; the loop replans once it is done."""
+    from m4jax.loop.follow import Task, tasks_from_plan
+
+    grid, xy = r.terrain.grid, r.world.data.qpos[:2].copy()
+    h = r.mapper.height()
+    ok = ~forbidden_cells(h, grid.resolution, r.energy, r.blocked) & ~r.blocked
+    cand = np.argwhere(ok)
+    if not len(cand):
+        return s
+    centres = np.asarray(grid.cell_to_world(cand), float)
+    d = np.linalg.norm(centres - xy, axis=1)
+    d = np.where(d < 0.5, np.inf, d)
+    if not np.isfinite(d.min()):
+        return s
+    target = tuple(centres[int(np.argmin(d))])
+    try:
+        p = drone_plan(h, grid, xy, target, energy=r.plan_energy)
+    except (ValueError, RuntimeError):
+        return s
+    if not p.reachable:
+        return s
+    sw = {(w.src, w.dst): w for w in r.energy.switches}
+    fly = next(m.name for m in r.energy.modes if not m.ground)
+    drive = next(m.name for m in r.energy.modes if m.ground)
+    tasks = [Task("morph", duration_s=sw[(drive, fly)].time_s, to_mode="fly"),
+             *tasks_from_plan(p, r.energy, drone=True),
+             Task("morph", duration_s=sw[(fly, drive)].time_s, to_mode="drive")]
+    r.rec.plan(s.t, p)
+    r.follower.set_tasks(tasks)
+    return dataclasses.replace(s, escape_pending=True, escapes=s.escapes + 1, cur_task=None, plans=s.plans + 1)
 
 
 def _take_plan(r: _Run, s: LoopState, p) -> LoopState:
@@ -367,6 +405,8 @@ def _goal_reached(r: _Run, s: LoopState) -> tuple[LoopState, bool]:
     f, cfg = r.follower, r.cfg
     if not (f.done and s.plans):
         return s, False
+    if s.escape_pending:  # the escape hop landed: plan on from here
+        return dataclasses.replace(s, escape_pending=False, need_plan=True), False
     world, d, goal = r.world, r.world.data, r.terrain.goal
     gap = np.asarray(goal) - d.qpos[:2]
     if (not r.drone and not s.final_approach and f.posture == "drive"
@@ -386,7 +426,7 @@ def _physics_step(r: _Run, s: LoopState, dt: float) -> LoopState:
     r.meter.step(dt, f.mode)
     s = dataclasses.replace(s, t=s.t + dt)
     for xy, yaw in f.pop_blocked():  # the robot could not drive on: forbid the spot ahead, replan after backing off
-        mark_blocked(r.blocked, r.terrain.grid, xy, yaw)
+        mark_blocked(r.blocked, r.terrain.grid, xy, yaw, height=r.mapper.height())
         s = dataclasses.replace(s, need_plan=True)
     if f.kind != s.prev_kind:
         s = dataclasses.replace(s, morphs=s.morphs + (s.prev_kind == "morph"), prev_kind=f.kind)
@@ -456,6 +496,9 @@ def run(terrain: Terrain | str, cfg: LoopConfig = LoopConfig(), energy: EnergyMo
                 if p is not None:
                     s = dataclasses.replace(s, plans=s.plans + 1, first_plan=s.first_plan or p)
                     s = _take_plan(r, s, p)
+                elif (not r.drone and s.last_failed and s.last_plan_error.startswith("start cell")
+                      and r.follower.posture == "drive"):
+                    s = _escape(r, s)
                 s = dataclasses.replace(s, need_plan=False, next_plan=s.t + cfg.replan_s)
             s = _maybe_log(r, s)
             s, stop = _goal_reached(r, s)
@@ -529,6 +572,7 @@ def _summary(r: _Run, s: LoopState) -> dict:
                                  if meter.total_J > 0 else None),
         "plans": s.plans, "plan_failures": s.plan_failures, "invalid_replans": s.invalid_replans,
         "fly_timeouts": follower.fly_timeouts, "plans_kept": s.kept, "blocked_events": follower.blocked_events,
+        "escapes": s.escapes,
         "modes_used": sorted(set(modes)), "wall_s": round(time.perf_counter() - r.wall0, 1),
         "plan_wall_s": round(s.plan_wall_s, 1),
         "tipped": bool(R[2, 2] <= 0.8), "last_plan_failed": bool(s.last_failed),
