@@ -6,8 +6,9 @@ noise, the CPU planner); the seed only enters the sensor noise and the log's clo
 
 Each physics step runs, in order: :func:`_sense` (cameras into the map at ``SensorConfig.rate_hz``, and the
 path-validity test), the replan (:func:`_replan_due`, :func:`_replan`, :func:`_take_plan`), :func:`_maybe_log`,
-:func:`_goal_reached` (stop, or the final straight approach), :func:`_physics_step` (follower, ``mj_step``,
-energy meter), :func:`_check_fall` and :func:`_maybe_flush`. The loop's own bookkeeping is a :class:`LoopState`,
+:func:`_goal_reached` (stop, the final straight approach, or a replan after an escape hop), :func:`_physics_step`
+(follower, ``mj_step``, energy meter, blocked spots into the map), :func:`_check_fall`, :func:`_check_stuck` (the
+watchdog, at the log rate) and :func:`_maybe_flush`. The loop's own bookkeeping is a :class:`LoopState`,
 replaced (never mutated) by those steps; the simulation objects of :class:`_Run` (MuJoCo data, follower, map,
 meter, recorder) change in place.
 
@@ -17,6 +18,11 @@ by the robot radius). A plan always starts on the ground, so the M4 replans only
 short and their altitude follows the map (see :mod:`m4jax.loop.follow`). The drone plans once at the start and
 then only adjusts its altitude to the map (raise-only).
 
+Where the map and the physics disagree: a drive the robot cannot make (wheels turning, chassis still) makes the
+follower back off and the loop forbid the spot and the raised feature there (``_Run.blocked``), then replan; when
+no plan can start where the robot stands, an escape hop flies it to the nearest allowed cell
+(:func:`m4jax.loop.escape.escape_hop`). A band of ``edge_margin_m`` along the map's edge is forbidden to the loop's planner.
+
 Unknown cells: the optimistic policy of :mod:`m4jax.loop.sensing`. Ground scores and forbidden cells:
 :mod:`m4jax.loop.queries`.
 """
@@ -24,6 +30,7 @@ Unknown cells: the optimistic policy of :mod:`m4jax.loop.sensing`. Ground scores
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import time
 from collections.abc import Callable
 from typing import Literal
@@ -31,10 +38,10 @@ from typing import Literal
 import mujoco
 import numpy as np
 
+from m4jax.loop.escape import escape_hop
 from m4jax.loop.follow import Follower, FollowerConfig, Task, tasks_from_plan
 from m4jax.loop.log import RunRecorder
-from m4jax.loop.metrics import EnergyMeter, model_energy, path_length, plan_energy_by_mode
-from m4jax.loop.outcome import cause
+from m4jax.loop.metrics import EnergyMeter, model_energy
 from m4jax.loop.queries import (
     drive_score_blocked,
     footprint_max_fn,
@@ -45,6 +52,7 @@ from m4jax.loop.queries import (
     path_blocked,
 )
 from m4jax.loop.sensing import RayCameras, SensedMap, SensorConfig, TruthMap
+from m4jax.loop.summary import predicted_curve, summary
 from m4jax.loop.world import World, WorldConfig, build_world, reset
 from m4jax.planning import drone_plan, plan
 from m4jax.planning.calibrated import calibrated_modes
@@ -146,7 +154,7 @@ class LoopState:
     """``(n, 3)`` camera points waiting for the next logged frame."""
     final_approach: bool = False
     escape_pending: bool = False
-    """An escape hop (:func:`_escape`) is under way: when its queue is done, replan instead of stopping."""
+    """An escape hop (:func:`m4jax.loop.escape.escape_hop`) is under way: when its queue is done, replan instead of stopping."""
     escapes: int = 0
     best_goal_m: float = float("inf")
     """Least distance to the goal so far, m (the stuck watchdog)."""
@@ -190,13 +198,19 @@ class _Run:
         return next(md.power_W / md.speed_mps for md in self.plan_energy.modes if md.ground)
 
 
-def _make_plan(terrain: Terrain, drone: bool, height, xy, *, snap: float, model: EnergyModel, blocked=None):
-    """The robot's plan on ``height`` from ``xy`` to the terrain's goal (the drone's, or the M4's on the loop's
-    ground score, 0 where the robot was ``blocked``)."""
+_PLAN_TAKES_HEADING = "start_heading_rad" in inspect.signature(plan).parameters
+"""Whether the planner plans over headings from a start yaw (then the loop passes the robot's yaw)."""
+
+
+def _make_plan(terrain: Terrain, drone: bool, height, xy, *, snap: float, model: EnergyModel, blocked=None,
+               yaw: float | None = None):
+    """The robot's plan on ``height`` from ``xy`` (heading ``yaw``, where the planner takes one) to the terrain's
+    goal (the drone's, or the M4's on the loop's ground score, 0 where the robot was ``blocked``)."""
     if drone:
         return drone_plan(height, terrain.grid, xy, terrain.goal, energy=model)
     trav = {"drive": drive_score_blocked(height, terrain.grid.resolution, blocked)}
-    return plan(height, terrain.grid, xy, terrain.goal, energy=model, traversability=trav, snap_tolerance_m=snap)
+    kw = {"start_heading_rad": float(yaw)} if yaw is not None and _PLAN_TAKES_HEADING else {}
+    return plan(height, terrain.grid, xy, terrain.goal, energy=model, traversability=trav, snap_tolerance_m=snap, **kw)
 
 
 def check_task(height, grid, start, goal, robot: str = "m4", energy: EnergyModel | None = None):
@@ -211,20 +225,6 @@ def check_task(height, grid, start, goal, robot: str = "m4", energy: EnergyModel
                 traversability={"drive": drive_score_blocked(height, grid.resolution)})
 
 
-def predicted_curve(p) -> tuple[np.ndarray, np.ndarray]:
-    """``(t_s, energy_J)`` (n,) each: a plan's cumulative energy at the ends of its segments and switches, in the
-    order it executes them, from ``(0, 0)``; piecewise linear in between."""
-    t, e = [0.0], [0.0]
-    events = list(p.events)
-    for i, seg in enumerate(p.segments):
-        t.append(t[-1] + float(seg.time_s))
-        e.append(e[-1] + float(seg.energy_J))
-        if i < len(events):
-            t.append(t[-1] + float(events[i][3]))
-            e.append(e[-1] + float(events[i][2]))
-    return np.asarray(t), np.asarray(e)
-
-
 def _start(terrain: Terrain, cfg: LoopConfig, energy: EnergyModel, log_path) -> _Run:
     """Build the world, the reference plan on the true map, the map, the follower and the meters."""
     drone = cfg.robot == "drone"
@@ -235,7 +235,8 @@ def _start(terrain: Terrain, cfg: LoopConfig, energy: EnergyModel, log_path) -> 
     wall0 = time.perf_counter()
     plan_energy = energy if cfg.plan_drive_W is None else dataclasses.replace(energy, modes=tuple(
         dataclasses.replace(md, power_W=float(cfg.plan_drive_W)) if md.ground else md for md in energy.modes))
-    truth_plan = _make_plan(terrain, drone, terrain.height, terrain.start, snap=cfg.snap_tolerance_m, model=energy)
+    truth_plan = _make_plan(terrain, drone, terrain.height, terrain.start, snap=cfg.snap_tolerance_m, model=energy,
+                            yaw=world.yaw())
     if not truth_plan.reachable:
         raise ValueError(f"scenario {terrain.name!r}: the goal is unreachable even on the true map")
     rec.truth_plan = (np.asarray(truth_plan.waypoints, np.float32), list(truth_plan.modes))
@@ -294,7 +295,7 @@ def _replan(r: _Run, s: LoopState, reason: str):
     t0 = time.perf_counter()
     try:
         p, err = _make_plan(r.terrain, r.drone, r.mapper.height(), xy, snap=cfg.snap_tolerance_m,
-                            model=r.plan_energy, blocked=r.blocked), None
+                            model=r.plan_energy, blocked=r.blocked, yaw=r.world.yaw()), None
     except (ValueError, RuntimeError) as e:  # start/goal forbidden on this map, extraction stall
         p, err = None, e
     s = dataclasses.replace(s, plan_wall_s=s.plan_wall_s + (time.perf_counter() - t0))
@@ -317,41 +318,6 @@ def _replan(r: _Run, s: LoopState, reason: str):
         if valid and advanced >= cfg.keep_progress_m and p.energy_J > remaining - cfg.keep_margin_m * per_m:
             return dataclasses.replace(s, kept=s.kept + 1), None
     return s, p
-
-
-def _escape(r: _Run, s: LoopState) -> LoopState:
-    """The M4's way out when no plan can start where it stands (its cell and every cell within the snap tolerance
-    forbidden: high-centred on a rail it was blocked by, landed where the map now forbids): morph, fly to the
-    nearest cell the map allows (at least 0.5 m away), land, morph back; the loop replans once it is done."""
-    from m4jax.loop.follow import Task, tasks_from_plan
-
-    grid, xy = r.terrain.grid, r.world.data.qpos[:2].copy()
-    h = r.mapper.height()
-    ok = ~forbidden_cells(h, grid.resolution, r.energy, r.blocked) & ~r.blocked
-    cand = np.argwhere(ok)
-    if not len(cand):
-        return s
-    centres = np.asarray(grid.cell_to_world(cand), float)
-    d = np.linalg.norm(centres - xy, axis=1)
-    d = np.where(d < 0.5, np.inf, d)
-    if not np.isfinite(d.min()):
-        return s
-    target = tuple(centres[int(np.argmin(d))])
-    try:
-        p = drone_plan(h, grid, xy, target, energy=r.plan_energy)
-    except (ValueError, RuntimeError):
-        return s
-    if not p.reachable:
-        return s
-    sw = {(w.src, w.dst): w for w in r.energy.switches}
-    fly = next(m.name for m in r.energy.modes if not m.ground)
-    drive = next(m.name for m in r.energy.modes if m.ground)
-    tasks = [Task("morph", duration_s=sw[(drive, fly)].time_s, to_mode="fly"),
-             *tasks_from_plan(p, r.energy, drone=True),
-             Task("morph", duration_s=sw[(fly, drive)].time_s, to_mode="drive")]
-    r.rec.plan(s.t, p)
-    r.follower.set_tasks(tasks)
-    return dataclasses.replace(s, escape_pending=True, escapes=s.escapes + 1, cur_task=None, plans=s.plans + 1)
 
 
 def _take_plan(r: _Run, s: LoopState, p) -> LoopState:
@@ -461,7 +427,7 @@ def _maybe_flush(r: _Run, s: LoopState, progress) -> LoopState:
     """Every ``flush_s`` of simulated time: rewrite the log with the summary so far, and report it."""
     if s.t < s.next_flush:
         return s
-    r.rec.summary = _summary(r, s)
+    r.rec.summary = summary(r, s)
     r.rec.flush()
     s = dataclasses.replace(s, next_flush=s.next_flush + r.cfg.flush_s)
     if progress:
@@ -498,7 +464,7 @@ def run(terrain: Terrain | str, cfg: LoopConfig = LoopConfig(), energy: EnergyMo
                     s = _take_plan(r, s, p)
                 elif (not r.drone and s.last_failed and s.last_plan_error.startswith("start cell")
                       and r.follower.posture == "drive"):
-                    s = _escape(r, s)
+                    s = escape_hop(r, s)
                 s = dataclasses.replace(s, need_plan=False, next_plan=s.t + cfg.replan_s)
             s = _maybe_log(r, s)
             s, stop = _goal_reached(r, s)
@@ -521,62 +487,11 @@ def run(terrain: Terrain | str, cfg: LoopConfig = LoopConfig(), energy: EnergyMo
                         f"t = {s.t:.2f} s" if s.stuck else "failed: time limit" if s.timed_out else "done")
     except Exception as err:
         r.rec.status = f"crashed: {type(err).__name__}: {err}"
-        r.rec.summary = _summary(r, s)
+        r.rec.summary = summary(r, s)
         r.rec.flush()
         raise
-    r.rec.summary = _summary(r, s)
+    r.rec.summary = summary(r, s)
     r.rec.flush()
     if progress:
         progress(r.rec.summary)
     return r.rec.summary
-
-
-def _summary(r: _Run, s: LoopState) -> dict:
-    """The run's summary so far (the keys of :func:`run`'s result)."""
-    terrain, cfg, energy, world, rec, meter = r.terrain, r.cfg, r.energy, r.world, r.rec, r.meter
-    truth_plan, follower = r.truth_plan, r.follower
-    times = np.asarray(rec.times)
-    pos = np.asarray(rec.poses).reshape(-1, 7)[:, :3]
-    modes = rec.modes
-    path = np.asarray(s.path_pts).reshape(-1, 3) if len(s.path_pts) == len(times) else pos
-    me = model_energy(times, path, modes, energy) if len(times) else {"total_J": 0.0, "J": {}, "m": {}, "s": {}}
-    xy = world.data.qpos[:2]
-    R = world.rotation()
-    goal_dist = float(np.hypot(*(np.asarray(terrain.goal) - xy)))
-    on_ground = follower.posture == ("fly" if cfg.robot == "drone" else "drive") and follower.done
-    success = bool(rec.status == "done" and follower.done and goal_dist <= cfg.goal_tol_m and R[2, 2] > 0.8 and on_ground)
-    fp = s.first_plan
-    out = {
-        "scenario": terrain.name, "robot": cfg.robot, "map": cfg.map, "seed": cfg.seed, "status": rec.status,
-        "success": success, "goal_dist_m": round(goal_dist, 3), "time_s": round(float(s.t), 2),
-        "distance_m": round(path_length(pos), 2),
-        "distance_by_mode_m": {k: round(v, 2) for k, v in me["m"].items()},
-        "time_by_mode_s": {k: round(v, 2) for k, v in me["s"].items()},
-        "morphs": int(s.morphs),
-        "energy_actuator_J": round(meter.total_J, 1),
-        "energy_actuator_by_group_J": {k: round(v, 1) for k, v in meter.J.items()},
-        "energy_actuator_by_mode_J": {k: round(v, 1) for k, v in meter.J_by_mode.items()},
-        "power_model": meter.params.name,
-        "energy_model_J": round(me["total_J"], 1),
-        "energy_model_by_mode_J": {k: round(v, 1) for k, v in me["J"].items()},
-        "planned": {"energy_J": round(truth_plan.energy_J, 1), "time_s": round(truth_plan.time_s, 2),
-                    "length_m": round(truth_plan.length_m, 2), "switches": truth_plan.mode_switches,
-                    "modes": sorted({s.mode for s in truth_plan.segments})},
-        "first_loop_plan_energy_J": round(fp.energy_J, 1) if fp is not None else None,
-        # predicted (the plan on the true map, in the loop's energy model) vs measured (the meter), per mode
-        "predicted_J": round(truth_plan.energy_J, 1),
-        "predicted_by_mode_J": {k: round(v, 1) for k, v in plan_energy_by_mode(truth_plan, r.energy).items()},
-        "first_loop_plan_by_mode_J": ({k: round(v, 1) for k, v in plan_energy_by_mode(fp, r.plan_energy).items()}
-                                      if fp is not None else None),
-        "prediction_error_pct": (round(100.0 * (truth_plan.energy_J / meter.total_J - 1.0), 2)
-                                 if meter.total_J > 0 else None),
-        "plans": s.plans, "plan_failures": s.plan_failures, "invalid_replans": s.invalid_replans,
-        "fly_timeouts": follower.fly_timeouts, "plans_kept": s.kept, "blocked_events": follower.blocked_events,
-        "escapes": s.escapes,
-        "modes_used": sorted(set(modes)), "wall_s": round(time.perf_counter() - r.wall0, 1),
-        "plan_wall_s": round(s.plan_wall_s, 1),
-        "tipped": bool(R[2, 2] <= 0.8), "last_plan_failed": bool(s.last_failed),
-        "last_plan_error": s.last_plan_error,
-    }
-    out["cause"] = cause(out)
-    return out
