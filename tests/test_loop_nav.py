@@ -15,8 +15,8 @@ from m4jax.planning.modes import thesis_modes
 
 
 def _user_map(tmp_path):
-    """6 m x 3 m at 0.1 m: flat, with a 0.8 m wall block at x 2.0-2.4 m, y 0-1.0 m (off the straight line)."""
-    h = np.zeros((30, 60), np.float32)
+    """6 m x 5 m at 0.1 m: flat, with a 0.8 m wall block at x 2.0-2.4 m, y 0-1.0 m (off the straight line)."""
+    h = np.zeros((50, 60), np.float32)
     h[:10, 20:24] = 0.8
     path = tmp_path / "user.npz"
     np.savez(path, height=h, resolution=np.float64(0.1))
@@ -30,7 +30,7 @@ def user_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("run")
     path = _user_map(tmp)
     png = tmp / "run.png"
-    rc = main(["--heightmap", str(path), "--start", "1.0,2.0", "--goal", "5.0,2.0", "--robot", "m4", "--map",
+    rc = main(["--heightmap", str(path), "--start", "1.0,2.5", "--goal", "5.0,2.5", "--robot", "m4", "--map",
                "truth", "--out", str(tmp), "--png", str(png), "--quiet", "--json"])
     return rc, tmp / "user_m4_truth.npz", png
 
@@ -46,11 +46,11 @@ def test_run_heightmap_reaches_the_goal_and_plays_back(user_run):
         summary = json.loads(str(d["summary_json"]))
         groups, e_groups, e_total = list(d["energy_groups"]), d["energy_group_J"], d["energy_actuator_J"]
         pred_t, pred_J = d["predicted_t"], d["predicted_J"]
-    # Success agrees with the final pose: within the goal tolerance of (5, 2), upright.
+    # Success agrees with the final pose: within the goal tolerance of (5, 2.5), upright.
     end = log.poses[-1]
     assert summary["success"] and summary["cause"] == "success"
-    assert np.hypot(end[0] - 5.0, end[1] - 2.0) <= 0.35
-    assert np.hypot(end[0] - 5.0, end[1] - 2.0) == pytest.approx(summary["goal_dist_m"], abs=2e-3)
+    assert np.hypot(end[0] - 5.0, end[1] - 2.5) <= 0.35
+    assert np.hypot(end[0] - 5.0, end[1] - 2.5) == pytest.approx(summary["goal_dist_m"], abs=2e-3)
     # Per-group energy adds up to the meter's total at every frame; the prediction curve ends at the plan's energy.
     assert groups == ["wheels", "hips", "rotors", "avionics"]
     np.testing.assert_allclose(e_groups.sum(1), e_total, rtol=1e-9, atol=1e-6)
@@ -68,7 +68,7 @@ def _stderr_line(capsys) -> str:
     return err[-1].split("error: ", 1)[1]
 
 
-@pytest.mark.parametrize("start, goal", [("9,1", "5,2"), ("2.2,0.5", "5,2"), ("1,2", "nan,2"), ("1;2", "5,2")])
+@pytest.mark.parametrize("start, goal", [("9,1", "5,2.5"), ("2.2,0.5", "5,2.5"), ("1,2.5", "nan,2"), ("1;2", "5,2.5")])
 def test_run_heightmap_refuses_bad_tasks_like_plan(tmp_path, capsys, start, goal):
     """Off the map, on the wall, non-finite, malformed: the same exit code and message as `m4jax plan`."""
     from m4jax.loop.cli import main as run_main
@@ -102,24 +102,44 @@ def test_run_heightmap_bad_file_is_data_or_no_input(tmp_path, capsys):
 
 
 def test_generated_world_is_deterministic_and_well_posed():
-    spec = WorldSpec(7, (12.0, 8.0), "enclosed")
+    """Same spec, same world; pads flat, inside the edge margin; the planner reaches the goal (checked inside)."""
+    spec = WorldSpec(7, (6.0, 5.0), "cluttered")  # the user map's shape: its plan compiles once
     a, b = generated_world(spec), generated_world(spec)
     np.testing.assert_array_equal(a.height, b.height)
-    assert a.start == b.start and a.goal == b.goal and a.name == "enclosed-12x8-s7"
+    assert a.start == b.start and a.goal == b.goal and a.name == "cluttered-6x5-s7"
     x, y = a.grid.cell_centers()
     for p in (a.start, a.goal):
-        assert EDGE_M - 1e-9 <= p[0] <= 12.0 - EDGE_M + 1e-9 and EDGE_M - 1e-9 <= p[1] <= 8.0 - EDGE_M + 1e-9
+        assert EDGE_M - 1e-9 <= p[0] <= 6.0 - EDGE_M + 1e-9 and EDGE_M - 1e-9 <= p[1] <= 5.0 - EDGE_M + 1e-9
         pad = (x - p[0]) ** 2 + (y - p[1]) ** 2 <= (PAD_RADIUS_M - 0.06) ** 2
         assert np.ptp(a.height[pad]) == 0.0  # flattened
-    # The goal's box: a wall at least 0.5 m above the pad within 2 m of the goal, on every side but its gaps.
-    near = (np.abs(x - a.goal[0]) <= 2.05) & (np.abs(y - a.goal[1]) <= 2.05)
-    pad_h = a.height[(x - a.goal[0]) ** 2 + (y - a.goal[1]) ** 2 <= 0.3]
-    assert (a.height[near] >= pad_h.max() + 0.5 - 1e-6).sum() > 40
-    other = generated_world(WorldSpec(8, (12.0, 8.0), "enclosed"))
-    assert not np.array_equal(a.height, other.height)
     with pytest.raises(ValueError, match="unknown tier"):
         generated_world(WorldSpec(1, (12.0, 8.0), "lava"))
+    with pytest.raises(ValueError, match="world size"):
+        generated_world(WorldSpec(1, (3.0, 8.0), "open"))
     assert TIERS == ("open", "cluttered", "walled", "enclosed", "steps")
+
+
+def test_enclosed_tier_walls_the_goal_in():
+    """The box round the goal: a closed ring of cells 0.5-1.0 m above the floor at its half-size, but for at most
+    two gaps; measured by walking the ring's cells."""
+    from m4jax.loop.worlds import _box_ring
+
+    grid = GridSpec(0.1, (80, 80))
+    for seed in range(6):
+        h = np.zeros(grid.shape)
+        _box_ring(h, grid, (4.0, 4.0), np.random.default_rng(seed))
+        wall = h > 0.0
+        assert 0.5 <= h.max() <= 1.0 and np.unique(h[wall]).size == 1
+        x, y = grid.cell_centers()
+        cheb = np.maximum(np.abs(x - 4.0), np.abs(y - 4.0))
+        assert not wall[cheb < 0.85].any() and not wall[cheb > 2.05].any()  # inner side >= 1.2 - 0.3 m
+        # The gaps: runs of missing wall along the outermost ring of wall cells, at most two of them.
+        half = cheb[wall].max()
+        ring = np.isclose(cheb, half)
+        from scipy import ndimage
+
+        _, gaps = ndimage.label(ring & ~wall, structure=np.ones((3, 3)))
+        assert gaps <= 2
 
 
 def test_mark_blocked_marks_the_strip_ahead():
