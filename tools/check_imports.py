@@ -4,7 +4,7 @@ Every ``import`` counts, at module level or inside a function (an import hidden 
 dependency). Modules are nodes; a circle is a strongly connected component of more than one module (or a
 module importing itself). Stages follow the pipeline, each allowed to import only earlier ones::
 
-    base (grid, _paths, _atomic, ...) < robot < energy < terrain < sensors < mapping < sim < traversability < planning
+    base (grid, _paths, _atomic, ...) < robot < energy < terrain < sensors < interop < mapping < sim < traversability < planning
       < loop < viewer < bench < cli
 
 Usage: ``python tools/check_imports.py`` (exit 1 and one line per problem when the graph breaks a rule).
@@ -18,7 +18,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 PKG = "m4jax"
-STAGES = ["base", "robot", "energy", "terrain", "sensors", "mapping", "sim", "traversability", "planning", "loop", "viewer",
+STAGES = ["base", "robot", "energy", "terrain", "sensors", "interop", "mapping", "sim", "traversability", "planning", "loop", "viewer",
           "bench", "cli"]
 """Pipeline order; a module's stage is its first package below ``m4jax`` (top-level modules are ``base``)."""
 

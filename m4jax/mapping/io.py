@@ -9,10 +9,10 @@ Sequence ``.npz`` format (``np.savez``; loaded with ``allow_pickle=False``):
 * ``stamps``  float ``(T,)`` seconds (optional);
 * ``truth_height`` ``(H, W)``, ``truth_origin`` ``(2,)``, ``truth_resolution`` ``()`` (optional ground truth).
 
-Bags: clouds are ``sensor_msgs/PointCloud2`` (float32/64 x, y, z fields); poses come from
-``nav_msgs/Odometry``, ``geometry_msgs/PoseStamped`` or ``tf2_msgs/TFMessage`` (the transform whose child frame
-is the cloud's frame, or ``tf_child``). Each cloud takes the pose nearest in time (within ``max_dt``); an
-``extrinsic`` (pose-frame to sensor) is composed on the right when the pose is of the body, not the sensor.
+Bags (streamed, :func:`iter_bag_frames`): clouds are ``sensor_msgs/PointCloud2`` (float32/64 x, y, z fields);
+poses come from ``nav_msgs/Odometry``, ``geometry_msgs/PoseStamped`` or the TF tree (``/tf`` + ``/tf_static``),
+interpolated to each cloud's stamp; an ``extrinsic`` (pose-frame to sensor) is composed on the right when the
+pose is of the body, not the sensor. Pose rows are ``wxyz_xyz`` (:mod:`m4jax.interop.poses`).
 """
 
 from __future__ import annotations
@@ -21,7 +21,6 @@ import dataclasses
 from collections.abc import Iterator
 from pathlib import Path
 
-import jaxlie
 import numpy as np
 
 from m4jax._atomic import atomic_path
@@ -176,76 +175,103 @@ def decode_pointcloud2(msg) -> np.ndarray:
     return np.stack([rec["x"], rec["y"], rec["z"]], axis=1).astype(np.float32)
 
 
-def _stamp(header) -> float:
-    return header.stamp.sec + 1e-9 * header.stamp.nanosec
+def _pose_samples(path, pose_topic: str, pose_type: str, max_dt: float):
+    """Pass 1 over the bag: every pose sample, as a TF tree (TFMessage topics, with ``/tf_static``) or as sorted
+    ``(times, rows, child)`` of an Odometry / PoseStamped topic."""
+    from m4jax.interop.bag import iter_messages, topics
+    from m4jax.interop.ros_messages import ODOMETRY, POSE_STAMPED, TF_MESSAGE, pose_row, stamp_s
+    from m4jax.interop.tf import TFTree
+
+    if pose_type == TF_MESSAGE:
+        tree, n = TFTree(tolerance_s=max_dt), 0
+        wanted = {pose_topic: (TF_MESSAGE,)}
+        if pose_topic != "/tf_static" and "/tf_static" in topics(path):
+            wanted["/tf_static"] = (TF_MESSAGE,)
+        for topic, _, _, m in iter_messages(path, wanted):
+            n += tree.add_message(m, static=topic == "/tf_static")
+        return tree, n
+    times, rows, child = [], [], ""
+    for _, mtype, _, m in iter_messages(path, {pose_topic: (ODOMETRY, POSE_STAMPED)}):
+        t = stamp_s(m.header)
+        if times and t < times[-1]:
+            raise ValueError(f"{path}: pose stamps on {pose_topic!r} are not monotonic ({t:.9f} s after "
+                             f"{times[-1]:.9f} s); re-record or sort the bag by header stamp")
+        pose = m.pose.pose if mtype == ODOMETRY else m.pose
+        times.append(t)
+        rows.append(pose_row(pose.position, pose.orientation))
+        child = m.child_frame_id if mtype == ODOMETRY else child
+    return (np.asarray(times), np.asarray(rows).reshape(-1, 7), child), len(times)
 
 
-def _pose7(p, o) -> np.ndarray:
-    return np.array([o.w, o.x, o.y, o.z, p.x, p.y, p.z], np.float64)
+def iter_bag_frames(path, cloud_topic: str, pose_topic: str, extrinsic=None, tf_child: str | None = None,
+                    max_dt: float = 0.1, world_frame: str | None = None, report: dict | None = None) -> Iterator[Frame]:
+    """Stream the frames of a ROS 1 (``.bag``) or ROS 2 (folder or ``.db3``/``.mcap``) bag, one cloud at a time.
+
+    Poses are read first (one pass over the pose topics; clouds stay on disk), then each cloud takes the pose of
+    its frame at its header stamp, interpolated (translation linearly, rotation by slerp) between the samples
+    around it:
+
+    * ``nav_msgs/Odometry`` / ``geometry_msgs/PoseStamped``: the pose topic's samples; a cloud farther than
+      ``max_dt`` from every sample is skipped.
+    * ``tf2_msgs/TFMessage`` (``/tf``, plus ``/tf_static`` when the bag has it): the TF tree's transform from
+      ``tf_child`` (default: the cloud's ``frame_id``) to ``world_frame`` (default: the root of that frame's
+      tree); a cloud more than ``max_dt`` outside the samples of an edge is skipped. A frame TF does not know is a
+      ValueError naming it and the frames it knows.
+
+    ``extrinsic`` (pose-frame to sensor, ``wxyz_xyz``) is composed on the right when the pose is of the body.
+    ``report`` (a dict, filled as the stream runs) counts clouds read, pose samples, matched and skipped.
+    Non-monotonic pose stamps and wrong message types are ValueErrors naming the topic.
+    """
+    from m4jax.interop.bag import iter_messages, topics
+    from m4jax.interop.ros_messages import POINT_CLOUD2, TF_MESSAGE, stamp_s
+    from m4jax.interop.tf import compose, interpolate
+
+    report = {} if report is None else report
+    have = topics(path)
+    for topic in (cloud_topic, pose_topic):
+        if topic not in have:
+            raise ValueError(f"{path}: no topic {topic!r}; topics are {sorted(have)}")
+    samples, n_poses = _pose_samples(path, pose_topic, have[pose_topic], max_dt)
+    ext = None if extrinsic is None else np.asarray(extrinsic, np.float64)
+    report.update(clouds=0, poses=n_poses, matched=0, skipped=0)
+    for _, _, _, m in iter_messages(path, {cloud_topic: (POINT_CLOUD2,)}):
+        report["clouds"] += 1
+        stamp = stamp_s(m.header)
+        if have[pose_topic] == TF_MESSAGE:
+            source = (tf_child or m.header.frame_id).lstrip("/")
+            if source not in samples.frames:
+                raise ValueError(f"{path}: TF has no frame {source!r} (the cloud's frame); its frames are "
+                                 f"{', '.join(samples.frames) or 'none'}; pass --tf-child FRAME")
+            try:
+                pose = samples.lookup(world_frame or samples.root(source), source, stamp)
+            except ValueError as err:
+                if "no transform at" not in str(err):
+                    raise
+                pose = None
+        else:
+            times, rows, _ = samples
+            if not len(times) or np.min(np.abs(times - stamp)) > max_dt:
+                pose = None
+            else:
+                pose = interpolate(times, rows, stamp, max_dt, pose_topic)
+        if pose is None:
+            report["skipped"] += 1
+            continue
+        if ext is not None:
+            pose = compose(pose, ext)
+        report["matched"] += 1
+        yield Frame(decode_pointcloud2(m), pose.astype(np.float32), stamp)
 
 
 def read_bag(path, cloud_topic: str, pose_topic: str, extrinsic=None, tf_child: str | None = None,
-             max_dt: float = 0.1) -> tuple[list[Frame], dict]:
-    """Frames from a ROS 1 (``.bag``) or ROS 2 (folder or ``.db3``/``.mcap``) bag. Returns ``(frames, report)``
-    where ``report`` counts clouds read, matched and skipped (no pose within ``max_dt``). A file that is not a
-    bag is a ValueError naming it."""
+             max_dt: float = 0.1, world_frame: str | None = None) -> tuple[list[Frame], dict]:
+    """Every frame of a bag (:func:`iter_bag_frames`, collected) and the report counting clouds read, pose samples,
+    matched and skipped (no pose within ``max_dt``). A file that is not a bag is a ValueError naming it."""
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"no such bag: {path}")
-    try:
-        return _read_bag(path, cloud_topic, pose_topic, extrinsic, tf_child, max_dt)
-    except (ValueError, FileNotFoundError, PermissionError):
-        raise
-    except Exception as err:  # rosbags' own errors on a file that is not a bag (ReaderError, ...)
-        raise ValueError(f"{path}: not a readable ROS 1 / ROS 2 bag ({type(err).__name__}: {err})") from None
-
-
-def _read_bag(path: Path, cloud_topic, pose_topic, extrinsic, tf_child, max_dt):
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
-
-    bag = path.parent if path.suffix in (".db3", ".mcap") and (path.parent / "metadata.yaml").exists() else path
-    clouds: list[tuple[float, str, np.ndarray]] = []
-    poses: list[tuple[float, np.ndarray, str]] = []
-    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
-        topics = {c.topic: c.msgtype for c in reader.connections}
-        for topic in (cloud_topic, pose_topic):
-            if topic not in topics:
-                raise ValueError(f"{path}: no topic {topic!r}; topics are {sorted(topics)}")
-        if not topics[cloud_topic].endswith("PointCloud2"):
-            raise ValueError(f"{path}: {cloud_topic!r} is {topics[cloud_topic]}, expected sensor_msgs/PointCloud2")
-        conns = [c for c in reader.connections if c.topic in (cloud_topic, pose_topic)]
-        for conn, _, raw in reader.messages(connections=conns):
-            msg = reader.deserialize(raw, conn.msgtype)
-            if conn.topic == cloud_topic:
-                clouds.append((_stamp(msg.header), msg.header.frame_id, decode_pointcloud2(msg)))
-            elif conn.msgtype.endswith("Odometry"):
-                poses.append((_stamp(msg.header), _pose7(msg.pose.pose.position, msg.pose.pose.orientation), msg.child_frame_id))
-            elif conn.msgtype.endswith("PoseStamped"):
-                poses.append((_stamp(msg.header), _pose7(msg.pose.position, msg.pose.orientation), ""))
-            elif conn.msgtype.endswith("TFMessage"):
-                for tr in msg.transforms:
-                    t = tr.transform
-                    poses.append((_stamp(tr.header), _pose7(t.translation, t.rotation), tr.child_frame_id))
-            else:
-                raise ValueError(f"{path}: pose topic {pose_topic!r} has type {conn.msgtype}; "
-                                 "expected nav_msgs/Odometry, geometry_msgs/PoseStamped or tf2_msgs/TFMessage")
-    ext = None if extrinsic is None else jaxlie.SE3(np.asarray(extrinsic, np.float32))
-    frames, skipped = [], 0
-    for stamp, frame_id, pts in clouds:
-        want = tf_child or (frame_id if topics[pose_topic].endswith("TFMessage") else None)
-        cand = [(abs(ps - stamp), p) for ps, p, child in poses if want is None or child == want]
-        if not cand:
-            skipped += 1
-            continue
-        dt, pose = min(cand, key=lambda c: c[0])
-        if dt > max_dt:
-            skipped += 1
-            continue
-        if ext is not None:
-            pose = np.asarray((jaxlie.SE3(pose.astype(np.float32)) @ ext).wxyz_xyz, np.float64)
-        frames.append(Frame(pts, pose.astype(np.float32), stamp))
-    report = {"clouds": len(clouds), "poses": len(poses), "matched": len(frames), "skipped": skipped}
+    report: dict = {}
+    frames = list(iter_bag_frames(path, cloud_topic, pose_topic, extrinsic, tf_child, max_dt, world_frame, report))
     return frames, report
 
 
