@@ -13,7 +13,7 @@ One concept per module:
 * :mod:`~m4jax.interop.clouds`: PLY and PCD clouds;
 * :mod:`~m4jax.interop.planfile`: the plan file of ``plan --save`` / ``view --plan``;
 * :mod:`~m4jax.interop.config`: YAML configs, elevation_mapping_cupy's keys;
-* :mod:`~m4jax.interop.runbag`: closed-loop run logs as bags.
+* :mod:`~m4jax.interop.export`: the bags m4jax writes (a plan with its costmaps; a closed-loop run).
 
 No module imports ``rosbags``, ``rasterio``, ``plyfile`` or ``pypcd4`` until a function needs it.
 """

@@ -44,14 +44,16 @@ class BagWriter:
         if self.path.exists() and not (self.path.is_dir() and (self.path / "metadata.yaml").exists()):
             raise ValueError(f"{self.path} exists and is not a rosbag2 folder; refusing to replace it")
         self._plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
-        self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+        # the bag is built as <tmp dir>/<name>, so the storage file inside is <name>.mcap as in the finished bag
+        self._tmpdir = self.path.with_name(f".{self.path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+        self._tmp = self._tmpdir / self.path.name
         self._conns: dict[str, object] = {}
         self._writer = None
 
     def __enter__(self) -> BagWriter:
         from rosbags.rosbag2 import Writer
 
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._tmpdir.mkdir(parents=True)
         self._writer = Writer(self._tmp, version=8, storage_plugin=self._plugin)
         self._writer.open()
         return self
@@ -81,7 +83,7 @@ class BagWriter:
                     shutil.rmtree(old, ignore_errors=True)
         finally:
             with contextlib.suppress(FileNotFoundError):
-                shutil.rmtree(self._tmp)
+                shutil.rmtree(self._tmpdir)
 
 
 def topics(path: str | os.PathLike) -> dict[str, str]:

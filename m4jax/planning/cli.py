@@ -72,7 +72,12 @@ class PlanArgs:
     scenario: Literal["hilly", "step", "enclosure", "maze"] = "step"
     """Built-in scenario (ignored with --heightmap)."""
     heightmap: Path | None = None
-    """Your own map: .npz (array 'height' + 'resolution') or .png (+ --resolution, --scale)."""
+    """Your own map: .npz (array 'height' + 'resolution'), .png (+ --resolution, --scale), a GeoTIFF DEM, or a bag
+    (rosbag2 folder / .mcap / .db3 / ROS 1 .bag) holding grid_map_msgs/GridMap."""
+    gridmap_topic: str | None = None
+    """GridMap topic of a --heightmap bag (default: its only GridMap topic); the last message is used."""
+    layer: str = "elevation"
+    """GridMap layer holding heights (unknown cells: NaN, or is_valid < 0.5; ground modes stay out of them)."""
     resolution: float | None = None
     """Metres per cell for --heightmap (required for .png)."""
     scale: float | None = None
@@ -92,7 +97,16 @@ class PlanArgs:
     png: Path | None = None
     """Draw terrain, costmap and paths to this PNG."""
     save: Path | None = None
-    """Write elevation, traversability, move/switch costs, value and path to this .npz."""
+    """Write the plan file (.npz; m4jax.interop.planfile): map, waypoints, modes, times, frame, and the planner's
+    traversability, move/switch costs and value. `m4jax view --plan FILE` opens it."""
+    bag: Path | None = None
+    """Write a rosbag2 folder (MCAP): nav_msgs/Path + modes, nav_msgs/OccupancyGrid per mode, grid_map_msgs/GridMap."""
+    frame_id: str = "map"
+    """Frame of the saved plan and bag (a GridMap --heightmap gives its own)."""
+    config: Path | None = None
+    """YAML file of these options (nested `energy:` section); flags override it."""
+    dump_config: bool = False
+    """Print the effective configuration as YAML and exit."""
 
 
 def _xy(text: str, label: str) -> tuple[float, float]:
@@ -118,8 +132,10 @@ def load_task(args: PlanArgs):
     return t.name, t.height, t.grid, start, goal
 
 
-def run_pair(height, grid: GridSpec, start, goal, energy, costmap="energy", snap=0.0) -> tuple[Plan, Plan | None]:
-    m4 = plan(height, grid, start, goal, energy=energy, costmap=costmap, snap_tolerance_m=snap)
+def run_pair(height, grid: GridSpec, start, goal, energy, costmap="energy", snap=0.0,
+             traversability=None) -> tuple[Plan, Plan | None]:
+    m4 = plan(height, grid, start, goal, energy=energy, costmap=costmap, snap_tolerance_m=snap,
+              traversability=traversability)
     has_fly = any(not m.ground for m in energy.modes)
     drone = drone_plan(height, grid, start, goal, energy=energy) if has_fly else None
     return m4, drone
@@ -151,32 +167,88 @@ def _print_tables(name, m4: Plan, drone: Plan) -> None:
     print(f"solver: {m4.rounds} rounds, {m4.solve_s * 1e3:.1f} ms (first call includes jit compile)")
 
 
-def _save(path: Path, height, trav, m4: Plan) -> None:
-    """Write every array the planner used to ``path`` (a compressed ``.npz`` at exactly that name), atomically."""
-    from m4jax._atomic import atomic_path
+def _save(path: Path, height, grid, trav, m4: Plan, start, goal, frame_id: str, valid=None) -> None:
+    """Write the plan file (:mod:`m4jax.interop.planfile`) with the planner's arrays as extras."""
+    from m4jax.interop import planfile
+    from m4jax.interop.path_msg import waypoint_times_s
 
-    with atomic_path(path, suffix=".npz") as tmp:
-        np.savez_compressed(
-            tmp, elevation=height, traversability=np.asarray(trav), move=np.asarray(m4.graph.move),
-            switch=np.asarray(m4.graph.switch), value=m4.value, path=m4.waypoints,
-            path_modes=np.array([m4.mode_names.index(m) for m in m4.modes], np.int32), mode_names=np.array(m4.mode_names),
-        )
+    per_wp = {"headings_rad": np.asarray(m4.headings)} if getattr(m4, "headings", None) is not None else {}
+    seg = np.concatenate([np.full(len(sg.waypoints), i, np.int32) for i, sg in enumerate(m4.segments)]) if m4.segments else None
+    planfile.write(path, height=height, grid=grid, start=start, goal=goal, waypoints=m4.waypoints, modes=m4.modes,
+                   frame_id=frame_id, segment=seg, times_s=waypoint_times_s(m4) if m4.reachable else None,
+                   energy_J=m4.energy_J, time_s=m4.time_s, length_m=m4.length_m, reachable=m4.reachable,
+                   per_waypoint=per_wp, valid=valid,
+                   extras=dict(traversability=np.asarray(trav), move=np.asarray(m4.graph.move),
+                               switch=np.asarray(m4.graph.switch), value=m4.value))
+
+
+def _path_json(m4: Plan, frame_id: str) -> dict:
+    """The plan's waypoints as JSON: frame, (N, 3) world x, y, z, mode and time per waypoint."""
+    from m4jax.interop.path_msg import waypoint_times_s
+
+    times = waypoint_times_s(m4) if m4.reachable else np.zeros(0)
+    return {"frame_id": frame_id, "waypoints": np.asarray(m4.waypoints, np.float64).tolist(), "modes": list(m4.modes),
+            "times_s": times.tolist()}
+
+
+def _write_bag(path: Path, m4: Plan, height, grid, frame_id: str, valid) -> None:
+    from m4jax.interop.export import write_plan_bag
+    from m4jax.interop.occupancy import cost_per_m
+    from m4jax.planning.costmap import DIRS
+
+    cost = cost_per_m(np.asarray(m4.graph.move), grid.resolution, DIRS)
+    write_plan_bag(path, m4, height, grid, {n: cost[i] for i, n in enumerate(m4.mode_names)}, frame_id, valid)
+
+
+def _parse(argv: list[str] | None) -> PlanArgs:
+    """PlanArgs from the command line over the ``--config`` file's values."""
+    import sys
+
+    from m4jax.interop import config
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    default = PlanArgs()
+    path = config.config_path(argv)
+    if path is not None:
+        try:
+            default = config.apply(default, config.load_yaml(path), str(path))
+        except FileNotFoundError as err:
+            raise _exit.CliError(_exit.NO_INPUT, str(err)) from None
+        except ValueError as err:
+            raise _exit.CliError(_exit.DATA, str(err)) from None
+    return _exit.parse(PlanArgs, argv, prog="m4jax plan", default=default)
 
 
 def main(argv: list[str] | None = None) -> int:
     """``m4jax plan``; exit codes as documented in :mod:`m4jax._exit` (0 ok, 2 unreachable, 64/65/66/74 errors)."""
-    return _exit.run("m4jax plan", lambda: _main(_exit.parse(PlanArgs, argv, prog="m4jax plan")))
+    return _exit.run("m4jax plan", lambda: _main(_parse(argv)))
 
 
 def _main(args: PlanArgs) -> int:
+    if args.dump_config:
+        from m4jax.interop import config
+
+        print(config.dump(args), end="")
+        return _exit.OK
     for out, what in ((args.png, "--png"), (args.save, "--save")):  # refuse a bad output before planning
         if out is not None:
             _exit.check_output(out, what)
+    if args.bag is not None:
+        _exit.check_output_dir(args.bag, "--bag")
+    valid, frame_id = None, args.frame_id
     if args.heightmap is not None:
         with _exit.data():
+            from m4jax.interop.sources import load_terrain
             from m4jax.terrain.io import load_heightmap
 
-            height, grid = load_heightmap(args.heightmap, resolution=args.resolution, scale=args.scale)
+            if not args.heightmap.exists():
+                raise FileNotFoundError(f"no such height map: {args.heightmap}")
+            src = load_terrain(args.heightmap, layer=args.layer, topic=args.gridmap_topic)
+            if src is not None:
+                height, grid, valid = src.height, src.grid, src.valid
+                frame_id = src.frame_id if args.frame_id == "map" else args.frame_id
+            else:
+                height, grid = load_heightmap(args.heightmap, resolution=args.resolution, scale=args.scale)
     with _exit.usage():
         if args.heightmap is not None:
             if args.start is None or args.goal is None:
@@ -186,9 +258,16 @@ def _main(args: PlanArgs) -> int:
             name, height, grid, start, goal = load_task(args)
         energy = args.energy.model()
         energy = energy.restrict(tuple(m.strip() for m in args.modes.split(",")))
-        m4, drone = run_pair(height, grid, start, goal, energy, args.costmap, args.snap_tolerance_m)
+        trav = None
+        if valid is not None and not valid.all():  # unknown cells: no ground mode enters them
+            from m4jax.traversability import default_traversability
+
+            layers = [m.traversability for m in energy.modes if m.ground]
+            trav = {k: np.where(valid, v, 0.0).astype(np.float32)
+                    for k, v in default_traversability(height, grid, layers).items()}
+        m4, drone = run_pair(height, grid, start, goal, energy, args.costmap, args.snap_tolerance_m, trav)
     if args.json:
-        out = {"scenario": name, "reachable": m4.reachable, "m4": _metrics(m4),
+        out = {"scenario": name, "reachable": m4.reachable, "m4": _metrics(m4), "path": _path_json(m4, frame_id),
                "drone": _metrics(drone) if drone is not None else None, "start": list(start), "goal": list(goal), "snapped_m": m4.snapped,
                "traversability": traversability_source("drive")}
         print(json.dumps(out))
@@ -203,8 +282,10 @@ def _main(args: PlanArgs) -> int:
     if args.save is not None:
         from m4jax.traversability import default_traversability
 
-        trav = default_traversability(height, grid, ["drive"])["drive"]
-        _save(args.save, height, trav, m4)
+        drive = trav["drive"] if trav and "drive" in trav else default_traversability(height, grid, ["drive"])["drive"]
+        _save(args.save, height, grid, drive, m4, start, goal, frame_id, valid)
+    if args.bag is not None:
+        _write_bag(args.bag, m4, height, grid, frame_id, valid)
     return _exit.OK if m4.reachable else _exit.NO_PLAN
 
 

@@ -1,15 +1,7 @@
 """Files the viewer opens: height maps, saved plans and closed-loop run logs (all ``.npz``, no pickle).
 
-Plan file (written by :func:`save_plan`)::
-
-    height      float32 (H, W)   terrain heights, rows = y, cols = x (m4jax.grid convention)
-    resolution  float   ()       metres per cell
-    origin      float   (2,)     world (x, y) of the corner of cell (0, 0)
-    start, goal float   (2,)     world (x, y)
-    waypoints   float32 (N, 3)   world x, y, z of every waypoint
-    modes       str     (N,)     mode name per waypoint (fixed-width unicode, loads without pickle)
-    segment     int32   (N,)     index of the plan segment each waypoint belongs to (0, 0, 1, 1, 1, ...)
-    energy_J, time_s, length_m  float ();  reachable  bool ()
+Plan file: :mod:`m4jax.interop.planfile` (what ``m4jax plan --save`` and :func:`save_plan` write): height,
+resolution, origin, frame, start, goal, waypoints, modes, segment and times per waypoint.
 
 Run log (the closed loop writes it; only ``times``, ``poses``, ``modes`` are required)::
 
@@ -220,27 +212,22 @@ def _mapping_output(d: dict, path: Path, resolution: float | None) -> MapData:
     return MapData(height, grid, None, None, variance, path.stem, valid)
 
 
-def save_plan(path: str | os.PathLike, plan, height: np.ndarray, grid: GridSpec, start, goal) -> None:
+def save_plan(path: str | os.PathLike, plan, height: np.ndarray, grid: GridSpec, start, goal, frame_id: str = "map") -> None:
     """Write a plan (anything with ``segments``; a :class:`PlanData` or the planner's ``Plan``) and its ``(H, W)``
-    height map (m) to
-    ``path``, an ``.npz`` at exactly that name, atomically (:func:`m4jax._atomic.atomic_path`)."""
-    wps, modes, seg = [], [], []
+    height map (m) to ``path`` as a plan file (:mod:`m4jax.interop.planfile`), atomically."""
+    from m4jax.interop import planfile
     from m4jax.viewer.scene import _items
 
+    wps, modes, seg = [], [], []
     for i, (mode, w) in enumerate(_items(plan.segments)):
-        w = np.asarray(w, dtype=np.float32).reshape(-1, 3)
+        w = np.asarray(w, dtype=np.float64).reshape(-1, 3)
         wps.append(w)
         modes += [str(mode)] * len(w)
         seg += [i] * len(w)
-    with atomic_path(path, suffix=".npz") as tmp:
-        np.savez(
-            tmp,
-            height=np.asarray(height, np.float32), resolution=np.float64(grid.resolution), origin=np.asarray(grid.origin),
-            start=np.asarray(start, np.float64), goal=np.asarray(goal, np.float64),
-            waypoints=np.concatenate(wps) if wps else np.zeros((0, 3), np.float32), modes=np.asarray(modes, dtype=str).reshape(-1),
-            segment=np.asarray(seg, np.int32), energy_J=np.float64(plan.energy_J), time_s=np.float64(plan.time_s),
-            length_m=np.float64(plan.length_m), reachable=np.bool_(plan.reachable),
-        )
+    planfile.write(path, height=height, grid=grid, start=start, goal=goal,
+                   waypoints=np.concatenate(wps) if wps else np.zeros((0, 3)), modes=modes, segment=seg,
+                   frame_id=frame_id, energy_J=plan.energy_J, time_s=plan.time_s, length_m=plan.length_m,
+                   reachable=plan.reachable, compress=False)
 
 
 def _segments(wps: np.ndarray, modes: np.ndarray, seg: np.ndarray | None, path) -> list:
@@ -267,18 +254,20 @@ def _segments(wps: np.ndarray, modes: np.ndarray, seg: np.ndarray | None, path) 
 
 
 def load_plan(path: str | os.PathLike) -> tuple[MapData, PlanData]:
-    """Read a plan file written by :func:`save_plan`: its map (``(H, W)`` heights) and the plan."""
+    """Read a plan file (:mod:`m4jax.interop.planfile`; ``m4jax plan --save`` and :func:`save_plan` write it):
+    its map (``(H, W)`` heights) and the plan."""
+    from m4jax.interop import planfile
+
     path = Path(path)
-    d = _open_npz(path, "plan file")
-    for key in ("waypoints", "modes"):
-        if key not in d:
-            raise ValueError(f"{path}: not a plan file (no {key!r}); it holds {sorted(d)}")
-    m = _map_from_arrays(d, path, path.stem)
-    plan = PlanData(
-        _segments(d["waypoints"], d["modes"], d.get("segment"), path),
-        *(float(d[k]) if k in d else float("nan") for k in ("energy_J", "time_s", "length_m")),
-        reachable=bool(d.get("reachable", True)),
-    )
+    f = planfile.read(path)
+    if min(f.grid.shape) < 2:
+        raise ValueError(f"{path}: height map of shape {f.grid.shape} is too small to draw; need at least 2x2 cells")
+    for key, xy in (("start", f.start), ("goal", f.goal)):
+        if not bool(f.grid.contains(np.asarray(xy))):
+            raise ValueError(f"{path}: {key} {tuple(xy)} lies outside the map ({f.grid.origin} + {f.grid.size} m)")
+    m = MapData(f.height, f.grid, f.start, f.goal, None, path.stem, f.valid)
+    plan = PlanData(_segments(f.waypoints, np.asarray(f.modes, dtype=str), f.segment, path),
+                    f.energy_J, f.time_s, f.length_m, reachable=f.reachable)
     return m, plan
 
 
