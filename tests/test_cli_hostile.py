@@ -62,7 +62,7 @@ def test_plan_refuses_a_read_only_folder(flat, tmp_path, capsys, monkeypatch):
 def test_plan_makes_a_missing_folder(flat, tmp_path, capsys):
     out = tmp_path / "new" / "deeper" / "p.npz"
     rc, _ = _plan(["--heightmap", str(flat), *S, "--save", str(out)], capsys)
-    assert rc == _exit.OK and set(np.load(out).files) >= {"elevation", "value", "path"}
+    assert rc == _exit.OK and set(np.load(out).files) >= {"height", "value", "waypoints", "resolution", "origin", "frame_id"}
 
 
 @pytest.mark.parametrize("flag", ["--png", "--save"])

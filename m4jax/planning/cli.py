@@ -242,7 +242,7 @@ def _main(args: PlanArgs) -> int:
             from m4jax.terrain.io import load_heightmap
 
             if not args.heightmap.exists():
-                raise FileNotFoundError(f"no such height map: {args.heightmap}")
+                raise FileNotFoundError(f"height map {args.heightmap} does not exist")
             src = load_terrain(args.heightmap, layer=args.layer, topic=args.gridmap_topic)
             if src is not None:
                 height, grid, valid = src.height, src.grid, src.valid
