@@ -54,9 +54,9 @@ def typestore():
     return ts
 
 
-def msg(name: str, **fields):
-    """A message object of type ``name`` (e.g. ``"nav_msgs/msg/Path"``) with ``fields``."""
-    return typestore().types[name](**fields)
+def msg(msgtype: str, /, **fields):
+    """A message object of type ``msgtype`` (e.g. ``"nav_msgs/msg/Path"``) with ``fields``."""
+    return typestore().types[msgtype](**fields)
 
 
 def normalize_type(name: str) -> str:
