@@ -14,6 +14,7 @@ import secrets
 import shutil
 from collections.abc import Iterable, Iterator
 from pathlib import Path
+from typing import Any
 
 from m4jax.interop.ros_messages import normalize_type, stamp_ns, typestore
 
@@ -47,8 +48,8 @@ class BagWriter:
         # the bag is built as <tmp dir>/<name>, so the storage file inside is <name>.mcap as in the finished bag
         self._tmpdir = self.path.with_name(f".{self.path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
         self._tmp = self._tmpdir / self.path.name
-        self._conns: dict[str, object] = {}
-        self._writer = None
+        self._conns: dict[str, Any] = {}
+        self._writer: Any = None
 
     def __enter__(self) -> BagWriter:
         from rosbags.rosbag2 import Writer
@@ -65,8 +66,8 @@ class BagWriter:
         conn = self._conns.get(topic)
         if conn is None:
             conn = self._conns[topic] = self._writer.add_connection(topic, msgtype, typestore=typestore())
-        elif conn.msgtype != msgtype:  # type: ignore[attr-defined]
-            raise ValueError(f"topic {topic!r} carries {conn.msgtype}, not {msgtype}")  # type: ignore[attr-defined]
+        elif conn.msgtype != msgtype:
+            raise ValueError(f"topic {topic!r} carries {conn.msgtype}, not {msgtype}")
         self._writer.write(conn, stamp_ns(t_s), typestore().serialize_cdr(message, msgtype))
 
     def __exit__(self, exc_type, exc, tb) -> None:

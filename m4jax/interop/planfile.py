@@ -168,7 +168,7 @@ def _parse(d: dict, path: Path) -> PlanFile:
     res = np.asarray(d["resolution"], np.float64)
     if res.shape != () or origin.shape != (2,) or not np.isfinite(origin).all():
         raise ValueError(f"{path}: resolution must be a scalar and origin a finite (x, y) pair")
-    grid = GridSpec(float(res), height.shape, tuple(origin))
+    grid = GridSpec(float(res), height.shape, (float(origin[0]), float(origin[1])))
     height = grid.check_layer(height, f"{path}: {hkey}")
     w = np.asarray(d["waypoints"], np.float64)
     if w.ndim != 2 or w.shape[1] != 3 or not np.isfinite(w).all():

@@ -44,7 +44,9 @@ class MapArgs:
     sequence: Path | None = None
     """An npz cloud sequence (format in ``m4jax.mapping.io``)."""
     cloud: Path | None = None
-    """One PLY or PCD cloud (a PCD's VIEWPOINT is the sensor pose; PLY: world-frame points from the origin)."""
+    """One PLY or PCD cloud. A PCD with a VIEWPOINT other than the identity holds sensor-frame points seen from that
+    pose; otherwise the points are world-frame and fuse as seen from 1 m above their highest point (raise
+    --params max_range for clouds wider than 10 m)."""
     drop_nonfinite: bool = False
     """--cloud: drop points with NaN/inf coordinates instead of refusing the file."""
     cloud_topic: str = "/camera/depth/points"
@@ -222,11 +224,15 @@ def _recorded_frames(args: MapArgs, report: dict):
                 yield from keep
         return frames, None
     if args.cloud is not None:
-        from m4jax.interop.clouds import read_cloud
+        from m4jax.interop.clouds import IDENTITY_POSE, read_cloud
 
         c = read_cloud(args.cloud, drop_nonfinite=args.drop_nonfinite)
         report.update(points=len(c.points), dropped_nonfinite=c.dropped)
-        one = [Frame(c.points, np.asarray(c.pose, np.float32), 0.0)]
+        pose, pts = np.asarray(c.pose, np.float64), c.points
+        if np.allclose(pose, IDENTITY_POSE):  # world-frame points: fuse them as seen from 1 m above their top
+            top = np.array([*pts[:, :2].mean(axis=0), pts[:, 2].max() + 1.0])
+            pose, pts = np.array([1.0, 0, 0, 0, *top]), (pts - top).astype(np.float32)
+        one = [Frame(pts, pose.astype(np.float32), 0.0)]
         return (lambda: one), None
     seq, truth_src = read_npz_sequence(args.sequence)
     if args.pose_order != "wxyz":
