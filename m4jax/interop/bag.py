@@ -116,7 +116,7 @@ def _reader(path: str | os.PathLike):
         reader.close()
 
 
-def iter_messages(path: str | os.PathLike, wanted: dict[str, Iterable[str]]) -> Iterator[tuple[str, str, float, object]]:
+def iter_messages(path: str | os.PathLike, wanted: dict[str, Iterable[str]]) -> Iterator[tuple[str, str, float, Any]]:
     """Stream ``(topic, msgtype, log_time_s, message)`` of the ``wanted`` topics in log-time order.
 
     Args:

@@ -125,7 +125,7 @@ def read_bag(path: str | os.PathLike, topic: str | None = None, at_s: float | No
         topic = grid_topics[0]
     best = None
     for _, _, _, message in iter_messages(path, {topic: (GRID_MAP,)}):
-        if at_s is None or stamp_s(getattr(message, "header")) <= at_s:
+        if at_s is None or stamp_s(message.header) <= at_s:
             best = message
     if best is None:
         raise ValueError(f"{path}: topic {topic!r} has no GridMap" + ("" if at_s is None else f" at or before {at_s} s"))
