@@ -15,6 +15,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "calibrate": ("m4jax.loop.calibrate:main", "fit the calibrated energy model to MuJoCo rollouts (models/energy_m4.json)"),
     "run": ("m4jax.loop.cli:main", "closed loop in MuJoCo: see, map, plan, morph, drive and fly"),
     "view": ("m4jax.viewer.cli:main", "viser web viewer for maps, costs, plans and runs"),
+    "export": ("m4jax.interop.cli:main", "write a closed-loop run log as a rosbag2 / MCAP folder"),
     "bench": ("m4jax.bench:main", "benchmarks: planner | mapping | labels | net | all"),
 }
 

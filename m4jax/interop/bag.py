@@ -28,6 +28,14 @@ def bag_folder(path: str | os.PathLike) -> Path:
     return path
 
 
+def check_bag_target(path: str | os.PathLike) -> Path:
+    """``path`` if a bag folder may be written there (absent, or a rosbag2 folder to replace), else a ValueError."""
+    path = Path(path)
+    if path.exists() and not (path.is_dir() and (path / "metadata.yaml").exists()):
+        raise ValueError(f"{path} exists and is not a rosbag2 folder; refusing to replace it (choose a new folder)")
+    return path
+
+
 class BagWriter:
     """Write messages to a rosbag2 folder at ``path``; use as a context manager.
 
@@ -41,9 +49,7 @@ class BagWriter:
 
         if storage not in ("mcap", "sqlite3"):
             raise ValueError(f"bag storage must be 'mcap' or 'sqlite3', got {storage!r}")
-        self.path = Path(path)
-        if self.path.exists() and not (self.path.is_dir() and (self.path / "metadata.yaml").exists()):
-            raise ValueError(f"{self.path} exists and is not a rosbag2 folder; refusing to replace it")
+        self.path = check_bag_target(path)
         self._plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
         # the bag is built as <tmp dir>/<name>, so the storage file inside is <name>.mcap as in the finished bag
         self._tmpdir = self.path.with_name(f".{self.path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")

@@ -267,7 +267,13 @@ def _main(args: MapArgs) -> int:
     _exit.check_output(npz_out, "--out")
     _exit.check_output(png_out, "--out")
     if args.bag_out is not None:
-        _exit.check_output_dir(args.bag_out, "--bag-out")
+        from m4jax.interop.bag import check_bag_target
+
+        _exit.check_output_dir(args.bag_out.parent, "--bag-out")
+        try:
+            check_bag_target(args.bag_out)
+        except ValueError as err:
+            raise _exit.CliError(_exit.IO, f"--bag-out {err}") from None
     terrain: Terrain | None = None
     report: dict = {}
     if args.scenario is not None:

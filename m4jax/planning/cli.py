@@ -200,6 +200,17 @@ def _write_bag(path: Path, m4: Plan, height, grid, frame_id: str, valid) -> None
     write_plan_bag(path, m4, height, grid, {n: cost[i] for i, n in enumerate(m4.mode_names)}, frame_id, valid)
 
 
+def _check_bag(path: Path, what: str) -> None:
+    """Refuse a bag target that is a file or a non-bag folder (``CliError(IO)``) before any work."""
+    from m4jax.interop.bag import check_bag_target
+
+    _exit.check_output_dir(path.parent, what)
+    try:
+        check_bag_target(path)
+    except ValueError as err:
+        raise _exit.CliError(_exit.IO, f"{what} {err}") from None
+
+
 def _parse(argv: list[str] | None) -> PlanArgs:
     """PlanArgs from the command line over the ``--config`` file's values."""
     import sys
@@ -234,7 +245,7 @@ def _main(args: PlanArgs) -> int:
         if out is not None:
             _exit.check_output(out, what)
     if args.bag is not None:
-        _exit.check_output_dir(args.bag, "--bag")
+        _check_bag(args.bag, "--bag")
     valid, frame_id = None, args.frame_id
     if args.heightmap is not None:
         with _exit.data():
