@@ -280,3 +280,22 @@ def test_run_log_replays_as_a_bag(tmp_path):
     (gm,) = [m for t, m in msgs if t == "/m4jax/map"]
     e = gridmap.from_message(gm).layers["elevation"]
     np.testing.assert_array_equal(np.isfinite(e), np.eye(4, dtype=bool))
+
+
+def test_export_cli_and_refused_targets(tmp_path, capsys):
+    from m4jax.cli import main
+    from m4jax.interop import planfile
+
+    (tmp_path / "file").write_text("x")
+    assert main(["export", "--run", str(tmp_path / "none.npz"), "--out", str(tmp_path / "b")]) == 66
+    assert main(["export", "--run", str(tmp_path / "file"), "--out", str(tmp_path / "file")]) == 74
+    assert "is not a rosbag2 folder" in capsys.readouterr().err
+    # the plan file of an older `plan --save` (path + path_modes) still opens
+    np.savez(tmp_path / "old.npz", elevation=np.zeros((3, 3), np.float32), path=np.array([[0.1, 0.1, 0], [0.2, 0.1, 1]]),
+             path_modes=np.array([0, 1], np.int32), mode_names=np.array(["drive", "fly"]), resolution=0.5)
+    f = planfile.read(tmp_path / "old.npz")
+    assert f.modes == ("drive", "fly") and f.segment.tolist() == [0, 1] and f.frame_id == "map"
+    np.savez(tmp_path / "older.npz", elevation=np.zeros((3, 3)), path=np.zeros((1, 3)), path_modes=np.zeros(1, int),
+             mode_names=np.array(["drive"]))
+    with pytest.raises(ValueError, match="stores no resolution or origin; run `m4jax plan ... --save` again"):
+        planfile.read(tmp_path / "older.npz")

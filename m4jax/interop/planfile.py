@@ -16,8 +16,8 @@ Layout (``format_version`` 1)::
     energy_J, time_s, length_m  float ();  reachable  bool ();  mode_names str (M,)
     extra layers    any other array (the planner's traversability, move, switch, value, ...), ignored by the viewer
 
-Files of the older layout that carry ``waypoints`` and ``modes`` without a ``format`` key still read (frame
-"map", times from nothing: NaN).
+Older files still read: the viewer's (``waypoints`` and ``modes`` without a ``format`` key) and ``plan --save``'s
+(``elevation``, ``path``, ``path_modes`` indexing ``mode_names``), with frame "map" and NaN times.
 """
 
 from __future__ import annotations
@@ -149,6 +149,15 @@ def read(path: str | os.PathLike) -> PlanFile:
 
 
 def _parse(d: dict, path: Path) -> PlanFile:
+    if "waypoints" not in d and {"path", "path_modes", "mode_names"} <= set(d):  # m4jax plan --save before version 1
+        names = np.asarray(d["mode_names"]).reshape(-1)
+        idx = np.asarray(d["path_modes"]).reshape(-1)
+        if idx.dtype.kind not in "iu" or (len(idx) and (idx.min() < 0 or idx.max() >= len(names))):
+            raise ValueError(f"{path}: path_modes must index mode_names")
+        d = {**d, "waypoints": d["path"], "modes": names[idx]}
+        if "resolution" not in d:
+            raise ValueError(f"{path}: an older `m4jax plan --save` file, which stores no resolution or origin; "
+                             "run `m4jax plan ... --save` again to write the current plan file")
     for key in ("waypoints", "modes", "resolution"):
         if key not in d:
             raise ValueError(f"{path}: not a plan file (no {key!r}); it holds {sorted(d)}")
