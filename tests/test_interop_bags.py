@@ -174,14 +174,15 @@ def test_gridmap_bag_plans_end_to_end_and_view_opens_the_saved_plan(tmp_path, ca
     from m4jax.planning.cli import main
     from m4jax.viewer.io import load_plan
 
-    bag = _em_cupy_gridmap(tmp_path / "em", lambda x, y: 0.0 * x, n_x=24, n_y=24, res=0.2, centre=(0.0, 0.0))
+    # 30 x 30 cells at 0.1 m: the shape tests/test_cli_hostile.py plans on, so one compile serves both
+    bag = _em_cupy_gridmap(tmp_path / "em", lambda x, y: 0.0 * x, n_x=30, n_y=30, res=0.1, centre=(1.5, 1.5))
     save = tmp_path / "plan.npz"
-    rc = main(["--heightmap", str(bag), "--start", "-1.5,-1.5", "--goal", "1.0,-1.5", "--modes", "drive",
+    rc = main(["--heightmap", str(bag), "--start", "0.6,1.5", "--goal", "2.4,1.5", "--modes", "drive",
                "--save", str(save), "--json"])
     out = json.loads(capsys.readouterr().out)
     assert rc == 0 and out["reachable"]
     f = planfile.read(save)
-    assert f.frame_id == "odom" and f.grid.resolution == 0.2 and np.allclose(f.grid.origin, (-2.4, -2.4))
+    assert f.frame_id == "odom" and f.grid.resolution == 0.1 and np.allclose(f.grid.origin, (0.0, 0.0), atol=1e-12)
     np.testing.assert_array_equal(np.asarray(out["path"]["waypoints"]), f.waypoints)
     assert tuple(out["path"]["modes"]) == f.modes and out["path"]["frame_id"] == "odom"
     np.testing.assert_array_equal(out["path"]["times_s"], f.times_s)

@@ -14,9 +14,14 @@ from m4jax.interop import clouds, config, planfile, poses, raster
 rasterio = pytest.importorskip("rasterio")
 
 
-def test_geotiff_written_by_rasterio_reads_with_its_georeference(tmp_path):
-    from rasterio.transform import from_origin
+def from_origin(west, north, xsize, ysize):
+    """A north-up affine transform (rasterio's ``from_origin``, built with ``@``)."""
+    from affine import Affine
 
+    return Affine.translation(west, north) @ Affine.scale(xsize, -ysize)
+
+
+def test_geotiff_written_by_rasterio_reads_with_its_georeference(tmp_path):
     z = np.arange(12, dtype=np.float32).reshape(3, 4)  # raster row 0 = north
     z[0, 0] = -9999.0
     path = tmp_path / "dem.tif"
@@ -45,8 +50,6 @@ def test_geotiff_written_by_rasterio_reads_with_its_georeference(tmp_path):
 
 
 def test_bad_rasters_are_named(tmp_path):
-    from rasterio.transform import from_origin
-
     z = np.zeros((3, 3), np.float32)
     for name, crs in (("nocrs.tif", None), ("deg.tif", "EPSG:4326")):
         with rasterio.open(tmp_path / name, "w", driver="GTiff", height=3, width=3, count=1, dtype="float32", crs=crs,
@@ -62,15 +65,13 @@ def test_bad_rasters_are_named(tmp_path):
 
 
 def test_plan_from_a_geotiff_saves_a_plan_file(tmp_path, capsys):
-    from rasterio.transform import from_origin
-
     from m4jax.planning.cli import main
 
     path = tmp_path / "flat.tif"
-    with rasterio.open(path, "w", driver="GTiff", height=20, width=20, count=1, dtype="float32", crs="EPSG:32632",
-                       transform=from_origin(1000.0, 2004.0, 0.2, 0.2)) as ds:
-        ds.write(np.zeros((20, 20), np.float32), 1)
-    rc = main(["--heightmap", str(path), "--start", "1000.9,2000.9", "--goal", "1003.1,2000.9", "--modes", "drive",
+    with rasterio.open(path, "w", driver="GTiff", height=30, width=30, count=1, dtype="float32", crs="EPSG:32632",
+                       transform=from_origin(1000.0, 2003.0, 0.1, 0.1)) as ds:  # 30 x 30 at 0.1 m: a shape other tests compile
+        ds.write(np.zeros((30, 30), np.float32), 1)
+    rc = main(["--heightmap", str(path), "--start", "1000.6,2001.5", "--goal", "1002.4,2001.5", "--modes", "drive",
                "--save", str(tmp_path / "p.npz"), "--json"])
     out = json.loads(capsys.readouterr().out)
     f = planfile.read(tmp_path / "p.npz")

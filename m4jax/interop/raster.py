@@ -91,7 +91,7 @@ def write_dem(path: str | os.PathLike, height, grid: GridSpec, crs: str, valid=N
     """Write an ``(H, W)`` height layer as a north-up float32 GeoTIFF in ``crs`` (WKT or ``"EPSG:n"``), atomically;
     cells where ``valid`` is False get ``nodata``."""
     rasterio = _rasterio()
-    from rasterio.transform import from_origin
+    from affine import Affine
 
     from m4jax._atomic import atomic_path
 
@@ -101,7 +101,7 @@ def write_dem(path: str | os.PathLike, height, grid: GridSpec, crs: str, valid=N
     if valid is not None:
         z = np.where(np.asarray(valid, bool), z, np.float32(nodata))
     top = grid.origin[1] + grid.size[1]
-    transform = from_origin(grid.origin[0], top, grid.resolution, grid.resolution)
+    transform = Affine(grid.resolution, 0.0, grid.origin[0], 0.0, -grid.resolution, top)  # north-up
     path = Path(path)
     with atomic_path(path, suffix=".tif") as tmp:
         with rasterio.open(tmp, "w", driver="GTiff", height=z.shape[0], width=z.shape[1], count=1, dtype="float32",
