@@ -167,6 +167,11 @@ def test_gridmap_from_em_cupy_layout_lands_on_the_m4jax_grid(tmp_path):
     assert valid.sum() == 16 * 20 - 9 and not valid[-3:, -3:].any()  # largest x and y is the top-right corner
     np.testing.assert_allclose(h[valid], _ridge(xs, ys)[valid], atol=1e-6)
     assert d.basic_layers == ("elevation",) and abs(d.stamp_s - 2.0) < 1e-9
+    from m4jax.viewer.io import load_map  # the viewer's --map opens the same bag
+
+    m = load_map(bag)
+    assert m.grid == d.grid and (m.valid == valid).all()
+    np.testing.assert_array_equal(m.height, h)
 
 
 def test_gridmap_bag_plans_end_to_end_and_view_opens_the_saved_plan(tmp_path, capsys):

@@ -13,7 +13,8 @@ class ViewConfig:
     scenario: str | None = None
     """Thesis scenario to show and plan on: hilly, step, enclosure, maze."""
     map: Path | None = None
-    """Height-map file (.npz with height + resolution [+ origin, variance, start, goal], .npy/.png need --resolution)."""
+    """Height-map file (.npz with height + resolution [+ origin, variance, start, goal], .npy/.png need --resolution),
+    a GeoTIFF DEM, or a bag holding grid_map_msgs/GridMap (its last message, layer 'elevation')."""
     resolution: float | None = None
     """Metres per cell for a --map that stores none (.npy, .png)."""
     plan: Path | None = None

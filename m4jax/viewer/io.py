@@ -170,11 +170,12 @@ def _with_extras(height: np.ndarray, grid: GridSpec, d: dict, path, name: str) -
 def load_map(path: str | os.PathLike, resolution: float | None = None) -> MapData:
     """A height map file (``.npz`` / ``.npy`` / ``.png`` via :func:`m4jax.terrain.io.load_heightmap`) as ``(H, W)``
     float32 metres, plus the optional ``(H, W)`` ``variance`` and ``(2,)`` ``start`` and ``goal`` arrays of an
-    ``.npz``.
+    ``.npz``; or a GridMap bag / raster DEM (:func:`m4jax.interop.sources.load_terrain`) with its known cells.
 
     Raises ``ValueError`` / ``FileNotFoundError`` with a message that names the problem (wrong shape, NaN,
     missing resolution, start off the map, ...).
     """
+    from m4jax.interop.sources import load_terrain
     from m4jax.terrain.io import load_heightmap
 
     path = Path(path)
@@ -182,6 +183,10 @@ def load_map(path: str | os.PathLike, resolution: float | None = None) -> MapDat
         d = _open_npz(path, "map")
         if "elevation_world" in d:
             return _mapping_output(d, path, resolution)
+    if path.exists():
+        src = load_terrain(path)
+        if src is not None:
+            return MapData(src.height, src.grid, None, None, None, path.stem, src.valid)
     height, grid = load_heightmap(path, resolution=resolution)
     min_cells = 2
     if min(grid.shape) < min_cells:
