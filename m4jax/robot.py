@@ -16,6 +16,8 @@ Layout of the model (checked against the MJCF by the tests):
 
 from __future__ import annotations
 
+import hashlib
+
 import mujoco
 import numpy as np
 
@@ -117,3 +119,33 @@ def set_terrain(s: mujoco.MjSpec, nrow: int, ncol: int, size, data=None):
 def rotor_radius_m(m: mujoco.MjModel | None = None) -> float:
     """Propeller radius, m: the MJCF's ``<custom><numeric name="rotor_radius">`` (of ``m``, default the MJCF's)."""
     return numeric(spec().compile() if m is None else m, ROTOR_RADIUS)
+
+
+def ground_physics_sha256(m: mujoco.MjModel | None = None) -> str:
+    """A digest of everything in the compiled robot that shapes how it drives: every body's mass, inertia and
+    pose, every geom's shape, pose and contact parameters, every joint's range, damping, armature and friction
+    loss, and the hip and wheel actuators' gains, biases, gears and ranges (of ``m``, default the MJCF's).
+
+    It leaves out what driving does not depend on (the thrust actuators, custom numbers, the placeholder height
+    field, solver options), so labels, nets and energy calibrations made from one ground robot keep matching
+    while flight-only details change. Values are rounded to 9 significant digits before hashing.
+    """
+    m = spec().compile() if m is None else m
+    terrain = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, TERRAIN)
+    geoms = [i for i in range(m.ngeom) if i != terrain]
+    acts = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in (*HIP_NAMES, *WHEEL_NAMES)]
+    parts = [
+        m.body_mass, m.body_inertia, m.body_pos, m.body_quat, m.body_ipos, m.body_iquat,
+        m.geom_type[geoms], m.geom_size[geoms], m.geom_pos[geoms], m.geom_quat[geoms], m.geom_friction[geoms],
+        m.geom_solref[geoms], m.geom_solimp[geoms], m.geom_condim[geoms], m.geom_contype[geoms],
+        m.geom_conaffinity[geoms], m.geom_margin[geoms], m.geom_bodyid[geoms],
+        m.jnt_type, m.jnt_range, m.jnt_axis, m.jnt_pos, m.dof_damping, m.dof_armature, m.dof_frictionloss,
+        m.actuator_gainprm[acts], m.actuator_biasprm[acts], m.actuator_gear[acts], m.actuator_ctrlrange[acts],
+        m.actuator_forcerange[acts], m.actuator_trnid[acts],
+    ]
+    h = hashlib.sha256()
+    for a in parts:
+        x = np.asarray(a, np.float64)
+        h.update(str(x.shape).encode())
+        h.update(np.array([float(f"{v:.9g}") for v in x.ravel()]).tobytes())
+    return h.hexdigest()

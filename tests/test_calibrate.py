@@ -31,7 +31,7 @@ def test_the_file_is_the_fit_of_its_rollouts():
 def test_held_out_rows_exist_and_are_within_tolerance():
     held = [r for r in DOC["residuals"] if r["held_out"]]
     assert {r["fit"] for r in held} >= {"drive_flat", "drive_slope", "turn_spot", "turn_moving", "fly", "fly_climb",
-                                        "fly_descent", "takeoff", "fly_segment", "land", "hop_as_planned"}
+                                        "fly_descent", "takeoff", "fly_segment", "land", "hop_as_planned", "corner"}
     used = {r["rollout"] for r in DOC["residuals"] if not r["held_out"]}
     assert not used & {r["rollout"] for r in held}
 
@@ -146,3 +146,15 @@ def test_scenarios_keep_a_thesis_model_column(capsys):
     assert out["maze"]["thesis_model"]["m4"]["energy_J"] == pytest.approx(th.energy_J, abs=1e-3)
     assert out["maze"]["m4"]["energy_J"] == pytest.approx(cal_.energy_J, abs=1e-3)
     assert out["step"]["thesis"]["m4"][0] == 994
+
+
+def test_fresh_corner_is_predicted_by_the_turn_line():
+    """A 112.5 deg corner (not in the calibration) driven by the follower costs what the fitted corner line says,
+    beyond the straight path of the same length (that baseline is in the file)."""
+    res = cal.rollout(cal.Rollout("corner", angle_deg=112.5))
+    base = DOC["rollouts"]["corner_a0"]["result"]
+    c = DOC["planner"]["drive"]
+    a = np.radians(112.5)
+    assert res["ok"]
+    assert (res["E_J"] - base["E_J"]) == pytest.approx(c["turn_J"] + c["turn_J_per_rad"] * a, rel=0.12)
+    assert (res["T_s"] - base["T_s"]) == pytest.approx(c["turn_s"] + c["turn_s_per_rad"] * a, rel=0.15)

@@ -45,11 +45,11 @@ import numpy as np
 from m4jax import robot
 from m4jax.grid import GridSpec
 from m4jax.loop import control as C
+from m4jax.loop.corners import FIT_ANGLES_DEG, HELD_OUT_ANGLES_DEG, corner_rollout, fit_corners
+from m4jax.loop.corners import MeteredSim as _Sim
 from m4jax.loop.follow import Follower, FollowerConfig, Task
-from m4jax.loop.metrics import EnergyMeter
 from m4jax.loop.queries import footprint_max_fn, landing_spot_fn
 from m4jax.loop.sensing import TruthMap
-from m4jax.loop.world import WorldConfig, build_world, reset
 from m4jax.robot import FLIGHT_HIP, HIP_SIGN
 from m4jax.terrain import Terrain
 
@@ -86,9 +86,13 @@ class Rollout:
     """``events``: flight height at the flight's end (None: ``h``), so the flight climbs or descends."""
     held_out: bool = False
     """Not used in the fit; predicted by it (the test)."""
+    angle_deg: float = 0.0
+    """``corner``: the turn between the path's two legs (:mod:`m4jax.loop.corners`; 0 = the straight baseline)."""
 
     @property
     def key(self) -> str:
+        if self.kind == "corner":
+            return f"corner_a{self.angle_deg:g}"
         return (f"{self.kind}_v{self.v:g}_w{self.w:g}_s{self.slope_deg:g}_vz{self.vz:g}_h{self.h:g}_L{self.L:g}" + ("" if self.h_end is None else f"_e{self.h_end:g}")
                 .replace("-", "m"))
 
@@ -114,6 +118,9 @@ ROLLOUTS: tuple[Rollout, ...] = (
     # (at 1 m/s a skid-steer arc of 0.35 rad/s or more flips the MJCF robot over: arcs are measured at 0.5 m/s)
     *(_r("drive", v=ARC_MPS, w=w) for w in (0.25, 1.0)),
     _r("drive", True, v=ARC_MPS, w=0.5),
+    # corners of a ground path driven by the follower (and the straight path of the same length)
+    *(_r("corner", angle_deg=a) for a in (0.0, *FIT_ANGLES_DEG)),
+    *(_r("corner", True, angle_deg=a) for a in HELD_OUT_ANGLES_DEG),
     # flight
     _r("hover"),
     *(_r("fly", v=v) for v in (0.5, 1.0, 2.0)),
@@ -138,22 +145,6 @@ def _plane(slope_deg: float, length_m: float, width_m: float = 4.0, res: float =
     x = (np.arange(w) + 0.5) * res
     height = np.broadcast_to(np.tan(np.radians(slope_deg)) * x, (h, w)).astype(np.float32)
     return Terrain(f"plane{slope_deg:g}", np.ascontiguousarray(height), grid, (1.0, 0.0), (length_m - 1.0, 0.0))
-
-
-class _Sim:
-    """World, meter and per-task energy bookkeeping for one rollout."""
-
-    def __init__(self, terrain: Terrain, flight: bool = False, timestep_s: float = 0.005):
-        self.w = build_world(terrain, WorldConfig(timestep_s=timestep_s))
-        reset(self.w, flight_posture=flight, yaw=0.0)
-        self.meter = EnergyMeter(self.w, "physical")
-        self.dt = float(self.w.model.opt.timestep)
-        self.t = 0.0
-
-    def step(self, mode: str) -> None:
-        mujoco.mj_step(self.w.model, self.w.data)
-        self.meter.step(self.dt, mode)
-        self.t += self.dt
 
 
 def _drive(r: Rollout, warm_s: float, measure_s: float) -> dict:
@@ -279,6 +270,8 @@ def rollout(r: Rollout, warm_s: float = 3.0, measure_s: float = 4.0) -> dict:
         res = _air(r, warm_s, measure_s)
     elif r.kind == "events":
         res = _events(r)
+    elif r.kind == "corner":
+        res = corner_rollout(r.angle_deg)
     else:
         raise ValueError(f"unknown rollout kind {r.kind!r}")
     res["wall_s"] = round(time.perf_counter() - t0, 2)
@@ -353,7 +346,7 @@ def _err(key, measured, predicted, unit, held_out) -> dict:
 
 def _groups(records: dict) -> dict:
     g: dict = {"flat": [], "slope": [], "spin": [], "arc": [], "hover": [], "fly": [], "climb": [], "descent": [],
-               "events": []}
+               "events": [], "corner": []}
     for key, rec in sorted(records.items()):
         r, res = Rollout(**rec["rollout"]), rec["result"]
         if r.kind == "drive":
@@ -465,6 +458,14 @@ def fit(records: dict) -> dict:
         graph = morph_df + to_a + to_b * res["rise_m"] + e_fly - fly_over + ld_a + ld_b * res["drop_m"] + morph_fd
         rows.append(_err(key, trip, graph, "J", r.held_out) | {"fit": "hop_as_planned"})
 
+    # corners: E(a) - E(0) = turn_J + turn_J_per_rad |a| (and the same line for the time), the follower's own
+    corners = {r.angle_deg: res for _, r, res in g["corner"]}
+    cf = fit_corners({a: res for a, res in corners.items()})
+    for row in cf["rows"]:
+        key = Rollout("corner", angle_deg=row["angle_deg"]).key
+        rows.append(_err(key, row["E_J"], row["E_pred_J"], "J", row["held_out"]) | {"fit": "corner"})
+    turn = {k: cf[k] for k in ("turn_J", "turn_J_per_rad", "turn_s", "turn_s_per_rad")}
+
     params = {
         "drive_flat_W": {"p0": p[0], "p1": p[1], "p2": p[2], "form": "P(v) = p0 + p1 v + p2 v^2, v in m/s"},
         "drive_J_per_m_at_cruise": e_flat,
@@ -484,14 +485,16 @@ def fit(records: dict) -> dict:
         "morph_drive_fly_J": morph_df,
         "morph_fly_drive_J": morph_fd,
         "morph_s": MORPH_S,
+        "corner": turn | {"form": "E(a) = turn_J + turn_J_per_rad |a|, T(a) = turn_s + turn_s_per_rad |a| (a: the "
+                                  "corner's turn, rad; beyond the straight path of the same length)"},
     }
     planner = {
-        "drive": {"power_W": P_flat(CRUISE_MPS), "speed_mps": CRUISE_MPS, "climb_J_per_m": k_up},
+        "drive": {"power_W": P_flat(CRUISE_MPS), "speed_mps": CRUISE_MPS, "climb_J_per_m": k_up, **turn},
         "fly": {"power_W": P_fly, "speed_mps": CRUISE_MPS, "climb_J_per_m": k_fup, "descent_J_per_m": k_fdn,
                 "takeoff_J": to_a, "takeoff_J_per_m": to_b, "land_J": ld_a, "land_J_per_m": ld_b},
         "switches": {"drive->fly": {"time_s": MORPH_S, "energy_J": morph_df},
                      "fly->drive": {"time_s": MORPH_S, "energy_J": morph_fd}},
-        "not_in_graph": ["turning (turn_spot_W, turn_moving_extra_W)", "downhill driving (drive_descent_J_per_m)"],
+        "not_in_graph": ["downhill driving (drive_descent_J_per_m)"],
     }
     return {"params": _round(params), "planner": _round(planner), "residuals": rows}
 

@@ -111,9 +111,12 @@ def host_crops(terrains, tidx, x, y, yaw, lcfg: LabelConfig) -> np.ndarray:
 
 
 def _manifest(out: Path, lcfg, dcfg, n, seed, backend, per_device_batch, shards, patches) -> dict:
+    from m4jax.robot import ground_physics_sha256
+
     return {
         "format": FORMAT_VERSION,
         "mode": lcfg.mode,
+        "ground_physics_sha256": ground_physics_sha256(),
         "resolution_m": lcfg.model.resolution_m,
         "patch_cells": lcfg.patch_cells,
         "n": int(n),

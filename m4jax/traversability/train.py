@@ -292,6 +292,7 @@ def _train(cfg: TrainConfig, data: LabelSet | None, log) -> dict:
             "label_config": manifest.get("config", {}), "source": manifest.get("source", "m4jax label"),
         },
         "train_config": {**cfg.identity(), "steps": step},
+        **({"ground_physics_sha256": manifest["ground_physics_sha256"]} if "ground_physics_sha256" in manifest else {}),
         "train_wall_s": round(time.time() - t0, 1),
     }
     export = save_weights(cfg.export_path(), final, meta)
