@@ -13,6 +13,7 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -66,8 +67,17 @@ WHERE = """Where it misses (predicted below measured):
 * A run that does not reach its goal is reported but left out of the statistics."""
 
 
+def _name(job) -> str:
+    """The world name of a job ``(kind, index, robot, map)``."""
+    kind, i = job[0], job[1]
+    if kind == "scenario":
+        return str(i)
+    sx, sy = SIZES_M[i % len(SIZES_M)]
+    return f"gen{i:02d}-{list(MIXES)[i % len(MIXES)]}-{int(sx)}x{int(sy)}"
+
+
 def _one(job) -> dict:
-    kind, i, robot = job
+    kind, i, robot, map_ = job
     import tempfile
     from pathlib import Path
 
@@ -79,61 +89,103 @@ def _one(job) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "run.npz"
         try:
-            s = run(t, LoopConfig(robot=robot, map="truth"), log_path=log)
+            s = run(t, LoopConfig(robot=robot, map=map_), log_path=log)
         except (ValueError, RuntimeError, FloatingPointError) as err:
-            return {"world": t.name, "robot": robot, "error": f"{type(err).__name__}: {err}"[:200]}
+            return {"world": t.name, "robot": robot, "map": map_, "error": f"{type(err).__name__}: {err}"[:200]}
         with np.load(log, allow_pickle=False) as d:
             q, modes = d["poses"][:, 3:7], d["modes"]
     yaw = np.arctan2(2 * (q[:, 0] * q[:, 3] + q[:, 1] * q[:, 2]), 1 - 2 * (q[:, 2] ** 2 + q[:, 3] ** 2))
     dyaw = np.abs((np.diff(yaw) + np.pi) % (2 * np.pi) - np.pi)
     turned = float(dyaw[np.asarray(modes[:-1]) == "drive"].sum()) if len(yaw) > 1 else 0.0
-    meas, pred = s["energy_actuator_J"], s["predicted_J"]
-    return {"world": t.name, "robot": robot, "success": s["success"], "predicted_J": pred, "measured_J": meas,
+    meas, truth_pred = s["energy_actuator_J"], s["predicted_J"]
+    # true map: the plan is the one the robot follows; sensed map: the promise is the first plan, made on what the
+    # cameras had seen at the start
+    pred = truth_pred if map_ == "truth" else s["first_loop_plan_energy_J"]
+    if pred is None:
+        pred = float("nan")
+    return {"world": t.name, "robot": robot, "map": map_, "success": s["success"], "predicted_J": pred,
+            "truth_plan_J": truth_pred, "measured_J": meas, "plans": s["plans"],
             "error_pct": round(100.0 * (pred / meas - 1.0), 2) if meas else None,
-            "predicted_by_mode_J": s["predicted_by_mode_J"], "measured_by_mode_J": s["energy_actuator_by_mode_J"],
+            "predicted_by_mode_J": (s["predicted_by_mode_J"] if map_ == "truth" else s["first_loop_plan_by_mode_J"]) or {},
+            "measured_by_mode_J": s["energy_actuator_by_mode_J"],
             "modes": s["modes_used"], "time_s": s["time_s"], "planned_time_s": s["planned"]["time_s"],
             "drive_turned_rad": round(turned, 2),
             "wall_s": round(time.perf_counter() - t0, 1)}
 
 
-def _stats(rows, robot):
-    errs = [abs(r["error_pct"]) for r in rows if r["robot"] == robot and r.get("success")]
-    failed = [r["world"] for r in rows if r["robot"] == robot and not r.get("success")]
+def _stats(rows, robot, map_="truth"):
+    errs = [abs(r["error_pct"]) for r in rows if r["robot"] == robot and r.get("map", "truth") == map_
+            and r.get("success") and r.get("error_pct") is not None]
+    failed = [r["world"] for r in rows if r["robot"] == robot and r.get("map", "truth") == map_ and not r.get("success")]
     if not errs:
         return None
     return {"n": len(errs), "failed": failed, "median_abs_pct": float(np.median(errs)), "max_abs_pct": float(np.max(errs)),
             "within_10": int(sum(e <= 10 for e in errs)), "within_25": int(sum(e <= 25 for e in errs))}
 
 
+def decompose(sensed: dict, truth: dict) -> dict:
+    """Split a sensed-map run's miss (measured - first plan) into three parts that add up to it exactly, using the
+    true-map run of the same world and robot: ``exploration`` (measured sensed - measured true: replanning and the
+    detours what the cameras had not seen forced), ``model`` (measured true - true-map plan: what the energy model
+    misses on a known map) and ``first_plan`` (true-map plan - first sensed plan: the first plan's optimism about
+    unseen terrain). J; ``replanning_share``: exploration / miss (None for a miss under 1 J)."""
+    miss = sensed["measured_J"] - sensed["predicted_J"]
+    parts = {"exploration_J": sensed["measured_J"] - truth["measured_J"],
+             "model_J": truth["measured_J"] - truth["predicted_J"],
+             "first_plan_J": truth["predicted_J"] - sensed["predicted_J"]}
+    return parts | {"miss_J": miss, "replanning_share": parts["exploration_J"] / miss if abs(miss) >= 1.0 else None}
+
+
+def _row(r) -> tuple:
+    if "error" in r:
+        return (r["world"], r["robot"], r.get("map", "truth"), "-", "-", "-", "-", "-", "-", r["error"][:60])
+    pm, mm = r["predicted_by_mode_J"], r["measured_by_mode_J"]
+    per_mode = "; ".join(f"{m} {pm.get(m, 0):.0f}/{mm.get(m, 0):.0f}" for m in ("drive", "morph", "fly")
+                         if m in pm or m in mm)
+    miss = r["measured_J"] - r["predicted_J"]
+    per_rad = f"{miss / r['drive_turned_rad']:.0f}" if r["robot"] == "m4" and r["drive_turned_rad"] > 0.5 else "-"
+    return (r["world"], r["robot"], r.get("map", "truth"), "yes" if r["success"] else "NO", f"{r['predicted_J']:.0f}",
+            f"{r['measured_J']:.0f}", f"{r['error_pct']:+.1f}%" if r.get("error_pct") is not None else "-",
+            f"{r['time_s']:.1f} / {r['planned_time_s']:.1f}",
+            f"{r['drive_turned_rad']:.1f}" if r["robot"] == "m4" else "-", per_rad, per_mode)
+
+
 def report(rows: list[dict], command: str) -> str:
+    """The BENCHMARKS.md section of ``rows``: the run table, where the model misses, the statistics per robot and
+    map, and for sensed-map runs the split of each miss (:func:`decompose`)."""
     from m4jax._table import markdown_table
     from m4jax.bench._report import machine
 
-    table = []
-    for r in rows:
-        if "error" in r:
-            table.append((r["world"], r["robot"], "-", "-", "-", "-", "-", r["error"][:60]))
-            continue
-        pm, mm = r["predicted_by_mode_J"], r["measured_by_mode_J"]
-        per_mode = "; ".join(f"{m} {pm.get(m, 0):.0f}/{mm.get(m, 0):.0f}" for m in ("drive", "morph", "fly")
-                             if m in pm or m in mm)
-        miss = r["measured_J"] - r["predicted_J"]
-        per_rad = f"{miss / r['drive_turned_rad']:.0f}" if r["robot"] == "m4" and r["drive_turned_rad"] > 0.5 else "-"
-        table.append((r["world"], r["robot"], "yes" if r["success"] else "NO", f"{r['predicted_J']:.0f}",
-                      f"{r['measured_J']:.0f}", f"{r['error_pct']:+.1f}%", f"{r['time_s']:.1f} / {r['planned_time_s']:.1f}",
-                      f"{r['drive_turned_rad']:.1f}" if r["robot"] == "m4" else "-", per_rad, per_mode))
-    head = ("world", "robot", "goal", "predicted J", "measured J", "error", "time s (run / plan)",
+    head = ("world", "robot", "map", "goal", "predicted J", "measured J", "error", "time s (run / plan)",
             "turned rad (driving)", "(measured - predicted) / turned, J/rad", "per mode predicted/measured J")
-    lines = [f"Machine: {machine()}", "", f"Command: {command}. Closed loop on the true map, calibrated energy "
-             "model (models/energy_m4.json), physical meter. error = predicted / measured - 1.", "",
-             markdown_table(list(head), table), "", WHERE, ""]
-    for robot in ("m4", "drone"):
-        st = _stats(rows, robot)
-        if st:
-            lines.append(f"* **{robot}**: {st['n']} runs that reached the goal, median |error| {st['median_abs_pct']:.1f} %, "
-                         f"max {st['max_abs_pct']:.1f} %; within 10 %: {st['within_10']}, within 25 %: {st['within_25']}"
-                         + (f"; did not reach the goal (not in the statistics): {', '.join(st['failed'])}" if st["failed"]
-                            else "") + ".")
+    lines = [f"Machine: {machine()}", "", f"Command: {command}. Closed loop, calibrated energy model "
+             "(models/energy_m4.json), physical meter. error = predicted / measured - 1. Predicted: on the true map "
+             "the plan the robot follows; on the sensed map the first plan, made on what the cameras had seen at the "
+             "start (the promise a user reads).", "",
+             markdown_table(list(head), [_row(r) for r in rows]), "", WHERE, ""]
+    for map_ in ("truth", "sensed"):
+        for robot in ("m4", "drone"):
+            st = _stats(rows, robot, map_)
+            if st:
+                lines.append(f"* **{robot}, {map_} map**: {st['n']} runs that reached the goal, median |error| "
+                             f"{st['median_abs_pct']:.1f} %, max {st['max_abs_pct']:.1f} %; within 10 %: {st['within_10']}, "
+                             f"within 25 %: {st['within_25']}" + (f"; did not reach the goal (not in the statistics): "
+                                                                 f"{', '.join(st['failed'])}" if st["failed"] else "") + ".")
+    truth = {(r["world"], r["robot"]): r for r in rows if r.get("map", "truth") == "truth" and r.get("success")}
+    split = []
+    for r in rows:
+        t = truth.get((r["world"], r["robot"]))
+        if r.get("map") == "sensed" and r.get("success") and t is not None and np.isfinite(r["predicted_J"]):
+            d = decompose(r, t)
+            split.append((r["world"], r["robot"], f"{d['miss_J']:.0f}", f"{d['exploration_J']:.0f}",
+                          f"{d['model_J']:.0f}", f"{d['first_plan_J']:.0f}",
+                          "-" if d["replanning_share"] is None else f"{100 * d['replanning_share']:.0f}%", r["plans"]))
+    if split:
+        lines += ["", "Sensed map: each miss (measured - first plan, J) = exploration (measured sensed - measured true: "
+                  "replanning and detours) + model (measured true - true-map plan) + first plan (true-map plan - first "
+                  "sensed plan: optimism about unseen terrain).", "",
+                  markdown_table(["world", "robot", "miss J", "exploration J", "model J", "first plan J",
+                                  "share of the miss due to replanning", "plans"], split)]
     return "\n".join(lines) + "\n"
 
 
@@ -142,41 +194,56 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--worlds", type=int, default=20, help="generated worlds in the suite (>= 20 for the issue)")
     ap.add_argument("--no-scenarios", action="store_true", help="skip the 4 thesis scenarios")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--map", choices=("truth", "sensed", "both"), default="both",
+                    help="the loop's map: the true terrain, what the cameras mapped, or both (the sensed-map split)")
     ap.add_argument("--json", type=str, default=None, help="also write the rows to this JSON file")
     ap.add_argument("--no-write", action="store_true", help="print, do not rewrite BENCHMARKS.md")
     ap.add_argument("--from-json", type=str, default=None,
                     help="render the report from rows a run wrote with --json (no runs); the command line names it")
     a = ap.parse_args(argv)
-    jobs = [] if a.no_scenarios else [("scenario", n, r) for n in SCENARIOS for r in ("m4", "drone")]
-    jobs += [("world", i, r) for i in range(a.worlds) for r in ("m4", "drone")]
-    rows = []
+    maps = ("truth", "sensed") if a.map == "both" else (a.map,)
+    jobs = [] if a.no_scenarios else [("scenario", n, r, m) for m in maps for n in SCENARIOS for r in ("m4", "drone")]
+    jobs += [("world", i, r, m) for m in maps for i in range(a.worlds) for r in ("m4", "drone")]
+    rows: list[dict] = []
     stored = None
+    if a.json and not a.from_json and Path(a.json).exists():  # resume: keep the rows already run
+        rows = [r for r in json.loads(Path(a.json).read_text())["rows"] if "error" not in r]
+        done = {(r["world"], r["robot"], r.get("map", "truth")) for r in rows}
+        jobs = [j for j in jobs if (_name(j), j[2], j[3]) not in done]
+        print(f"bench energy: {len(rows)} runs in {a.json}, {len(jobs)} to run", file=sys.stderr)
     if a.from_json:
         doc = json.loads(open(a.from_json).read())
         rows, jobs = (doc["rows"], []) if isinstance(doc, dict) else (doc, [])
         stored = doc.get("command") if isinstance(doc, dict) else None
+    command = ("m4jax bench energy " + " ".join(argv if argv is not None else sys.argv[1:])).strip()
+
+    def keep(r):
+        rows.append(r)
+        print(json.dumps({k: v for k, v in r.items() if not isinstance(v, dict)}), file=sys.stderr, flush=True)
+        if a.json:  # after every run, so an interrupted suite resumes where it stopped
+            from m4jax._atomic import write_text
+
+            write_text(a.json, json.dumps({"command": command, "rows": rows}, indent=1))
+
     if a.workers > 1 and jobs:
         import multiprocessing as mp
 
         with mp.get_context("spawn").Pool(a.workers) as pool:
-            for r in pool.imap(_one, jobs):
-                rows.append(r)
-                print(json.dumps({k: v for k, v in r.items() if not isinstance(v, dict)}), file=sys.stderr, flush=True)
+            for r in pool.imap_unordered(_one, jobs):
+                keep(r)
     else:
         for j in jobs:
-            rows.append(_one(j))
-            print(json.dumps({k: v for k, v in rows[-1].items() if not isinstance(v, dict)}), file=sys.stderr, flush=True)
-    command = ("m4jax bench energy " + " ".join(argv if argv is not None else sys.argv[1:])).strip()
+            keep(_one(j))
+    order = {(_name(j), j[2], j[3]): k for k, j in enumerate(
+        ([] if a.no_scenarios else [("scenario", n, r, m) for m in maps for n in SCENARIOS for r in ("m4", "drone")])
+        + [("world", i, r, m) for m in maps for i in range(a.worlds) for r in ("m4", "drone")])}
+    rows.sort(key=lambda r: order.get((r["world"], r["robot"], r.get("map", "truth")), len(order)))
     command_md = f"`{command}`"
     if a.from_json:
         command_md = (f"`{stored or 'm4jax bench energy'}` (its rows, rendered by "
                       f"`m4jax bench energy --from-json {a.from_json}`)")
     body = report(rows, command_md)
     print(body)
-    if a.json and not a.from_json:
-        from m4jax._atomic import write_text
-
-        write_text(a.json, json.dumps({"command": command, "rows": rows}, indent=1))
     if not a.no_write:
         from m4jax.bench._report import write_section
 
