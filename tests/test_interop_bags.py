@@ -183,10 +183,16 @@ def test_gridmap_bag_plans_end_to_end_and_view_opens_the_saved_plan(tmp_path, ca
     bag = _em_cupy_gridmap(tmp_path / "em", lambda x, y: 0.0 * x, n_x=30, n_y=30, res=0.1, centre=(1.5, 1.5))
     save = tmp_path / "plan.npz"
     rc = main(["--heightmap", str(bag), "--start", "0.6,1.5", "--goal", "2.4,1.5", "--modes", "drive",
-               "--save", str(save), "--json"])
+               "--save", str(save), "--json", "--bag", str(tmp_path / "out_bag")])
     out = json.loads(capsys.readouterr().out)
     assert rc == 0 and out["reachable"]
     f = planfile.read(save)
+    msgs = dict(_rosbags_messages(tmp_path / "out_bag"))
+    assert set(msgs) == {"/m4jax/plan", "/m4jax/plan/modes", "/m4jax/costmap/drive", "/m4jax/map"}
+    np.testing.assert_array_equal([[q.pose.position.x, q.pose.position.y, q.pose.position.z]
+                                   for q in msgs["/m4jax/plan"].poses], f.waypoints)
+    occ = np.asarray(msgs["/m4jax/costmap/drive"].data).reshape(30, 30)
+    np.testing.assert_array_equal(occ == -1, ~f.valid)  # unknown cells stay unknown
     assert f.frame_id == "odom" and f.grid.resolution == 0.1 and np.allclose(f.grid.origin, (0.0, 0.0), atol=1e-12)
     np.testing.assert_array_equal(np.asarray(out["path"]["waypoints"]), f.waypoints)
     assert tuple(out["path"]["modes"]) == f.modes and out["path"]["frame_id"] == "odom"
