@@ -31,6 +31,10 @@ class RunArgs:
     """Metres per cell for --heightmap (required for .png)."""
     scale: float | None = None
     """Metres for the brightest pixel of a .png."""
+    layer: str = "elevation"
+    """--heightmap from a GridMap bag: the layer holding heights."""
+    gridmap_topic: str | None = None
+    """--heightmap from a bag with several GridMap topics: which one."""
     start: str | None = None
     """Start as X,Y metres (--heightmap)."""
     goal: str | None = None
@@ -97,8 +101,8 @@ def _terrains(args: RunArgs, robots) -> list[Terrain | str]:
     if args.heightmap is not None:
         from m4jax.planning.cli import heightmap_task
 
-        name, height, grid, start, goal = heightmap_task(args.heightmap, args.resolution, args.scale, args.start,
-                                                         args.goal)
+        name, height, grid, start, goal, _ = heightmap_task(args.heightmap, args.resolution, args.scale, args.start,
+                                                            args.goal, args.layer, args.gridmap_topic)
         for robot in robots:
             with _exit.usage():
                 p = check_task(height, grid, start, goal, robot)
