@@ -280,3 +280,19 @@ def test_follower_executes_headings_in_mujoco():
     assert len(spin) > 50 and np.linalg.norm(pos - [3.5, 1.5], axis=1).max() < 0.3  # turned at the corner
     assert np.median([s for _, s, _ in spin]) < 0.1  # in place
     assert 0.3 < np.median([w for _, _, w in spin]) < 1.0  # commanded 1 rad/s; the skid-steer body turns slower
+
+
+def test_unseen_ahead_finds_the_shadow_the_robot_faces():
+    """A straight path along +x; the map has never seen the cells at x in [2.5, 2.7) m (the shadow past an edge).
+    Facing the path from x = 2.0 m: exactly the unseen cells the path crosses within 0.35-0.8 m; turned away, or
+    with the shadow beyond 0.8 m: none."""
+    from m4jax.loop.queries import unseen_ahead
+
+    grid = GridSpec(0.1, (40, 60))
+    known = np.ones(grid.shape, bool)
+    known[:, 25:27] = False
+    path = np.array([[1.0, 2.0], [5.0, 2.0]])
+    cells = unseen_ahead(path, np.array([2.0, 2.0]), 0.0, known, grid)
+    assert sorted(map(tuple, cells)) == [(20, 25), (20, 26)]
+    assert len(unseen_ahead(path, np.array([2.0, 2.0]), 1.0, known, grid)) == 0
+    assert len(unseen_ahead(path, np.array([1.5, 2.0]), 0.0, known, grid)) == 0

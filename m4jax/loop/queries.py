@@ -110,6 +110,32 @@ def path_blocked(path_xy: np.ndarray, xy: np.ndarray, forbidden: np.ndarray, gri
     return bool(forbidden[rc[:, 0], rc[:, 1]].any())
 
 
+def unseen_ahead(path_xy: np.ndarray, xy: np.ndarray, yaw: float, known: np.ndarray, grid: GridSpec,
+                 near_m: tuple[float, float] = (0.35, 0.8), facing_rad: float = 0.3) -> np.ndarray:
+    """``(n, 2)`` cells (row, col) of the ``(H, W)`` map that the ``(k, 2)`` polyline ahead of ``xy`` crosses between
+    ``near_m`` along it and that the map has never observed, while the robot (heading ``yaw``) faces that stretch
+    within ``facing_rad``; empty otherwise. On ground the front camera sees from ~0.25 m ahead, so a cell there
+    still unseen while the robot faces it is hidden below an edge: the shadow beyond a drop."""
+    i, _, _ = closest_on_path(path_xy, np.asarray(xy, float))
+    pts = np.asarray([np.asarray(xy, float), *path_xy[i + 1:]])
+    samples, run = [], 0.0
+    for a, b in zip(pts[:-1], pts[1:]):
+        n = max(int(np.linalg.norm(b - a) / 0.05), 1)
+        for f in np.arange(n) / n:
+            if near_m[0] <= run <= near_m[1]:
+                samples.append(a + f * (b - a))
+            run += np.linalg.norm(b - a) / n
+    if not samples:
+        return np.zeros((0, 2), int)
+    far = samples[-1] - xy
+    if abs(float(np.angle(np.exp(1j * (np.arctan2(far[1], far[0]) - yaw))))) > facing_rad:
+        return np.zeros((0, 2), int)
+    rc = grid.world_to_cell(np.asarray(samples))
+    ok = (rc[:, 0] >= 0) & (rc[:, 0] < grid.shape[0]) & (rc[:, 1] >= 0) & (rc[:, 1] < grid.shape[1])
+    rc = rc[ok]
+    return np.unique(rc[~np.asarray(known)[rc[:, 0], rc[:, 1]]], axis=0)
+
+
 def length_left(path_xy: np.ndarray, xy: np.ndarray) -> float:
     """Length of the ``(k, 2)`` polyline from its point closest to ``xy`` to its end, m."""
     if len(path_xy) < 2:

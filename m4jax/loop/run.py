@@ -50,6 +50,7 @@ from m4jax.loop.queries import (
     length_left,
     mark_blocked,
     path_blocked,
+    unseen_ahead,
 )
 from m4jax.loop.sensing import RayCameras, SensedMap, SensorConfig, TruthMap
 from m4jax.loop.summary import predicted_curve, summary
@@ -156,6 +157,8 @@ class LoopState:
     escape_pending: bool = False
     """An escape hop (:func:`m4jax.loop.escape.escape_hop`) is under way: when its queue is done, replan instead of stopping."""
     escapes: int = 0
+    unseen_blocks: int = 0
+    """Times the drive path just ahead crossed cells the cameras should have seen and had not (then forbidden)."""
     best_goal_m: float = float("inf")
     """Least distance to the goal so far, m (the stuck watchdog)."""
     best_t: float = 0.0
@@ -273,6 +276,13 @@ def _sense(r: _Run, s: LoopState) -> LoopState:
         forb = forbidden_cells(r.mapper.height(), r.terrain.grid.resolution, r.energy, r.blocked)
         if path_blocked(r.follower.task.waypoints[:, :2], r.world.data.qpos[:2], forb, r.terrain.grid):
             s = dataclasses.replace(s, need_plan=True, invalid_replans=s.invalid_replans + 1)
+        # Never drive into what the cameras should see by now and do not: the shadow beyond a drop-off, which the
+        # optimistic map fills at the robot's level.
+        hidden = unseen_ahead(r.follower.task.waypoints[:, :2], r.world.data.qpos[:2], r.world.yaw(),
+                              r.mapper.known(), r.terrain.grid)
+        if len(hidden):
+            r.blocked[hidden[:, 0], hidden[:, 1]] = True
+            s = dataclasses.replace(s, need_plan=True, unseen_blocks=s.unseen_blocks + 1)
     return s
 
 

@@ -67,7 +67,7 @@ def summary(r, s) -> dict:
                                  if meter.total_J > 0 else None),
         "plans": s.plans, "plan_failures": s.plan_failures, "invalid_replans": s.invalid_replans,
         "fly_timeouts": follower.fly_timeouts, "plans_kept": s.kept, "blocked_events": follower.blocked_events,
-        "escapes": s.escapes,
+        "escapes": s.escapes, "unseen_blocks": s.unseen_blocks,
         "modes_used": sorted(set(modes)), "wall_s": round(time.perf_counter() - r.wall0, 1),
         "plan_wall_s": round(s.plan_wall_s, 1),
         "tipped": bool(R[2, 2] <= 0.8), "last_plan_failed": bool(s.last_failed),
