@@ -2,7 +2,8 @@
 
 Tasks (``kind``):
 
-* ``drive``   - ground segment: unicycle controller on the wheels (:func:`m4jax.loop.control.ground_command`),
+* ``drive``   - ground segment: unicycle controller on the wheels (:func:`m4jax.loop.control.ground_command`; a
+  segment with planned headings: :func:`m4jax.loop.control.heading_command`, turns in place where the plan turns),
   hips held at the rover posture; done within ``reach_m`` of the segment's last waypoint.
 * ``morph``   - hips ramp linearly between the rover posture (0) and the flight posture (+-pi/2) over the
   energy model's switch time, wheels braked, rotors off (drive -> fly), or rotors off after landing (fly -> drive).
@@ -189,6 +190,18 @@ class Follower:
                 if spot is not None:
                     self.task = Task("land", np.array([[spot[0], spot[1], self.task.waypoints[0, 2]]]))
 
+    def back_off(self) -> None:
+        """Interrupt a drive task with a ``back`` task (reverse against the last direction of travel for
+        ``backoff_s``); the drive task resumes after it."""
+        if self.task is None or self.task.kind != "drive":
+            return
+        if self._v:
+            self._back_dir = 1.0 if self._v > 0 else -1.0
+        self.tasks.insert(0, self.task)
+        self.task, self.t_task, self._v = Task("back", duration_s=self.cfg.backoff_s), 0.0, 0.0
+        self._turn = ("drive", 0.0)
+        self.w.data.ctrl[self.w.wheel] = 0.0
+
     def pop_blocked(self) -> list[tuple[np.ndarray, float]]:
         """``[(xy, yaw), ...]``: where the robot was blocked since the last call (chassis position and heading)."""
         out, self._blocked = self._blocked, []
@@ -254,10 +267,8 @@ class Follower:
             self._blocked.append((xy, w.yaw() + (np.pi if v < 0 else 0.0)))  # the spot in the direction of travel
             self.blocked_events += 1
             self.tasks.insert(0, task)
-            self._back_dir = 1.0 if v >= 0 else -1.0  # back off against the direction of travel
-            self.task, self.t_task, self._v = Task("back", duration_s=cfg.backoff_s), 0.0, 0.0
-            self._turn = ("drive", 0.0)
-            w.data.ctrl[w.wheel] = 0.0
+            self._back_dir = 1.0 if v >= 0 else -1.0
+            self.back_off()
             return
         w.data.ctrl[w.wheel] = C.wheel_speeds(v, om, w.wheel_radius_m, cfg.ground)
         w.data.ctrl[w.thrust] = 0.0

@@ -157,6 +157,10 @@ class LoopState:
     escape_pending: bool = False
     """An escape hop (:func:`m4jax.loop.escape.escape_hop`) is under way: when its queue is done, replan instead of stopping."""
     escapes: int = 0
+    invalid_streak: bool = False
+    """The replan under way was forced (path invalid, blocked, unseen ground ahead, or the first plan)."""
+    backed_off: bool = False
+    """The robot backed off once since the last plan it took (a failed forced replan)."""
     unseen_blocks: int = 0
     """Times the drive path just ahead crossed cells the cameras should have seen and had not (then forbidden)."""
     best_goal_m: float = float("inf")
@@ -337,7 +341,7 @@ def _take_plan(r: _Run, s: LoopState, p) -> LoopState:
     if r.mapper.kind == "sensed":
         r.rec.map_snapshot(s.t, r.mapper.height(), r.mapper.known())
     f.set_tasks(tasks_from_plan(p, r.energy, drone=r.drone))
-    s = dataclasses.replace(s, cur_E=float(p.energy_J), cur_task=f.task)
+    s = dataclasses.replace(s, cur_E=float(p.energy_J), cur_task=f.task, backed_off=False)
     if f.task is not None and f.task.kind == "drive":
         left = length_left(f.task.waypoints[:, :2], xy)
         s = dataclasses.replace(s, cur_L0=left, cur_left=left)
@@ -468,13 +472,19 @@ def run(terrain: Terrain | str, cfg: LoopConfig = LoopConfig(), energy: EnergyMo
         while s.t < r.t_max:
             s = _sense(r, s)
             if _replan_due(r, s):
+                s = dataclasses.replace(s, invalid_streak=s.need_plan)
                 s, p = _replan(r, s, "invalid" if s.need_plan else "periodic")
                 if p is not None:
                     s = dataclasses.replace(s, plans=s.plans + 1, first_plan=s.first_plan or p)
                     s = _take_plan(r, s, p)
-                elif (not r.drone and s.last_failed and s.last_plan_error.startswith("start cell")
-                      and r.follower.posture == "drive"):
-                    s = escape_hop(r, s)
+                elif not r.drone and s.last_failed and r.follower.posture == "drive" and s.invalid_streak:
+                    # The path ahead is invalid and no new plan starts here: back away from what made it invalid
+                    # once (do not drive on along it); if planning still fails from there, hop out.
+                    if not s.backed_off and r.follower.kind == "drive":
+                        r.follower.back_off()
+                        s = dataclasses.replace(s, backed_off=True)
+                    elif s.last_plan_error.startswith("start cell"):
+                        s = escape_hop(r, s)
                 s = dataclasses.replace(s, need_plan=False, next_plan=s.t + cfg.replan_s)
             s = _maybe_log(r, s)
             s, stop = _goal_reached(r, s)
