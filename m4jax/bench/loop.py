@@ -218,6 +218,7 @@ def main(argv: list[str] | None = None) -> int:
                          "results.json, quick_results.json with --quick)")
     ap.add_argument("--png", type=Path, default=Path("out/bench_loop/suite.png"))
     ap.add_argument("--no-write", action="store_true", help="print, do not rewrite BENCHMARKS.md")
+    ap.add_argument("--no-run", action="store_true", help="run nothing: report the rows the results file holds")
     a = ap.parse_args(argv)
     worlds = list(QUICK) if a.quick else suite()
     if a.tiers:
@@ -236,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = load_rows(results)
     done = {_key(r) for r in rows}
     jobs = [({"seed": w.seed, "size_m": list(w.size_m), "tier": w.tier}, robot) for w in worlds for robot in ROBOTS
-            if (w.name, robot) not in done]
+            if (w.name, robot) not in done and not a.no_run]
     if rows:
         print(f"[bench loop] {results}: {len(rows)} runs done, {len(jobs)} to go", file=sys.stderr, flush=True)
 
