@@ -78,9 +78,9 @@ def save_rows(path: Path, rows: list[dict], command: str) -> None:
     write_text(path, json.dumps({"command": command, "rows": rows}, indent=1))
 
 
-def _med(vals) -> str:
+def _med(vals, nd: int = 1) -> str:
     vals = [v for v in vals if v is not None]
-    return f"{np.median(vals):.1f}" if vals else "-"
+    return f"{np.median(vals):.{nd}f}" if vals else "-"
 
 
 def ratios(rows: list[dict]) -> dict[str, float]:
@@ -114,7 +114,7 @@ def report(rows: list[dict], command: str, worlds: list[WorldSpec]) -> str:
             summary.append((tier, robot, f"{len(ok)}/{len(rs)}", f"{100 * len(ok) / len(rs):.0f}%",
                             _med([r["time_s"] for r in ok]), _med([r["distance_m"] for r in ok]),
                             _med([r["morphs"] for r in ok]), _med([r["energy_actuator_J"] for r in ok]),
-                            _med(rr) if robot == "m4" else "-"))
+                            _med(rr, 3) if robot == "m4" else "-"))
     head = ("tier", "robot", "success", "rate", "median time s", "median dist m", "median morphs",
             "median measured J", "median M4/drone J")
     causes = [c for c in CAUSES if c != "success"]
@@ -149,8 +149,9 @@ def report(rows: list[dict], command: str, worlds: list[WorldSpec]) -> str:
     lines = [
         f"Machine: {machine()}", "",
         f"Command: {command}. {done} of {len(names)} worlds run; each: M4 and drone, sensed map (cameras -> "
-        "mapper -> optimistic unknowns), calibrated energy model (models/energy_m4.json), physical meter. Causes: "
-        "docs/loop.md (Navigation benchmark).", "",
+        "mapper -> optimistic unknowns), calibrated energy model (models/energy_m4.json), physical meter. Times are "
+        "simulated seconds (the machine's load does not enter them). Causes: docs/loop.md (Navigation benchmark).",
+        "",
         markdown_table(list(head), summary), "",
         "Failures by cause:", "",
         markdown_table(["robot", *causes], fails), "",
