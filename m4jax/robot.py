@@ -9,8 +9,9 @@ Layout of the model (checked against the MJCF by the tests):
   ordered (fl, rl, fr, rr); :data:`HIPS`, :data:`WHEELS`, :data:`THRUST` slice a ``(12,)`` ctrl vector.
 * Joints: the free joint ``root`` (qpos 0-6), then per leg the hip hinge and the wheel hinge
   (:data:`HIP_QPOS_ADR`, :data:`WHEEL_QPOS_ADR`).
-* Hip angle 0 is the rover posture (legs down); ``HIP_SIGN * FLIGHT_HIP`` is the flight posture (legs outboard,
-  wheel axes vertical, the rotors under the wheels pointing up).
+* Hip angle 0 is the rover posture (legs down); ``HIP_SIGN * CROUCH_HIP`` the crouch posture (legs splayed 45 deg);
+  ``HIP_SIGN * FLIGHT_HIP`` is the flight posture (legs outboard, wheel axes vertical, the rotors under the wheels
+  pointing up). :data:`POSTURE_HIP` maps each mode name to its angle.
 * The height field and its geom are both named :data:`TERRAIN`.
 """
 
@@ -55,6 +56,10 @@ SPIN = np.array([1.0, -1.0, -1.0, 1.0])
 
 FLIGHT_HIP = np.pi / 2
 """Hip angle magnitude of the flight posture, rad (the commanded angle is ``HIP_SIGN * FLIGHT_HIP``)."""
+CROUCH_HIP = np.pi / 4
+"""Hip angle magnitude of the crouch posture, rad: legs splayed outward, body lower, track wider."""
+POSTURE_HIP = {"drive": 0.0, "crouch": CROUCH_HIP, "fly": FLIGHT_HIP}
+"""Hip angle magnitude (rad, commanded as ``HIP_SIGN * angle``) of each locomotion mode's posture."""
 UNDERSIDE_M = 0.11
 """Chassis origin above the lowest point of the robot in the flight posture (the belly spheres), m."""
 WHEEL_RADIUS_M = 0.09
@@ -117,3 +122,9 @@ def set_terrain(s: mujoco.MjSpec, nrow: int, ncol: int, size, data=None):
 def rotor_radius_m(m: mujoco.MjModel | None = None) -> float:
     """Propeller radius, m: the MJCF's ``<custom><numeric name="rotor_radius">`` (of ``m``, default the MJCF's)."""
     return numeric(spec().compile() if m is None else m, ROTOR_RADIUS)
+
+
+def wheel_spin_scale(hip_rad: float) -> float:
+    """Wheel spin per unit of ground speed relative to the rover posture: ``1 / cos(hip_rad)`` (a sphere wheel
+    whose axis is tilted by the hip rolls on a circle of radius ``r cos(hip)``); finite for ``|hip| < pi/2``."""
+    return 1.0 / float(np.cos(min(abs(hip_rad), 1.4)))

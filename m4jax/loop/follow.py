@@ -27,7 +27,7 @@ import numpy as np
 from m4jax.loop import control as C
 from m4jax.loop.world import World
 from m4jax.planning.modes import EnergyModel
-from m4jax.robot import FLIGHT_HIP, HIP_SIGN, SPIN, UNDERSIDE_M
+from m4jax.robot import FLIGHT_HIP, HIP_SIGN, POSTURE_HIP, SPIN, UNDERSIDE_M, wheel_spin_scale
 
 
 @dataclasses.dataclass
@@ -41,7 +41,8 @@ class Task:
     duration_s: float = 0.0
     """Morph time."""
     to_mode: str = ""
-    """Posture after a morph: ``"drive"`` or ``"fly"``."""
+    """Posture after a morph (``"drive"``, ``"crouch"`` or ``"fly"``); for a drive task the ground mode it runs in
+    (empty: ``"drive"``)."""
 
 
 def tasks_from_plan(plan, energy: EnergyModel, drone: bool = False) -> list[Task]:
@@ -57,7 +58,7 @@ def tasks_from_plan(plan, energy: EnergyModel, drone: bool = False) -> list[Task
     for i, seg in enumerate(segs):
         w = np.asarray(seg.waypoints, float)
         ground = names[seg.mode].ground
-        tasks.append(Task("drive" if ground else "fly", w))
+        tasks.append(Task("drive", w, to_mode=seg.mode) if ground else Task("fly", w))
         if i + 1 < len(segs):
             src, dst = seg.mode, segs[i + 1].mode
             sw = next(s for s in energy.switches if s.src == src and s.dst == dst)
@@ -65,7 +66,9 @@ def tasks_from_plan(plan, energy: EnergyModel, drone: bool = False) -> list[Task
             if ground and not names[dst].ground:
                 tasks += [Task("morph", duration_s=sw.time_s, to_mode="fly"), Task("takeoff", nxt[:1])]
             elif not ground and names[dst].ground:
-                tasks += [Task("land", nxt[:1]), Task("morph", duration_s=sw.time_s, to_mode="drive")]
+                tasks += [Task("land", nxt[:1]), Task("morph", duration_s=sw.time_s, to_mode=dst)]
+            elif ground:  # between ground postures (drive <-> crouch), in place
+                tasks.append(Task("morph", duration_s=sw.time_s, to_mode=dst))
     return tasks
 
 
@@ -121,6 +124,7 @@ class Follower:
         self.task: Task | None = None
         self.t_task = 0.0
         self.hip = FLIGHT_HIP if flight_posture else 0.0
+        self._hip0 = self.hip
         self.posture = "fly" if flight_posture else "drive"
         self._err = 0.0
         self._turn = ("drive", 0.0)
@@ -170,7 +174,9 @@ class Follower:
     @property
     def mode(self) -> str:
         """Mode name of the current task (``drive``, ``morph``, ``fly``), or the posture when idle."""
-        return MODE_OF_TASK[self.task.kind] if self.task else self.posture
+        if self.task is None:
+            return self.posture
+        return self.task.to_mode or "drive" if self.task.kind == "drive" else MODE_OF_TASK[self.task.kind]
 
     @property
     def kind(self) -> str:
@@ -209,7 +215,7 @@ class Follower:
         # ground can take: they slip and that slip costs energy); slowing down is immediate.
         v = min(v, self._v + cfg.accel_mps2 * dt * cfg.ground_every)
         self._v = v
-        w.data.ctrl[w.wheel] = C.wheel_speeds(v, om, w.wheel_radius_m, cfg.ground)
+        w.data.ctrl[w.wheel] = C.wheel_speeds(v, om, w.wheel_radius_m, cfg.ground) * wheel_spin_scale(self.hip)
         w.data.ctrl[w.thrust] = 0.0
 
     def _morph(self, task: Task, dt: float) -> None:
@@ -217,7 +223,9 @@ class Follower:
         w.data.ctrl[w.wheel] = 0.0
         w.data.ctrl[w.thrust] = 0.0
         a = min(self.t_task / max(task.duration_s, 1e-6), 1.0)
-        self.hip = FLIGHT_HIP * (a if task.to_mode == "fly" else 1.0 - a)
+        if self.t_task <= dt:
+            self._hip0 = self.hip
+        self.hip = self._hip0 + a * (POSTURE_HIP[task.to_mode] - self._hip0)
         w.data.ctrl[w.hip] = HIP_SIGN * self.hip
         if self.t_task >= task.duration_s + self.cfg.settle_s:
             self.posture = task.to_mode

@@ -17,7 +17,7 @@ from m4jax.planning.modes import EnergyModel, Mode, Switch, thesis_modes
 
 ENERGY_FILE = Path(__file__).resolve().parent.parent.parent / "models" / "energy_m4.json"
 """The shipped calibration (``m4jax calibrate --replace-shipped`` rewrites it)."""
-ENERGY_MODELS = ("calibrated", "thesis")
+ENERGY_MODELS = ("calibrated", "thesis", "m4_modes")
 
 
 @functools.lru_cache(maxsize=8)
@@ -56,9 +56,14 @@ def calibrated_modes(path: str | Path | None = None, **overrides) -> EnergyModel
 
 
 def energy_model(name: str = "calibrated", **overrides) -> EnergyModel:
-    """``"calibrated"`` (:func:`calibrated_modes`, the default) or ``"thesis"`` (:func:`thesis_modes`)."""
+    """``"calibrated"`` (:func:`calibrated_modes`, the default), ``"thesis"`` (:func:`thesis_modes`) or
+    ``"m4_modes"`` (:func:`m4jax.planning.m4_modes.m4_modes`: drive, crouch and fly)."""
     if name == "calibrated":
         return calibrated_modes(**overrides)
     if name == "thesis":
         return thesis_modes(**overrides)
+    if name == "m4_modes":  # drive, crouch and fly: m4jax.planning.m4_modes
+        from m4jax.planning.m4_modes import m4_modes
+
+        return m4_modes(**overrides)
     raise ValueError(f"unknown energy model {name!r}; use one of {ENERGY_MODELS}")

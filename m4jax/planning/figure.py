@@ -8,7 +8,7 @@ import numpy as np
 
 from m4jax._atomic import atomic_path
 
-MODE_COLOURS = {"drive": "#7b2cbf", "fly": "#2a9d8f", "segway": "#e76f51", "drone": "#1d4ed8"}
+MODE_COLOURS = {"drive": "#7b2cbf", "crouch": "#f08c14", "fly": "#2a9d8f", "segway": "#e76f51", "drone": "#1d4ed8"}
 
 
 def draw_plan(path, height, grid, m4, drone=None, title: str = "") -> Path:

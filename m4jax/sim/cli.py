@@ -4,6 +4,7 @@
     m4jax label --mode drive --n 100000 --out data/labels_drive --resume   # continue a stopped run
     m4jax label --backend mujoco --n 2000 --out /tmp/l                     # C MuJoCo on the CPU
     m4jax label --fill-patches --out data/labels_drive                     # rebuild patches of a --no-patches run
+    m4jax label --mode crouch --tilt-max-deg 40 --out data/labels_crouch_slopes   # terrains tilted 0-40 deg
 """
 
 from __future__ import annotations
@@ -32,6 +33,9 @@ class Config:
     """Labels per shard file."""
     labels_per_terrain: int = 64
     """Start poses per generated 12.8 m terrain."""
+    tilt_max_deg: float = 0.0
+    """Tilt every generated terrain by a plane of slope uniform in [0, this] degrees (0: no tilt, the generator's
+    default mix); long slopes and side slopes are what separate the drive and crouch postures."""
     patches: bool = True
     """Store the (N, P, P) float32 patches (--no-patches for compact shards; --fill-patches adds them later)."""
     fill_patches: bool = False
@@ -67,7 +71,10 @@ def _main(c: Config) -> int:
             return 0
         with _exit.usage():
             lcfg = LabelConfig(mode=c.mode, model=ModelConfig(iterations=c.iterations, ls_iterations=c.ls_iterations))
-            dcfg = DatasetConfig(shard_size=c.shard_size, labels_per_terrain=c.labels_per_terrain)
+            if not 0.0 <= c.tilt_max_deg < 90.0:
+                raise ValueError(f"--tilt-max-deg must lie in [0, 90), got {c.tilt_max_deg}")
+            gen = {"tilt_deg": (0.0, c.tilt_max_deg)} if c.tilt_max_deg > 0 else {}
+            dcfg = DatasetConfig(shard_size=c.shard_size, labels_per_terrain=c.labels_per_terrain, generator=gen)
             for name in ("n", "per_device_batch"):
                 if getattr(c, name) < 1:
                     raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(c, name)}")

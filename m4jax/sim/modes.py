@@ -17,7 +17,7 @@ import dataclasses
 
 import numpy as np
 
-from m4jax.robot import HIP_SIGN, HIPS, LEG_LENGTH_M, THRUST, WHEEL_RADIUS_M, WHEELS
+from m4jax.robot import CROUCH_HIP, HIP_SIGN, HIPS, LEG_LENGTH_M, THRUST, WHEEL_RADIUS_M, WHEELS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,7 +42,7 @@ class GroundMode:
 
 MODES: dict[str, GroundMode] = {
     "drive": GroundMode("drive", hip_rad=0.0),
-    "crouch": GroundMode("crouch", hip_rad=np.pi / 4),
+    "crouch": GroundMode("crouch", hip_rad=CROUCH_HIP),
 }
 
 

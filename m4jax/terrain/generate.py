@@ -21,8 +21,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-FEATURES = ("noise", "bumps", "holes", "steps", "rails", "bars", "walls")
-"""Feature families, in the order they are drawn and added. Each has its own random stream."""
+FEATURES = ("noise", "bumps", "holes", "steps", "rails", "bars", "walls", "tilt")
+"""Feature families, in the order they are drawn and added. Each has its own random stream (adding ``tilt`` last
+left the streams of the others as they were)."""
 
 DEFAULT_DENSITY = {"bumps": 6.0, "holes": 3.0, "steps": 2.0, "rails": 2.0, "bars": 0.5, "walls": 0.5}
 """Mean number of each feature per 100 m^2 when its flag is ``True`` (the count is Poisson)."""
@@ -174,6 +175,7 @@ def generate(
     wall_thickness: Range = (0.1, 0.3),
     wall_length: Range = (1.0, 6.0),
     density: dict[str, float] | None = None,
+    tilt_deg: Range | None = None,
 ) -> np.ndarray:
     """A seeded procedural ``(H, W)`` float32 height map in metres.
 
@@ -194,6 +196,9 @@ def generate(
         bump_radius, hole_radius, step_size, rail_width, rail_length, wall_thickness, wall_length: size
             ranges in metres (bump radius is the Gaussian sigma; step size is each side of the plateau).
         density: Overrides for :data:`DEFAULT_DENSITY`.
+        tilt_deg: ``(lo, hi)`` degrees: tilt the whole map by a plane through its centre, slope uniform in the
+            range, downhill direction uniform (long slopes and side slopes for the crouch posture's labels);
+            ``None`` (default) adds no plane.
 
     Returns:
         ``(H, W)`` float32 heights in metres, finite everywhere.
@@ -220,6 +225,9 @@ def generate(
             raise ValueError(f"density: unknown feature {key!r} or negative value {val!r}; keys {tuple(dens)}")
         dens[key] = float(val)
     fh = _check_range("feature_height", feature_height)
+    tilt = None if tilt_deg is None else _check_range("tilt_deg", tilt_deg)
+    if tilt is not None and not (0.0 <= tilt[0] and tilt[1] < 90.0):
+        raise ValueError(f"tilt_deg must lie in [0, 90) degrees, got {tilt_deg!r}")
     wh = _check_range("wall_height", wall_height)
     sizes = {
         name: _check_range(name, r, positive=True)
@@ -275,6 +283,12 @@ def generate(
         cx, cy = centre(rng)
         canvas.box(cx, cy, rng.uniform(*sizes["wall_length"]), rng.uniform(*sizes["wall_thickness"]),
                    rng.uniform(0, np.pi), rng.uniform(*wh))
+    if tilt is not None:
+        rng = streams["tilt"]
+        slope, phi = math.tan(math.radians(rng.uniform(*tilt))), rng.uniform(-np.pi, np.pi)
+        x = (np.arange(w) + 0.5) * resolution - 0.5 * canvas.size_x
+        y = (np.arange(h) + 0.5) * resolution - 0.5 * canvas.size_y
+        canvas.h += slope * (math.cos(phi) * x[None, :] + math.sin(phi) * y[:, None])
     return canvas.h.astype(np.float32)
 
 

@@ -23,6 +23,7 @@ FORBIDDEN_RGB = (70, 70, 70)
 MODE_RGB: dict[str, tuple[int, int, int]] = {
     "drive": (40, 200, 60),
     "fly": (30, 120, 255),
+    "crouch": (240, 140, 20),
     "roll": (40, 200, 60),
     "crawl": (160, 220, 40),
     "balance": (220, 160, 30),
