@@ -34,8 +34,8 @@ import numpy as np
 from m4jax.loop.follow import Follower, FollowerConfig, Task, tasks_from_plan
 from m4jax.loop.log import RunRecorder
 from m4jax.loop.metrics import EnergyMeter, model_energy, path_length, plan_energy_by_mode
+from m4jax.loop.postures import ground_scores, start_in_posture
 from m4jax.loop.queries import (
-    drive_score,
     footprint_max_fn,
     forbidden_cells,
     landing_spot_fn,
@@ -172,7 +172,7 @@ def _make_plan(terrain: Terrain, drone: bool, height, xy, *, snap: float, model:
     ground score)."""
     if drone:
         return drone_plan(height, terrain.grid, xy, terrain.goal, energy=model)
-    trav = {"drive": drive_score(height, terrain.grid.resolution)}
+    trav = ground_scores(height, terrain.grid.resolution, model)  # per ground posture (m4jax.loop.postures)
     return plan(height, terrain.grid, xy, terrain.goal, energy=model, traversability=trav, snap_tolerance_m=snap)
 
 
@@ -219,7 +219,7 @@ def _replan_due(r: _Run, s: LoopState) -> bool:
     """Whether to plan now: one is due (flagged, or the period passed while driving) and the robot is where a plan
     may start (on the ground; the drone only before its one plan), and the last plan is not finished."""
     f = r.follower
-    can_replan = (f.kind in ("drive", "idle") and f.posture == ("fly" if r.drone else "drive")
+    can_replan = (f.kind in ("drive", "idle") and (f.posture == "fly") == r.drone
                   and not (r.drone and s.plans > 0))
     due = s.need_plan or (not r.drone and s.t >= s.next_plan)
     return bool(can_replan and due and not (f.done and s.plans))
@@ -263,7 +263,7 @@ def _take_plan(r: _Run, s: LoopState, p) -> LoopState:
     r.rec.plan(s.t, p)
     if r.mapper.kind == "sensed":
         r.rec.map_snapshot(s.t, r.mapper.height(), r.mapper.known())
-    f.set_tasks(tasks_from_plan(p, r.energy, drone=r.drone))
+    f.set_tasks(start_in_posture(tasks_from_plan(p, r.energy, drone=r.drone), f.posture, r.energy))
     s = dataclasses.replace(s, cur_E=float(p.energy_J), cur_task=f.task)
     if f.task is not None and f.task.kind == "drive":
         left = length_left(f.task.waypoints[:, :2], xy)
@@ -279,7 +279,7 @@ def _log_frame(r: _Run, s: LoopState, t: float) -> LoopState:
     # robot (+ ride height, continuous with the chassis at take-off), not the chassis, whose bobbing on slopes
     # and when braking would count as climbing.
     p = pose[:3].copy()
-    if mode == "drive":
+    if mode in ("drive", "crouch"):
         p[2] = world.ground_z(p[:2]) + world.ride_height_m
     e_model = s.e_model
     if s.last_frame is not None:
@@ -310,7 +310,7 @@ def _goal_reached(r: _Run, s: LoopState) -> tuple[LoopState, bool]:
         return s, False
     world, d, goal = r.world, r.world.data, r.terrain.goal
     gap = np.asarray(goal) - d.qpos[:2]
-    if (not r.drone and not s.final_approach and f.posture == "drive"
+    if (not r.drone and not s.final_approach and f.posture != "fly"
             and cfg.goal_tol_m < float(np.hypot(*gap)) <= cfg.snap_tolerance_m + 0.2):
         z = world.ground_z(d.qpos[:2]) + world.ride_height_m
         goal3 = [goal[0], goal[1], world.ground_z(goal) + world.ride_height_m]
@@ -418,7 +418,7 @@ def _summary(r: _Run, s: LoopState) -> dict:
     xy = world.data.qpos[:2]
     R = world.rotation()
     goal_dist = float(np.hypot(*(np.asarray(terrain.goal) - xy)))
-    on_ground = follower.posture == ("fly" if cfg.robot == "drone" else "drive") and follower.done
+    on_ground = (follower.posture == "fly") == (cfg.robot == "drone") and follower.done
     success = bool(rec.status == "done" and follower.done and goal_dist <= cfg.goal_tol_m and R[2, 2] > 0.8 and on_ground)
     fp = s.first_plan
     return {

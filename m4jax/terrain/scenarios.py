@@ -86,8 +86,10 @@ SCENARIOS: tuple[str, ...] = tuple(_BUILDERS)
 
 
 def scenario(name: str) -> Terrain:
-    """Build the named scenario, one of ``SCENARIOS``: a :class:`Terrain` with an ``(H, W)`` float32 height map (m)."""
+    """Build the named scenario, one of ``SCENARIOS`` or :data:`m4jax.terrain.mode_scenarios.MODE_SCENARIOS`: a :class:`Terrain` with an ``(H, W)`` float32 height map (m)."""
+    from m4jax.terrain.mode_scenarios import BUILDERS, MODE_SCENARIOS
+
     try:
-        return _BUILDERS[name]()
+        return {**_BUILDERS, **BUILDERS}[name]()
     except KeyError:
-        raise KeyError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}") from None
+        raise KeyError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS + MODE_SCENARIOS)}") from None

@@ -1,0 +1,45 @@
+"""The closed loop's ground score per ground posture: what the loop's planner and its path checks may drive on.
+
+The loop scores the ground with the classical geometric score (deterministic, independent of installed net
+weights; :mod:`m4jax.loop.queries`), with each posture's own limits. Drive keeps the default
+:class:`~m4jax.traversability.ClassicalParams` (25 deg, 0.12 m steps). Crouch (legs splayed 45 deg, body
+0.04 m lower, track 0.42 m instead of 0.22 m) passes 35 deg: in C MuJoCo label rollouts (0.4 m/s) it climbs a
+35 deg ramp (0.24 m advance in the 1 s window against the rover's 0.17 m) and holds a 35 deg side slope the
+rover tips on from 20 deg (docs/sim.md); its lower belly mounts less: 0.10 m steps.
+"""
+
+from __future__ import annotations
+
+from m4jax.planning.modes import EnergyModel
+from m4jax.traversability import ClassicalParams, classical_traversability
+
+CLASSICAL: dict[str, ClassicalParams] = {
+    "drive": ClassicalParams(),
+    "crouch": ClassicalParams(max_slope_deg=35.0, max_step_m=0.10),
+}
+"""Classical score limits per ground mode name; a ground mode not listed uses the drive limits."""
+
+
+def ground_scores(height, resolution: float, energy: EnergyModel) -> dict:
+    """``{layer: (H, W) score}`` for every ground mode of ``energy`` on the ``(H, W)`` map ``height``: the
+    classical score with that mode's :data:`CLASSICAL` limits, keyed by the mode's traversability layer."""
+    out = {}
+    for m in energy.modes:
+        if m.ground and m.traversability not in out:
+            out[m.traversability] = classical_traversability(height, resolution, CLASSICAL.get(m.name, CLASSICAL["drive"]))
+    return out
+
+
+def start_in_posture(tasks: list, posture: str, energy: EnergyModel) -> list:
+    """``tasks`` (:func:`m4jax.loop.follow.tasks_from_plan`) with a morph first where the plan's first ground
+    segment runs in another ground posture than the robot's ``posture`` (the planner may start in any ground mode),
+    timed by the energy model's switch between the two."""
+    from m4jax.loop.follow import Task
+
+    if not tasks or tasks[0].kind != "drive" or posture == "fly":
+        return tasks
+    want = tasks[0].to_mode or "drive"
+    if want == posture:
+        return tasks
+    sw = next((s for s in energy.switches if s.src == posture and s.dst == want), None)
+    return [Task("morph", duration_s=sw.time_s if sw else 2.0, to_mode=want), *tasks]

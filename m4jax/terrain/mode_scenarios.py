@@ -1,0 +1,44 @@
+"""Scenarios where a posture beyond the thesis's drive and fly wins: each a deterministic builder with a start and
+a goal, at 0.1 m per cell with the grid's corner at the world origin (heights in metres).
+
+* ``sideslope`` - a hillside tilted 28 deg across the way (a side slope along the path): the rover posture tips
+  on it (its 0.22 m track puts the tipping angle near 26 deg, and the loop's classical drive score forbids
+  slopes above 25 deg), the crouch posture's wider, lower stance passes it; away from the path the hillside
+  rises into cliffs, so the alternative is to fly over it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from m4jax.grid import GridSpec
+from m4jax.terrain._types import Terrain
+
+RES = 0.1
+SIDESLOPE_DEG = 28.0
+"""Cross slope of the ``sideslope`` hillside, degrees."""
+
+
+def _smoothstep(t: np.ndarray) -> np.ndarray:
+    t = np.clip(t, 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def sideslope(hill_m: float = 6.0, fade_m: float = 2.0, flat_m: float = 3.0) -> Terrain:
+    """Flat ground at the start and the goal (``flat_m`` each), between them a hillside
+    ``h = s(x) tan(28 deg) (y - 4)`` whose tilt ``s`` fades in and out over ``fade_m`` at each end around
+    ``hill_m`` of full tilt, so the only ground way through runs along the y = 4 m contour, across the slope.
+    The defaults give ``(80, 160)`` cells at 0.1 m (16 m x 8 m), start (1.5, 4), goal (14.5, 4)."""
+    length = 2 * (flat_m + fade_m) + hill_m
+    grid = GridSpec(RES, (80, int(round(length / RES))))
+    x, y = grid.cell_centers()
+    a, b = flat_m, length - flat_m
+    s = _smoothstep((x - a) / fade_m) * _smoothstep((b - x) / fade_m)
+    h = s * np.tan(np.radians(SIDESLOPE_DEG)) * (y - 4.0)
+    return Terrain("sideslope", h.astype(np.float32), grid, start=(flat_m / 2, 4.0), goal=(length - flat_m / 2, 4.0),
+                   description=f"a {SIDESLOPE_DEG:g} deg side slope along the way: the rover tips, the crouch passes")
+
+
+BUILDERS = {"sideslope": sideslope}
+MODE_SCENARIOS: tuple[str, ...] = tuple(BUILDERS)
+"""Names of the scenarios here (beside the thesis's :data:`m4jax.terrain.scenarios.SCENARIOS`)."""
