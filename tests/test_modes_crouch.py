@@ -128,3 +128,50 @@ def test_closed_loop_crouch_beats_the_two_mode_m4_and_the_drone(energy):
     assert "fly" in out["m4_2"]["modes_used"]
     m3 = out["m4_3"]["energy_actuator_J"]
     assert m3 < out["m4_2"]["energy_actuator_J"] and m3 < out["drone"]["energy_actuator_J"]
+
+
+def test_shipped_sideslope_file_equals_builder():
+    from m4jax._paths import data_dir
+    from m4jax.terrain.io import load_heightmap
+
+    t = scenario("sideslope")
+    height, grid = load_heightmap(data_dir("terrains") / "sideslope.npz")
+    np.testing.assert_array_equal(height, t.height)
+    assert grid == t.grid
+    # The hillside's cross slope is the stated angle (central differences along y at full tilt, x = 8 m).
+    gy = np.gradient(t.height.astype(np.float64), t.grid.resolution, axis=0)[10:70, 80]
+    np.testing.assert_allclose(np.degrees(np.arctan(gy)), SIDESLOPE_DEG, atol=1e-3)
+
+
+def test_tasks_morph_between_ground_postures(sideslope_plans, energy):
+    from m4jax.loop.follow import tasks_from_plan
+    from m4jax.loop.postures import start_in_posture
+
+    _, p3, _ = sideslope_plans
+    tasks = start_in_posture(tasks_from_plan(p3, energy), "drive", energy)
+    kinds = [(t.kind, t.to_mode or "drive") for t in tasks]
+    seg_modes = [s.mode for s in p3.segments]
+    want = [] if seg_modes[0] == "drive" else [("morph", seg_modes[0])]
+    for i, m in enumerate(seg_modes):
+        want.append(("drive", m))
+        if i + 1 < len(seg_modes):
+            want.append(("morph", seg_modes[i + 1]))
+    assert kinds == want
+    sw = {(s.src, s.dst): s.time_s for s in energy.switches}
+    morphs = [t for t in tasks if t.kind == "morph"]
+    assert all(t.duration_s in sw.values() for t in morphs)
+
+
+def test_tilt_adds_a_plane_and_leaves_the_default_terrain_alone():
+    from m4jax.terrain.generate import generate
+
+    a = generate(5, (40, 60), 0.05)
+    np.testing.assert_array_equal(a, generate(5, (40, 60), 0.05, tilt_deg=None))
+    b = generate(5, (40, 60), 0.05, tilt_deg=(20.0, 30.0))
+    yy, xx = np.mgrid[0:40, 0:60] * 0.05
+    A = np.stack([xx.ravel(), yy.ravel(), np.ones(xx.size)], 1)
+    coef, res, *_ = np.linalg.lstsq(A, (b - a).astype(np.float64).ravel(), rcond=None)
+    assert np.sqrt(res[0] / xx.size) < 1e-5  # exactly a plane
+    assert 20.0 - 1e-3 <= np.degrees(np.arctan(np.hypot(coef[0], coef[1]))) <= 30.0 + 1e-3
+    with pytest.raises(ValueError, match="tilt_deg"):
+        generate(5, (8, 8), 0.05, tilt_deg=(10.0, 95.0))

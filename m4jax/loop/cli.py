@@ -10,15 +10,17 @@ from typing import Literal
 
 from m4jax.loop.run import LoopConfig, run
 from m4jax.loop.world import WorldConfig
+from m4jax.planning.calibrated import energy_model
 from m4jax.planning.cli import THESIS_TABLE, _table
 from m4jax.terrain import SCENARIOS
+from m4jax.terrain.mode_scenarios import MODE_SCENARIOS
 
 
 @dataclasses.dataclass
 class RunArgs:
     """Closed loop in MuJoCo: see, map, plan, morph, drive and fly a scenario to its goal, with measured energy."""
 
-    scenario: Literal["hilly", "step", "enclosure", "maze"] = "step"
+    scenario: Literal["hilly", "step", "enclosure", "maze", "sideslope"] = "step"
     all: bool = False
     """Run every scenario, M4 and drone, and print the table beside the thesis's table 4.1."""
     robot: Literal["m4", "drone", "both"] = "both"
@@ -33,6 +35,8 @@ class RunArgs:
     """Experiment only: drive power the M4's loop planner assumes (W); None: the energy model's, as ``m4jax plan``."""
     wheel_damping: float | None = None
     """Experiment only: wheel-joint viscous damping (N m s/rad) set in memory; None: the MJCF's 0.02."""
+    energy: Literal["calibrated", "thesis", "m4_modes"] = "calibrated"
+    """Energy model of the plans (:func:`m4jax.planning.calibrated.energy_model`); ``m4_modes`` adds crouch."""
     power: Literal["physical", "thesis"] = "physical"
     """Power model of the energy meter: ``physical`` (DC motors, momentum-theory rotors, avionics; docs/energy.md)
     or ``thesis`` (1 W drive, 60 W fly, 30 W morph, as table 4.1 assumes)."""
@@ -58,7 +62,7 @@ def _one(name: str, robot: str, args: RunArgs) -> dict:
     path = args.out / f"{name}_{robot}_{args.map}.npz"
     if not args.quiet:
         print(f"{name} / {robot} / map {args.map} -> {path}", file=sys.stderr, flush=True)
-    s = run(name, cfg, log_path=path, progress=_progress(f"{name} {robot}", args.quiet))
+    s = run(name, cfg, energy=energy_model(args.energy), log_path=path, progress=_progress(f"{name} {robot}", args.quiet))
     s["log"] = str(path)
     return s
 
@@ -131,8 +135,8 @@ def _main(args: RunArgs) -> int:
     results: dict = {}
     with _exit.usage():
         for name in names:
-            if name not in SCENARIOS:
-                raise ValueError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}")
+            if name not in SCENARIOS + MODE_SCENARIOS:
+                raise ValueError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS + MODE_SCENARIOS)}")
             results[name] = {robot: _one(name, robot, args) for robot in robots}
     if args.json:
         print(json.dumps(results))

@@ -12,6 +12,7 @@ import numpy as np
 from m4jax import _exit
 from m4jax.grid import GridSpec
 from m4jax.planning.calibrated import calibrated_modes
+from m4jax.planning.m4_modes import m4_modes
 from m4jax.planning.modes import thesis_modes
 from m4jax.planning.plan import Plan, drone_plan, plan
 from m4jax.terrain import SCENARIOS, scenario
@@ -31,7 +32,7 @@ class EnergyArgs:
     rollouts) or ``thesis`` (1 W drive, 60 W fly, 30 W x 5 s morph at 1 m/s). A number given here replaces the
     model's."""
 
-    name: Literal["calibrated", "thesis"] = "calibrated"
+    name: Literal["calibrated", "thesis", "m4_modes"] = "calibrated"
     drive_power_W: float | None = None
     fly_power_W: float | None = None
     speed_mps: float | None = None
@@ -54,7 +55,7 @@ class EnergyArgs:
         if self.climb_efficiency is not None:
             raise ValueError("--energy.climb-efficiency applies to --energy.name thesis only (the calibrated model "
                              "has measured climb costs)")
-        e = calibrated_modes(**geo)
+        e = m4_modes(**geo) if self.name == "m4_modes" else calibrated_modes(**geo)
         power = {"drive": self.drive_power_W, "fly": self.fly_power_W}
         modes = tuple(dataclasses.replace(
             m, **({"power_W": power[m.name]} if power.get(m.name) is not None else {}),
@@ -69,8 +70,8 @@ class EnergyArgs:
 class PlanArgs:
     """Plan an energy-optimal drive-and-fly path and compare it with a drone."""
 
-    scenario: Literal["hilly", "step", "enclosure", "maze"] = "step"
-    """Built-in scenario (ignored with --heightmap)."""
+    scenario: Literal["hilly", "step", "enclosure", "maze", "sideslope"] = "step"
+    """Built-in scenario (ignored with --heightmap); ``sideslope`` is for ``--energy.name m4_modes`` (crouch)."""
     heightmap: Path | None = None
     """Your own map: .npz (array 'height' + 'resolution') or .png (+ --resolution, --scale)."""
     resolution: float | None = None
@@ -82,8 +83,9 @@ class PlanArgs:
     goal: str | None = None
     """Goal as X,Y metres (default: the scenario's)."""
     costmap: Literal["energy", "thesis"] = "energy"
-    modes: str = "drive,fly"
-    """Comma-separated modes the robot may use, e.g. 'drive' for a ground-only robot."""
+    modes: str = ""
+    """Comma-separated modes the robot may use, e.g. 'drive' for a ground-only robot (default: every mode of the
+    energy model: drive,fly; with --energy.name m4_modes drive,crouch,fly)."""
     snap_tolerance_m: float = 0.0
     """Snap a start/goal in a forbidden cell to the nearest allowed cell within this distance."""
     energy: EnergyArgs = dataclasses.field(default_factory=EnergyArgs)
@@ -185,7 +187,8 @@ def _main(args: PlanArgs) -> int:
         else:
             name, height, grid, start, goal = load_task(args)
         energy = args.energy.model()
-        energy = energy.restrict(tuple(m.strip() for m in args.modes.split(",")))
+        if args.modes:
+            energy = energy.restrict(tuple(m.strip() for m in args.modes.split(",")))
         m4, drone = run_pair(height, grid, start, goal, energy, args.costmap, args.snap_tolerance_m)
     if args.json:
         out = {"scenario": name, "reachable": m4.reachable, "m4": _metrics(m4),

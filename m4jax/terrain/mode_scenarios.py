@@ -9,6 +9,8 @@ a goal, at 0.1 m per cell with the grid's corner at the world origin (heights in
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from m4jax.grid import GridSpec
@@ -42,3 +44,28 @@ def sideslope(hill_m: float = 6.0, fade_m: float = 2.0, flat_m: float = 3.0) -> 
 BUILDERS = {"sideslope": sideslope}
 MODE_SCENARIOS: tuple[str, ...] = tuple(BUILDERS)
 """Names of the scenarios here (beside the thesis's :data:`m4jax.terrain.scenarios.SCENARIOS`)."""
+
+
+def export(name: str, folder) -> Path:
+    """Write scenario ``name`` as ``<folder>/<name>.npz`` (``height``, ``resolution``, ``origin``, ``start``,
+    ``goal``; the layout of the files in ``terrains/``) atomically; returns the path.
+
+    ``python -m m4jax.terrain.mode_scenarios terrains`` writes every scenario of this module there."""
+    import io
+
+    from m4jax._atomic import write_bytes
+
+    t = BUILDERS[name]()
+    buf = io.BytesIO()
+    np.savez(buf, height=t.height, resolution=np.float64(t.grid.resolution), origin=np.asarray(t.grid.origin, np.float64),
+             start=np.asarray(t.start, np.float64), goal=np.asarray(t.goal, np.float64))
+    return write_bytes(Path(folder) / f"{name}.npz", buf.getvalue())
+
+
+if __name__ == "__main__":
+    import sys
+
+    if len(sys.argv) != 2:
+        sys.exit("usage: python -m m4jax.terrain.mode_scenarios FOLDER   (FOLDER=terrains rewrites the shipped files)")
+    for n in MODE_SCENARIOS:
+        print(export(n, sys.argv[1]))
