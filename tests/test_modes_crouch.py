@@ -24,7 +24,8 @@ def test_rows_come_from_the_measurement_and_every_pair_has_a_switch(energy):
     doc = json.loads(MODES_FILE.read_text())
     assert energy.names == ("drive", "crouch", "fly")
     c = energy.modes[energy.index("crouch")]
-    assert c.ground and c.traversability == "crouch"
+    assert c.ground and c.traversability == "crouch_slopes"
+    assert energy.modes[energy.index("drive")].traversability == "drive_slopes"
     assert c.power_W / c.speed_mps == pytest.approx(doc["modes"]["crouch"]["J_per_m"])
     assert c.climb_J_per_m == pytest.approx(doc["modes"]["crouch"]["climb_J_per_m"])
     pairs = {(s.src, s.dst) for s in energy.switches}

@@ -138,7 +138,7 @@ def _table(rows, header) -> str:
     return "\n".join([fmt.format(*header), fmt.format(*("-" * w for w in widths))] + [fmt.format(*r) for r in rows])
 
 
-def _print_tables(name, m4: Plan, drone: Plan) -> None:
+def _print_tables(name, m4: Plan, drone: Plan, layers=("drive",)) -> None:
     print(f"scenario {name}: M4 segments")
     rows = [(i, s.mode, f"{s.energy_J:.1f}", f"{s.time_s:.2f}", f"{s.length_m:.2f}", len(s.waypoints))
             for i, s in enumerate(m4.segments)]
@@ -149,7 +149,8 @@ def _print_tables(name, m4: Plan, drone: Plan) -> None:
     rows = [(lbl, f"{p.energy_J:.1f}", f"{p.time_s:.2f}", f"{p.length_m:.2f}", p.mode_switches, ",".join(sorted({s.mode for s in p.segments})))
             for lbl, p in (("M4", m4), ("drone", drone)) if p is not None]
     print(_table(rows, ("robot", "energy J", "time s", "length m", "switches", "modes")))
-    print(f"\ntraversability: {traversability_source('drive')}")
+    print("\ntraversability: " + ", ".join(f"{k}: {traversability_source(k)}" if len(layers) > 1 else traversability_source(k)
+                                         for k in layers))
     print(f"solver: {m4.rounds} rounds, {m4.solve_s * 1e3:.1f} ms (first call includes jit compile)")
 
 
@@ -196,7 +197,7 @@ def _main(args: PlanArgs) -> int:
                "traversability": traversability_source("drive")}
         print(json.dumps(out))
     elif m4.reachable:
-        _print_tables(name, m4, drone)
+        _print_tables(name, m4, drone, tuple(m.traversability for m in energy.modes if m.ground))
     else:
         print(f"scenario {name}: goal unreachable for M4 from {start} (no path on the ground or in the air)")
     if args.png is not None:
@@ -217,6 +218,9 @@ class ScenariosArgs:
 
     energy: EnergyArgs = dataclasses.field(default_factory=EnergyArgs)
     json: bool = False
+    more_modes: bool = True
+    """Also plan the scenarios of modes beyond drive and fly (``sideslope``: crouch) with the ``m4_modes`` model:
+    its M4, the same M4 without them, and the drone (JSON key ``more_modes``)."""
 
 
 WHY = {
@@ -253,6 +257,9 @@ def _scenarios(args: ScenariosArgs) -> int:
                      f"{m4.time_s:.1f}", fmt(th and th["m4"][1]), f"{drone.time_s:.1f}", fmt(th and th["drone"][1]),
                      f"{m4.length_m:.1f}", fmt(th and th["m4"][2]), f"{drone.length_m:.1f}", fmt(th and th["drone"][2]),
                      ",".join(sorted({s.mode for s in tm4.segments}))))
+    more = _more_modes(args) if args.more_modes else {}
+    if more:
+        out["more_modes"] = more
     if args.json:
         print(json.dumps(out))
         return 0
@@ -265,4 +272,29 @@ def _scenarios(args: ScenariosArgs) -> int:
     print()
     for name in SCENARIOS:
         print(f"{name}: {WHY[name]}")
+    if more:
+        rows = [(name, r["modes_model"], lbl, f"{r[k]['energy_J']:.0f}", f"{r[k]['time_s']:.1f}", f"{r[k]['length_m']:.1f}",
+                 ",".join(r[k]["modes"]))
+                for name, r in more.items() for k, lbl in (("m4", "M4, all modes"), ("m4_drive_fly", "M4, drive+fly"),
+                                                          ("drone", "drone"))]
+        print("\nmodes beyond drive and fly (energy model m4_modes: models/energy_m4.json + models/energy_modes.json):")
+        print(_table(rows, ("scenario", "model", "robot", "energy J", "time s", "length m", "modes")))
+        for name, r in more.items():
+            print(f"{name}: {r['why']}")
     return 0
+
+
+def _more_modes(args: ScenariosArgs) -> dict:
+    """``{scenario: {"m4", "m4_drive_fly", "drone", "modes_model", "why"}}`` for each scenario of
+    :data:`m4jax.terrain.mode_scenarios.MODE_SCENARIOS`, planned with :func:`m4_modes`."""
+    from m4jax.terrain.mode_scenarios import BUILDERS, MODE_SCENARIOS
+
+    e = m4_modes(clearance_m=args.energy.clearance_m, robot_radius_m=args.energy.robot_radius_m)
+    out = {}
+    for name in MODE_SCENARIOS:
+        t = scenario(name)
+        m4, drone = run_pair(t.height, t.grid, t.start, t.goal, e)
+        two = plan(t.height, t.grid, t.start, t.goal, energy=e.restrict(("drive", "fly")))
+        out[name] = {"m4": _metrics(m4), "m4_drive_fly": _metrics(two), "drone": _metrics(drone), "modes_model": "m4_modes",
+                     "why": BUILDERS[name]().description}
+    return out

@@ -1,8 +1,10 @@
 """The M4 with more of its modes: drive, crouch and fly, with a switch row for every pair it can morph between.
 
 :func:`m4_modes` is the calibrated model (:func:`~m4jax.planning.calibrated.calibrated_modes`: drive, fly and
-their morphs, ``models/energy_m4.json``) plus the crouch posture (legs splayed 45 deg: lower, wider track; its
-own traversability layer ``"crouch"``). The crouch row and the drive <-> crouch switches are measured rollout
+their morphs, ``models/energy_m4.json``) plus the crouch posture (legs splayed 45 deg: lower, wider track). The
+ground modes are gated by the nets trained on slope-rich labels (terrains tilted 0-40 deg, where the postures
+differ: the rover tips on side slopes the crouch holds), layers :data:`DRIVE_LAYER` and :data:`CROUCH_LAYER`
+(``models/traversability_<layer>.safetensors``; the classical score where a file is missing). The crouch row and the drive <-> crouch switches are measured rollout
 powers: ``python -m m4jax.loop.mode_energy`` drives ``models/m4.xml`` in C MuJoCo in each posture and meters it
 with the physical power model; the result ships as ``models/energy_modes.json``. Crouch <-> fly take the
 calibrated drive <-> fly rows (the same follower tasks: morph, take-off or landing; the hips travel half as far,
@@ -11,6 +13,7 @@ so the hip work is an upper bound).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 from pathlib import Path
@@ -18,6 +21,10 @@ from pathlib import Path
 from m4jax.planning.calibrated import calibrated_modes
 from m4jax.planning.modes import EnergyModel, Mode, Switch
 
+DRIVE_LAYER = "drive_slopes"
+"""Traversability layer of the drive row."""
+CROUCH_LAYER = "crouch_slopes"
+"""Traversability layer of the crouch row."""
 MODES_FILE = Path(__file__).resolve().parent.parent.parent / "models" / "energy_modes.json"
 """The shipped measurement of the crouch row (``python -m m4jax.loop.mode_energy``)."""
 
@@ -42,7 +49,8 @@ def m4_modes(path: str | Path | None = None, calibration: str | Path | None = No
     doc = _load(str(Path(path or MODES_FILE).resolve()))
     c = doc["modes"]["crouch"]
     drive = base.modes[base.index("drive")]
-    crouch = Mode("crouch", c["J_per_m"] * drive.speed_mps, drive.speed_mps, traversability="crouch", ground=True,
+    drive = dataclasses.replace(drive, traversability=DRIVE_LAYER)
+    crouch = Mode("crouch", c["J_per_m"] * drive.speed_mps, drive.speed_mps, traversability=CROUCH_LAYER, ground=True,
                   climb_J_per_m=c["climb_J_per_m"])
     sw = {(s.src, s.dst): s for s in base.switches}
     switches = list(base.switches)
