@@ -9,7 +9,7 @@ import pytest
 
 from m4jax.planning import plan
 from m4jax.planning.calibrated import calibration, energy_model
-from m4jax.planning.m4_modes import MODES_FILE, m4_modes
+from m4jax.planning.m4_modes import MODES_FILE
 from m4jax.planning.reference import dijkstra_value
 from m4jax.terrain import scenario
 from m4jax.terrain.mode_scenarios import SIDESLOPE_DEG, sideslope
@@ -17,7 +17,7 @@ from m4jax.terrain.mode_scenarios import SIDESLOPE_DEG, sideslope
 
 @pytest.fixture(scope="module")
 def energy():
-    return m4_modes()
+    return energy_model("m4_modes")
 
 
 def test_rows_come_from_the_measurement_and_every_pair_has_a_switch(energy):
@@ -38,7 +38,6 @@ def test_rows_come_from_the_measurement_and_every_pair_has_a_switch(energy):
     d = energy.modes[energy.index("drive")]
     assert d.power_W == cal["drive"]["power_W"] and d.climb_J_per_m == cal["drive"]["climb_J_per_m"]
     assert energy_model("calibrated").names == ("drive", "fly") == energy_model("thesis").names
-    assert energy_model("m4_modes") == energy
 
 
 def test_measured_drive_row_reproduces_the_calibration():

@@ -43,3 +43,17 @@ def start_in_posture(tasks: list, posture: str, energy: EnergyModel) -> list:
         return tasks
     sw = next((s for s in energy.switches if s.src == posture and s.dst == want), None)
     return [Task("morph", duration_s=sw.time_s if sw else 2.0, to_mode=want), *tasks]
+
+
+def forbidden_for(height, resolution: float, energy: EnergyModel, mode: str):
+    """``(H, W)`` bool: cells ground mode ``mode`` may not enter on this map (its :func:`ground_scores` layer below
+    the threshold, inflated by the robot radius; the map's edge does not inflate), as
+    :func:`m4jax.loop.queries.forbidden_cells` does for drive. A mode that is not a ground mode gets drive's."""
+    import numpy as np
+
+    from m4jax.planning.costmap import ground_forbidden
+
+    name = mode if any(m.name == mode and m.ground for m in energy.modes) else "drive"
+    score = classical_traversability(height, resolution, CLASSICAL.get(name, CLASSICAL["drive"]))
+    return np.asarray(ground_forbidden(score, energy.traversability_threshold, energy.robot_radius_m / resolution,
+                                       edge=False))

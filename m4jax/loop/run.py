@@ -34,10 +34,9 @@ import numpy as np
 from m4jax.loop.follow import Follower, FollowerConfig, Task, tasks_from_plan
 from m4jax.loop.log import RunRecorder
 from m4jax.loop.metrics import EnergyMeter, model_energy, path_length, plan_energy_by_mode
-from m4jax.loop.postures import ground_scores, start_in_posture
+from m4jax.loop.postures import forbidden_for, ground_scores, start_in_posture
 from m4jax.loop.queries import (
     footprint_max_fn,
-    forbidden_cells,
     landing_spot_fn,
     length_left,
     path_blocked,
@@ -209,7 +208,7 @@ def _sense(r: _Run, s: LoopState) -> LoopState:
     s = dataclasses.replace(s, pending_pts=r.mapper.observe(r.world, s.t),
                             next_sense=s.next_sense + 1.0 / r.cfg.sensors.rate_hz)
     if r.follower.kind == "drive" and not r.drone:
-        forb = forbidden_cells(r.mapper.height(), r.terrain.grid.resolution, r.energy)
+        forb = forbidden_for(r.mapper.height(), r.terrain.grid.resolution, r.energy, r.follower.mode)
         if path_blocked(r.follower.task.waypoints[:, :2], r.world.data.qpos[:2], forb, r.terrain.grid):
             s = dataclasses.replace(s, need_plan=True, invalid_replans=s.invalid_replans + 1)
     return s
@@ -248,7 +247,7 @@ def _replan(r: _Run, s: LoopState, reason: str):
         left = length_left(path, xy)
         advanced = s.cur_left - left
         s = dataclasses.replace(s, cur_left=left)
-        forb = forbidden_cells(r.mapper.height(), r.terrain.grid.resolution, r.energy)
+        forb = forbidden_for(r.mapper.height(), r.terrain.grid.resolution, r.energy, r.follower.mode)
         valid = not path_blocked(path, xy, forb, r.terrain.grid, horizon_m=np.inf)
         per_m = r.drive_J_per_m
         remaining = s.cur_E - per_m * (s.cur_L0 - left)

@@ -13,6 +13,7 @@ import functools
 import json
 from pathlib import Path
 
+from m4jax.planning.m4_modes import m4_modes
 from m4jax.planning.modes import EnergyModel, Mode, Switch, thesis_modes
 
 ENERGY_FILE = Path(__file__).resolve().parent.parent.parent / "models" / "energy_m4.json"
@@ -63,7 +64,5 @@ def energy_model(name: str = "calibrated", **overrides) -> EnergyModel:
     if name == "thesis":
         return thesis_modes(**overrides)
     if name == "m4_modes":  # drive, crouch and fly: m4jax.planning.m4_modes
-        from m4jax.planning.m4_modes import m4_modes
-
-        return m4_modes(**overrides)
+        return m4_modes(calibrated_modes(), **overrides)
     raise ValueError(f"unknown energy model {name!r}; use one of {ENERGY_MODELS}")

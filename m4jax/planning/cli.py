@@ -55,7 +55,7 @@ class EnergyArgs:
         if self.climb_efficiency is not None:
             raise ValueError("--energy.climb-efficiency applies to --energy.name thesis only (the calibrated model "
                              "has measured climb costs)")
-        e = m4_modes(**geo) if self.name == "m4_modes" else calibrated_modes(**geo)
+        e = m4_modes(calibrated_modes(), **geo) if self.name == "m4_modes" else calibrated_modes(**geo)
         power = {"drive": self.drive_power_W, "fly": self.fly_power_W}
         modes = tuple(dataclasses.replace(
             m, **({"power_W": power[m.name]} if power.get(m.name) is not None else {}),
@@ -289,7 +289,7 @@ def _more_modes(args: ScenariosArgs) -> dict:
     :data:`m4jax.terrain.mode_scenarios.MODE_SCENARIOS`, planned with :func:`m4_modes`."""
     from m4jax.terrain.mode_scenarios import BUILDERS, MODE_SCENARIOS
 
-    e = m4_modes(clearance_m=args.energy.clearance_m, robot_radius_m=args.energy.robot_radius_m)
+    e = m4_modes(calibrated_modes(), clearance_m=args.energy.clearance_m, robot_radius_m=args.energy.robot_radius_m)
     out = {}
     for name in MODE_SCENARIOS:
         t = scenario(name)

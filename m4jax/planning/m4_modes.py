@@ -18,7 +18,6 @@ import functools
 import json
 from pathlib import Path
 
-from m4jax.planning.calibrated import calibrated_modes
 from m4jax.planning.modes import EnergyModel, Mode, Switch
 
 DRIVE_LAYER = "drive_slopes"
@@ -37,15 +36,16 @@ def _load(path: str) -> dict:
     return doc
 
 
-def m4_modes(path: str | Path | None = None, calibration: str | Path | None = None, **overrides) -> EnergyModel:
-    """Drive, crouch and fly with the six switches between them.
+def m4_modes(base: EnergyModel, path: str | Path | None = None, **overrides) -> EnergyModel:
+    """Drive, crouch and fly with the six switches between them (``energy_model("m4_modes")`` passes the
+    calibrated model as ``base``).
 
     Args:
+        base: a drive-and-fly model whose drive and fly rows and morphs are kept
+            (:func:`~m4jax.planning.calibrated.calibrated_modes`).
         path: the mode measurement (default: the shipped ``models/energy_modes.json``).
-        calibration: the drive / fly calibration (default: the shipped ``models/energy_m4.json``).
         overrides: :class:`EnergyModel` fields (``clearance_m``, ``robot_radius_m``, ...).
     """
-    base = calibrated_modes(calibration)
     doc = _load(str(Path(path or MODES_FILE).resolve()))
     c = doc["modes"]["crouch"]
     drive = base.modes[base.index("drive")]
