@@ -175,3 +175,15 @@ def test_tilt_adds_a_plane_and_leaves_the_default_terrain_alone():
     assert 20.0 - 1e-3 <= np.degrees(np.arctan(np.hypot(coef[0], coef[1]))) <= 30.0 + 1e-3
     with pytest.raises(ValueError, match="tilt_deg"):
         generate(5, (8, 8), 0.05, tilt_deg=(10.0, 95.0))
+
+
+def test_viewer_plans_and_colours_the_crouch():
+    from m4jax.viewer.cli import ViewConfig, build_app
+    from m4jax.viewer.scene import mode_color
+
+    app = build_app(ViewConfig(scenario="sideslope", energy="m4_modes", port=0))
+    try:
+        assert "crouch" in {s.mode for s in app.plan.segments}
+    finally:
+        app.stop()
+    assert len({mode_color(m) for m in ("drive", "crouch", "fly")}) == 3

@@ -10,6 +10,8 @@ rover tips on from 20 deg (docs/sim.md); its lower belly mounts less: 0.10 m ste
 
 from __future__ import annotations
 
+import numpy as np
+
 from m4jax.planning.modes import EnergyModel
 from m4jax.traversability import ClassicalParams, classical_traversability
 
@@ -30,17 +32,30 @@ def ground_scores(height, resolution: float, energy: EnergyModel) -> dict:
     return out
 
 
-def start_in_posture(tasks: list, posture: str, energy: EnergyModel) -> list:
-    """``tasks`` (:func:`m4jax.loop.follow.tasks_from_plan`) with a morph first where the plan's first ground
-    segment runs in another ground posture than the robot's ``posture`` (the planner may start in any ground mode),
-    timed by the energy model's switch between the two."""
+def start_in_posture(tasks: list, posture: str, energy: EnergyModel, height=None, grid=None) -> list:
+    """``tasks`` (:func:`m4jax.loop.follow.tasks_from_plan`) started from the robot's ground ``posture``.
+
+    The planner may start in any ground mode. Where the plan's first ground segment runs in another posture than
+    the robot's: if ``height`` ``(H, W)`` on ``grid`` is given and the robot's posture may drive that segment
+    (:func:`forbidden_for`), the segment runs in the robot's posture (and a morph back into it right after is
+    dropped), so replanning never makes the robot morph back and forth; otherwise a morph comes first, timed by the
+    energy model's switch between the two postures."""
     from m4jax.loop.follow import Task
+    from m4jax.loop.queries import path_blocked
 
     if not tasks or tasks[0].kind != "drive" or posture == "fly":
         return tasks
     want = tasks[0].to_mode or "drive"
     if want == posture:
         return tasks
+    if height is not None and grid is not None:
+        path = np.asarray(tasks[0].waypoints)[:, :2]
+        forb = forbidden_for(height, grid.resolution, energy, posture)
+        if not path_blocked(path, path[0], forb, grid, skip_m=0.0, horizon_m=np.inf):
+            rest = tasks[1:]
+            if rest and rest[0].kind == "morph" and rest[0].to_mode == posture:
+                rest = rest[1:]
+            return [Task("drive", tasks[0].waypoints, to_mode=posture), *rest]
     sw = next((s for s in energy.switches if s.src == posture and s.dst == want), None)
     return [Task("morph", duration_s=sw.time_s if sw else 2.0, to_mode=want), *tasks]
 
@@ -49,8 +64,6 @@ def forbidden_for(height, resolution: float, energy: EnergyModel, mode: str):
     """``(H, W)`` bool: cells ground mode ``mode`` may not enter on this map (its :func:`ground_scores` layer below
     the threshold, inflated by the robot radius; the map's edge does not inflate), as
     :func:`m4jax.loop.queries.forbidden_cells` does for drive. A mode that is not a ground mode gets drive's."""
-    import numpy as np
-
     from m4jax.planning.costmap import ground_forbidden
 
     name = mode if any(m.name == mode and m.ground for m in energy.modes) else "drive"

@@ -262,7 +262,8 @@ def _take_plan(r: _Run, s: LoopState, p) -> LoopState:
     r.rec.plan(s.t, p)
     if r.mapper.kind == "sensed":
         r.rec.map_snapshot(s.t, r.mapper.height(), r.mapper.known())
-    f.set_tasks(start_in_posture(tasks_from_plan(p, r.energy, drone=r.drone), f.posture, r.energy))
+    f.set_tasks(start_in_posture(tasks_from_plan(p, r.energy, drone=r.drone), f.posture, r.energy,
+                                 r.mapper.height(), r.terrain.grid))
     s = dataclasses.replace(s, cur_E=float(p.energy_J), cur_task=f.task)
     if f.task is not None and f.task.kind == "drive":
         left = length_left(f.task.waypoints[:, :2], xy)

@@ -11,7 +11,9 @@ class ViewConfig:
     """Serve the m4jax viewer (open the printed URL in a browser)."""
 
     scenario: str | None = None
-    """Thesis scenario to show and plan on: hilly, step, enclosure, maze."""
+    """Scenario to show and plan on: hilly, step, enclosure, maze (the thesis's) or sideslope (crouch)."""
+    energy: str = "calibrated"
+    """Energy model the page plans with: calibrated, thesis or m4_modes (drive, crouch, fly)."""
     map: Path | None = None
     """Height-map file (.npz with height + resolution [+ origin, variance, start, goal], .npy/.png need --resolution)."""
     resolution: float | None = None
@@ -43,10 +45,12 @@ def build_app(cfg: ViewConfig):
         raise _exit.CliError(_exit.USAGE, "pass --scenario NAME, --map FILE, --plan FILE or --run LOG")
     m = plan = run = None
     if cfg.scenario is not None:
+        from m4jax.terrain.mode_scenarios import MODE_SCENARIOS
         from m4jax.terrain.scenarios import SCENARIOS, scenario
 
-        if cfg.scenario not in SCENARIOS:
-            raise _exit.CliError(_exit.USAGE, f"unknown scenario {cfg.scenario!r}; choose from {', '.join(SCENARIOS)}")
+        if cfg.scenario not in SCENARIOS + MODE_SCENARIOS:
+            raise _exit.CliError(_exit.USAGE, f"unknown scenario {cfg.scenario!r}; choose from "
+                                 f"{', '.join(SCENARIOS + MODE_SCENARIOS)}")
         t = scenario(cfg.scenario)
         m = io.MapData(t.height, t.grid, t.start, t.goal, None, t.name)
     with _exit.data():
@@ -65,7 +69,11 @@ def build_app(cfg: ViewConfig):
             if isinstance(err, FileNotFoundError | PermissionError | IsADirectoryError):
                 raise
             raise ValueError(f"could not open the input: {err}") from None
-    return ViewerApp(m, plan=plan, run=run, host=cfg.host, port=cfg.port, error=None,
+    from m4jax.planning.calibrated import ENERGY_MODELS, energy_model
+
+    if cfg.energy not in ENERGY_MODELS:
+        raise _exit.CliError(_exit.USAGE, f"unknown --energy {cfg.energy!r}; choose from {', '.join(ENERGY_MODELS)}")
+    return ViewerApp(m, plan=plan, run=run, energy=energy_model(cfg.energy), host=cfg.host, port=cfg.port, error=None,
                      plan_on_start=plan is None and run is None)
 
 
