@@ -187,3 +187,35 @@ def test_viewer_plans_and_colours_the_crouch():
     finally:
         app.stop()
     assert len({mode_color(m) for m in ("drive", "crouch", "fly")}) == 3
+
+
+@pytest.mark.parametrize("mode", ["drive", "crouch"])
+def test_follower_on_the_side_slope_rover_rolls_crouch_passes(mode):
+    """C MuJoCo, the follower's drive task in each posture along the hillside's contour (short variant)."""
+    import mujoco
+
+    from m4jax.loop.follow import Follower, FollowerConfig, Task
+    from m4jax.loop.world import WorldConfig, build_world, reset
+    from m4jax.robot import HIP_SIGN, POSTURE_HIP
+
+    t = sideslope(hill_m=2.0, fade_m=1.5, flat_m=1.5)
+    w = build_world(t, WorldConfig(timestep_s=0.005))
+    reset(w, yaw=0.0)
+    f = Follower(w, FollowerConfig())
+    f.hip, f.posture = POSTURE_HIP[mode], mode
+    w.data.ctrl[w.hip] = HIP_SIGN * f.hip
+    for _ in range(200):  # settle in the posture
+        mujoco.mj_step(w.model, w.data)
+    f.set_tasks([Task("drive", np.array([[*t.start, 0.0], [*t.goal, 0.0]]), to_mode=mode)])
+    min_up, dt = 1.0, float(w.model.opt.timestep)
+    for _ in range(int(12.0 / dt)):
+        f.step(dt)
+        mujoco.mj_step(w.model, w.data)
+        min_up = min(min_up, float(w.rotation()[2, 2]))
+        if f.done:
+            break
+    if mode == "drive":
+        assert min_up < 0.5  # rolled past 60 deg
+    else:
+        assert f.done and min_up > 0.7  # the 32 deg slope itself gives 0.85
+        assert np.hypot(*(w.data.qpos[:2] - np.asarray(t.goal))) < 0.3

@@ -1,10 +1,10 @@
 """Scenarios where a posture beyond the thesis's drive and fly wins: each a deterministic builder with a start and
 a goal, at 0.1 m per cell with the grid's corner at the world origin (heights in metres).
 
-* ``sideslope`` - a hillside tilted 28 deg across the way (a side slope along the path): the rover posture tips
-  on it (its 0.22 m track puts the tipping angle near 26 deg, and the loop's classical drive score forbids
-  slopes above 25 deg), the crouch posture's wider, lower stance passes it; away from the path the hillside
-  rises into cliffs, so the alternative is to fly over it.
+* ``sideslope`` - a hillside tilted 32 deg across the way (a side slope along the path): the rover posture
+  (0.22 m track) rolls over on it, the crouch posture's wider, lower stance passes it (C MuJoCo, the follower
+  driving the contour at 1 m/s; ``tests/test_modes_crouch.py``); away from the path the hillside rises into
+  cliffs, so the alternative is to fly over it.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from m4jax.grid import GridSpec
 from m4jax.terrain._types import Terrain
 
 RES = 0.1
-SIDESLOPE_DEG = 28.0
+SIDESLOPE_DEG = 32.0
 """Cross slope of the ``sideslope`` hillside, degrees."""
 
 
