@@ -94,9 +94,9 @@ def test_sideslope_plan_crouches_where_the_two_mode_m4_flies(sideslope_plans):
     assert p3.reachable and p2.reachable
     assert "crouch" in {s.mode for s in p3.segments} and "fly" not in {s.mode for s in p3.segments}
     assert "fly" in {s.mode for s in p2.segments}
-    # Crouch waypoints span the full-tilt part of the hillside (x in 5-11 m).
+    # Crouch waypoints span the full-tilt part of the hillside (x in 5-8 m).
     xs = np.array([w[0] for s in p3.segments if s.mode == "crouch" for w in s.waypoints])
-    assert xs.min() < 5.0 and xs.max() > 11.0
+    assert xs.min() < 5.0 and xs.max() > 8.0
     assert p3.energy_J < 0.1 * p2.energy_J
 
 
@@ -138,8 +138,8 @@ def test_shipped_sideslope_file_equals_builder():
     height, grid = load_heightmap(data_dir("terrains") / "sideslope.npz")
     np.testing.assert_array_equal(height, t.height)
     assert grid == t.grid
-    # The hillside's cross slope is the stated angle (central differences along y at full tilt, x = 8 m).
-    gy = np.gradient(t.height.astype(np.float64), t.grid.resolution, axis=0)[10:70, 80]
+    # The hillside's cross slope is the stated angle (central differences along y at full tilt, x = 6.5 m).
+    gy = np.gradient(t.height.astype(np.float64), t.grid.resolution, axis=0)[10:70, 65]
     np.testing.assert_allclose(np.degrees(np.arctan(gy)), SIDESLOPE_DEG, atol=1e-3)
 
 
@@ -177,16 +177,12 @@ def test_tilt_adds_a_plane_and_leaves_the_default_terrain_alone():
         generate(5, (8, 8), 0.05, tilt_deg=(10.0, 95.0))
 
 
-def test_viewer_plans_and_colours_the_crouch():
-    from m4jax.viewer.cli import ViewConfig, build_app
+def test_crouch_has_its_own_colour_in_viewer_and_figure():
+    from m4jax.planning.figure import MODE_COLOURS
     from m4jax.viewer.scene import mode_color
 
-    app = build_app(ViewConfig(scenario="sideslope", energy="m4_modes", port=0))
-    try:
-        assert "crouch" in {s.mode for s in app.plan.segments}
-    finally:
-        app.stop()
     assert len({mode_color(m) for m in ("drive", "crouch", "fly")}) == 3
+    assert len({MODE_COLOURS[m] for m in ("drive", "crouch", "fly")}) == 3
 
 
 @pytest.mark.parametrize("mode", ["drive", "crouch"])

@@ -26,11 +26,11 @@ def _smoothstep(t: np.ndarray) -> np.ndarray:
     return t * t * (3.0 - 2.0 * t)
 
 
-def sideslope(hill_m: float = 6.0, fade_m: float = 2.0, flat_m: float = 3.0) -> Terrain:
+def sideslope(hill_m: float = 3.0, fade_m: float = 2.0, flat_m: float = 3.0) -> Terrain:
     """Flat ground at the start and the goal (``flat_m`` each), between them a hillside
     ``h = s(x) tan(32 deg) (y - 4)`` whose tilt ``s`` fades in and out over ``fade_m`` at each end around
     ``hill_m`` of full tilt, so the only ground way through runs along the y = 4 m contour, across the slope.
-    The defaults give ``(80, 160)`` cells at 0.1 m (16 m x 8 m), start (1.5, 4), goal (14.5, 4)."""
+    The defaults give ``(80, 130)`` cells at 0.1 m (13 m x 8 m), start (1.5, 4), goal (11.5, 4)."""
     length = 2 * (flat_m + fade_m) + hill_m
     grid = GridSpec(RES, (80, int(round(length / RES))))
     x, y = grid.cell_centers()
