@@ -21,9 +21,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-FEATURES = ("noise", "bumps", "holes", "steps", "rails", "bars", "walls", "tilt")
-"""Feature families, in the order they are drawn and added. Each has its own random stream (adding ``tilt`` last
-left the streams of the others as they were)."""
+FEATURES = ("noise", "bumps", "holes", "steps", "rails", "bars", "walls")
+"""Feature families, in the order they are drawn and added. Each has its own random stream (the optional tilt,
+``tilt_deg``, draws from one more child stream after these, so it moves none of them)."""
 
 DEFAULT_DENSITY = {"bumps": 6.0, "holes": 3.0, "steps": 2.0, "rails": 2.0, "bars": 0.5, "walls": 0.5}
 """Mean number of each feature per 100 m^2 when its flag is ``True`` (the count is Poisson)."""
@@ -284,7 +284,7 @@ def generate(
         canvas.box(cx, cy, rng.uniform(*sizes["wall_length"]), rng.uniform(*sizes["wall_thickness"]),
                    rng.uniform(0, np.pi), rng.uniform(*wh))
     if tilt is not None:
-        rng = streams["tilt"]
+        rng = np.random.default_rng(np.random.SeedSequence(int(seed)).spawn(len(FEATURES) + 1)[-1])
         slope, phi = math.tan(math.radians(rng.uniform(*tilt))), rng.uniform(-np.pi, np.pi)
         x = (np.arange(w) + 0.5) * resolution - 0.5 * canvas.size_x
         y = (np.arange(h) + 0.5) * resolution - 0.5 * canvas.size_y
