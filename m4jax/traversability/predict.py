@@ -9,6 +9,7 @@ an NNX module of :mod:`m4jax.traversability.modules`.
 from __future__ import annotations
 
 import functools
+import math
 from typing import Literal
 
 import jax
@@ -17,15 +18,17 @@ import numpy as np
 
 from m4jax.traversability.config import NetConfig
 from m4jax.traversability.forward import hazard, patch_logprob
+from m4jax.traversability.resample import Lattice, lattice, to_map, to_net
 from m4jax.traversability.weights import as_model
 
 
-@functools.partial(jax.jit, static_argnames=("config", "headings", "reduce_min", "out_shape", "fill"))
+@functools.partial(jax.jit, static_argnames=("config", "headings", "reduce_min", "lat", "fill"))
 def _predict(params, config: NetConfig, height, valid, headings: tuple[int, ...], reduce_min: bool,
-             invalid_value, out_shape, fill: bool = True):
+             invalid_value, lat: Lattice, fill: bool = True):
     """Jitted core of :func:`predict`: ``(H, W)`` heights and validity -> ``(K, modes, H, W)`` scores, with
-    ``K = 1`` when ``reduce_min`` (minimum score over ``headings``), else ``len(headings)``; ``out_shape`` is the
-    grid at the net's resolution; ``fill`` fills invalid cells' heights from valid neighbours first."""
+    ``K = 1`` when ``reduce_min`` (minimum score over ``headings``), else ``len(headings)``; ``lat`` places the
+    map on the net's lattice (:mod:`m4jax.traversability.resample`); ``fill`` fills invalid cells' heights from
+    valid neighbours first."""
     h = height.astype(jnp.float32)
     # Invalid cells: fill with the mean of valid cells within the receptive field (then the global mean),
     # so holes neither read as cliffs nor leak NaN; their own output is set to ``invalid_value``.
@@ -33,23 +36,19 @@ def _predict(params, config: NetConfig, height, valid, headings: tuple[int, ...]
     mean_all = jnp.sum(jnp.where(valid, h, 0.0)) / jnp.maximum(jnp.sum(vf), 1.0)
     h0 = jnp.where(valid, h - mean_all, 0.0)
     if fill:  # static: skipped (with its window sums) when every cell is valid
-        win = 2 * config.receptive_radius + 1
+        r = max(1, math.ceil(config.receptive_radius * lat.net_res / lat.map_res))  # the field in map cells
+        win = 2 * r + 1
         s = jax.lax.reduce_window(h0, 0.0, jax.lax.add, (win, win), (1, 1), "SAME")
         n = jax.lax.reduce_window(vf, 0.0, jax.lax.add, (win, win), (1, 1), "SAME")
         h0 = jnp.where(valid, h0, jnp.where(n > 0, s / jnp.maximum(n, 1.0), 0.0))
-    if out_shape != h0.shape:  # resample to the net's resolution
-        h0 = jax.image.resize(h0, out_shape, "linear")
-    hz = hazard(params, config, h0[None], headings, reduce_max=reduce_min)[0]  # (H', W', K, modes)
-    score = jnp.transpose(jnp.exp(-hz), (2, 3, 0, 1))  # (K, modes, H', W')
-    if out_shape != height.shape:
-        score = jax.image.resize(score, score.shape[:2] + height.shape, "linear")
-    score = jnp.clip(score, 0.0, 1.0)
-    return jnp.where(valid, score, invalid_value)
+    hz = hazard(params, config, to_net(h0, lat)[None], headings, reduce_max=reduce_min)[0]  # (H', W', K, modes)
+    score = jnp.clip(jnp.transpose(jnp.exp(-hz), (2, 3, 0, 1)), 0.0, 1.0)  # (K, modes, H', W')
+    return jnp.where(valid, to_map(score, lat), invalid_value)
 
 
 def _prepare(model, height, resolution, valid_mask):
     """Check and convert :func:`predict`'s inputs: ``(net, params, heights (H, W) f32, valid (H, W) bool,
-    shape at the net's resolution)``."""
+    the map's lattice on the net's resolution)``."""
     net = as_model(model)
     h = np.asarray(height)
     if h.ndim != 2 or min(h.shape) < 1:
@@ -67,13 +66,9 @@ def _prepare(model, height, resolution, valid_mask):
             raise ValueError(f"valid_mask has shape {valid.shape}, height has {h.shape}")
         valid = valid & np.isfinite(h)
     h = np.where(valid, h, 0.0).astype(np.float32)
-    ratio = float(resolution) / net.config.resolution_m
-    if abs(ratio - 1.0) < 1e-6:
-        out_shape = h.shape
-    else:
-        out_shape = (max(1, round(h.shape[0] * ratio)), max(1, round(h.shape[1] * ratio)))
+    lat = lattice(tuple(h.shape), float(resolution), float(net.config.resolution_m))
     params = {k: jnp.asarray(v) for k, v in net.params.items()}
-    return net, params, h, valid, out_shape
+    return net, params, h, valid, lat
 
 
 def predict(model, height, resolution: float, valid_mask=None, *, mode: str | None = None,
@@ -83,8 +78,9 @@ def predict(model, height, resolution: float, valid_mask=None, *, mode: str | No
     Args:
         model: a :class:`TraversabilityNet` (:func:`load_weights`, :func:`default_model`) or an NNX module.
         height: ``(H, W)`` heights in metres (rows = y, cols = x). Constant offsets do not matter.
-        resolution: cell size of ``height`` in metres; maps at another resolution than the net's are
-            resampled (linearly) to it and the scores resampled back.
+        resolution: cell size of ``height`` in metres; a map at another resolution than the net's is scored on
+            the net's lattice (heights sampled bilinearly) and each map cell takes the lowest score of the net
+            cells inside it (:mod:`m4jax.traversability.resample`).
         valid_mask: ``(H, W)`` bool, ``False`` where the height is unknown; those cells score
             ``invalid_value`` and their heights are filled from valid neighbours. ``None``: all must be finite.
         mode: which ground mode's output (default: the net's first).
@@ -92,7 +88,7 @@ def predict(model, height, resolution: float, valid_mask=None, *, mode: str | No
             ``"forward"`` -> ``(H, W)`` for travel along +x only; ``"all"`` -> ``(8, H, W)``, one map per heading
             in the planner's ``DIRS`` order (diagonals approximate, see :mod:`m4jax.traversability.forward`).
     """
-    net, params, h, valid, out_shape = _prepare(model, height, resolution, valid_mask)
+    net, params, h, valid, lat = _prepare(model, height, resolution, valid_mask)
     if mode is None:
         mi = 0
     elif mode in net.config.modes:
@@ -101,7 +97,7 @@ def predict(model, height, resolution: float, valid_mask=None, *, mode: str | No
         raise KeyError(f"the net has modes {net.config.modes}, not {mode!r}")
     ks, red = {"free": ((0, 2, 4, 6), True), "forward": ((0,), False), "all": (tuple(range(8)), False)}[headings]
     out = _predict(params, net.config, jnp.asarray(h), jnp.asarray(valid), ks, red,
-                   jnp.float32(invalid_value), out_shape, fill=not bool(valid.all()))
+                   jnp.float32(invalid_value), lat, fill=not bool(valid.all()))
     out = out[:, mi]
     return out if headings == "all" else out[0]
 
