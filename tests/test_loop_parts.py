@@ -11,9 +11,10 @@ from m4jax.grid import GridSpec
 from m4jax.loop import control as C
 from m4jax.loop.follow import tasks_from_plan
 from m4jax.loop.metrics import model_energy
-from m4jax.loop.sensing import RayCameras, inpaint_ground, inpaint_nearest
+from m4jax.loop.sensing import RayCameras
 from m4jax.loop.world import build_world
 from m4jax.planning.modes import thesis_modes
+from m4jax.planning.unknown import inpaint_ground, inpaint_nearest
 from m4jax.robot import SPIN
 from m4jax.terrain import Terrain
 

@@ -236,11 +236,13 @@ def test_mapping_output_layers_and_unobserved_cells(tmp_path):
     path, _, _, valid = _mapping_file(tmp_path)
     from m4jax.viewer.app import ViewerApp
 
-    app = ViewerApp(io.load_map(path), plan_on_start=False, port=0)
+    app = ViewerApp(io.load_map(path), plan_on_start=False, port=0, unknown="fly")
     try:
         assert {"elevation", "variance", "observed", "traversability/drive"} <= set(app.layers)
         np.testing.assert_array_equal(app.layers["observed"], valid.astype(np.float32))
         assert (app.traversability["drive"][~valid] == 0).all() and (app.traversability["drive"][valid] > 0.5).any()
+        # fly: unobserved cells at the nearest observed cell's height (the map's right third copies its column 19)
+        np.testing.assert_allclose(app.map.height[:, 20:], np.repeat(app.map.height[:, 19:20], 10, axis=1))
         app.gui_layer.value = "variance"
         assert app.mesh_colors.forbidden == int((~valid).sum())  # unobserved variance drawn grey
         assert "unobserved cells" in app.gui_messages.content

@@ -26,6 +26,11 @@ class RunArgs:
     map: Literal["truth", "sensed"] = "sensed"
     """``sensed``: the planner sees only what the cameras mapped; ``truth``: the terrain itself."""
     seed: int = 0
+    traversability: Literal["net", "classical"] = "net"
+    """Ground score: ``net`` (the shipped net at the map's resolution; classical where no weights exist) or ``classical``."""
+    unknown: Literal["optimistic", "fly", "fly-high"] = "optimistic"
+    """Unknown-cell policy of the sensed map (docs/planning.md): ``optimistic`` drives into unseen space as
+    ground, ``fly`` / ``fly-high`` close it to the ground (flight at the nearest / the highest observed height)."""
     replan_s: float = 2.0
     """Fixed replanning period while driving (s of simulated time)."""
     max_time_s: float | None = None
@@ -54,7 +59,8 @@ def _progress(label: str, quiet: bool):
 
 def _one(name: str, robot: str, args: RunArgs) -> dict:
     cfg = LoopConfig(robot=robot, map=args.map, seed=args.seed, replan_s=args.replan_s, max_time_s=args.max_time_s,
-                     plan_drive_W=args.plan_drive_W, power=args.power, world=WorldConfig(wheel_damping=args.wheel_damping))
+                     plan_drive_W=args.plan_drive_W, power=args.power, world=WorldConfig(wheel_damping=args.wheel_damping),
+                     traversability=args.traversability, unknown=args.unknown)
     path = args.out / f"{name}_{robot}_{args.map}.npz"
     if not args.quiet:
         print(f"{name} / {robot} / map {args.map} -> {path}", file=sys.stderr, flush=True)

@@ -1,13 +1,14 @@
 """What the closed loop asks of its current map and its current path.
 
-* :func:`drive_score` - the loop's ground traversability (the classical score; see below);
+* :func:`drive_score` - the loop's ground traversability (the shipped net or the classical score; see below);
 * :func:`forbidden_cells` - where a ground mode may not go on this map (:func:`m4jax.planning.costmap.ground_forbidden`);
 * :func:`path_blocked`, :func:`length_left` - whether the path ahead enters a forbidden cell, how much is left;
 * :func:`footprint_max_fn`, :func:`landing_spot_fn` - the follower's flight floor and landing-spot search.
 
-The loop scores the ground with :func:`m4jax.traversability.classical_traversability`, not with
-:func:`m4jax.traversability.default_traversability`: its runs are deterministic and independent of which net
-weights are installed. Planning and the path-validity test use the same score.
+The loop scores the ground with :func:`m4jax.traversability.default_traversability` (``source="net"``: the
+shipped net at the map's resolution where weights exist for ``drive``, else the classical score;
+``source="classical"``: the classical score), and closes the cells the unknown-cell policy closes
+(:func:`m4jax.planning.unknown.close_scores`). Planning and the path-validity test use the same score.
 """
 
 from __future__ import annotations
@@ -18,19 +19,23 @@ from m4jax.grid import GridSpec
 from m4jax.loop.control import closest_on_path
 from m4jax.planning.costmap import ground_forbidden
 from m4jax.planning.modes import EnergyModel
-from m4jax.traversability import classical_traversability
+from m4jax.planning.unknown import close_scores
+from m4jax.traversability import default_traversability
 
 
-def drive_score(height, resolution: float):
-    """``(H, W)`` traversability in [0, 1] of the ground layer ``"drive"`` on a ``(H, W)`` height map."""
-    return classical_traversability(height, resolution)
+def drive_score(height, resolution: float, source: str = "net", closed: np.ndarray | None = None):
+    """``(H, W)`` traversability in [0, 1] of the ground layer ``"drive"`` on a ``(H, W)`` height map, scored by
+    ``source`` (``"net"`` or ``"classical"``), 0 on the ``(H, W)`` bool ``closed`` cells."""
+    grid = GridSpec(resolution, np.shape(height))
+    return close_scores(default_traversability(height, grid, ["drive"], source=source)["drive"], closed)
 
 
-def forbidden_cells(height: np.ndarray, resolution: float, energy: EnergyModel) -> np.ndarray:
+def forbidden_cells(height: np.ndarray, resolution: float, energy: EnergyModel, source: str = "net",
+                    closed: np.ndarray | None = None) -> np.ndarray:
     """``(H, W)`` bool: cells a ground mode may not enter on this ``(H, W)`` map (score below the threshold,
-    inflated by the robot radius). The map's edge does not inflate here: :func:`path_blocked` asks about cells on
-    the map only."""
-    forb = ground_forbidden(drive_score(height, resolution), energy.traversability_threshold,
+    inflated by the robot radius; ``source`` and ``closed`` as :func:`drive_score`). The map's edge does not
+    inflate here: :func:`path_blocked` asks about cells on the map only."""
+    forb = ground_forbidden(drive_score(height, resolution, source, closed), energy.traversability_threshold,
                             energy.robot_radius_m / resolution, edge=False)
     return np.asarray(forb)
 

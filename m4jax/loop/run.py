@@ -17,8 +17,8 @@ by the robot radius). A plan always starts on the ground, so the M4 replans only
 short and their altitude follows the map (see :mod:`m4jax.loop.follow`). The drone plans once at the start and
 then only adjusts its altitude to the map (raise-only).
 
-Unknown cells: the optimistic policy of :mod:`m4jax.loop.sensing`. Ground scores and forbidden cells:
-:mod:`m4jax.loop.queries`.
+Unknown cells: the policy ``LoopConfig.unknown`` of :mod:`m4jax.planning.unknown` (default optimistic). Ground
+scores (``LoopConfig.traversability``: the shipped net by default) and forbidden cells: :mod:`m4jax.loop.queries`.
 """
 
 from __future__ import annotations
@@ -47,7 +47,9 @@ from m4jax.loop.world import World, WorldConfig, build_world, reset
 from m4jax.planning import drone_plan, plan
 from m4jax.planning.calibrated import calibrated_modes
 from m4jax.planning.modes import EnergyModel
+from m4jax.planning.unknown import DEFAULT_POLICY, check_policy
 from m4jax.terrain import Terrain, scenario
+from m4jax.traversability import traversability_source
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,6 +88,11 @@ class LoopConfig:
     world: WorldConfig = WorldConfig()
     follower: FollowerConfig = FollowerConfig()
     sensors: SensorConfig = SensorConfig()
+    traversability: Literal["net", "classical"] = "net"
+    """Ground score of the loop's plans and path checks: ``net`` (the shipped net at the map's resolution, where
+    weights exist for ``drive``; else classical) or ``classical`` (:func:`m4jax.loop.queries.drive_score`)."""
+    unknown: str = DEFAULT_POLICY
+    """Unknown-cell policy of the sensed map, a name of :data:`m4jax.planning.unknown.POLICIES`."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -167,12 +174,13 @@ class _Run:
         return next(md.power_W / md.speed_mps for md in self.plan_energy.modes if md.ground)
 
 
-def _make_plan(terrain: Terrain, drone: bool, height, xy, *, snap: float, model: EnergyModel):
+def _make_plan(terrain: Terrain, drone: bool, height, xy, *, snap: float, model: EnergyModel, source: str = "net",
+               closed=None):
     """The robot's plan on ``height`` from ``xy`` to the terrain's goal (the drone's, or the M4's on the loop's
-    ground score)."""
+    ground score by ``source``, 0 on the ``closed`` cells)."""
     if drone:
         return drone_plan(height, terrain.grid, xy, terrain.goal, energy=model)
-    trav = {"drive": drive_score(height, terrain.grid.resolution)}
+    trav = {"drive": drive_score(height, terrain.grid.resolution, source, closed)}
     return plan(height, terrain.grid, xy, terrain.goal, energy=model, traversability=trav, snap_tolerance_m=snap)
 
 
@@ -186,12 +194,13 @@ def _start(terrain: Terrain, cfg: LoopConfig, energy: EnergyModel, log_path) -> 
     wall0 = time.perf_counter()
     plan_energy = energy if cfg.plan_drive_W is None else dataclasses.replace(energy, modes=tuple(
         dataclasses.replace(md, power_W=float(cfg.plan_drive_W)) if md.ground else md for md in energy.modes))
-    truth_plan = _make_plan(terrain, drone, terrain.height, terrain.start, snap=cfg.snap_tolerance_m, model=energy)
+    truth_plan = _make_plan(terrain, drone, terrain.height, terrain.start, snap=cfg.snap_tolerance_m, model=energy,
+                            source=cfg.traversability)
     if not truth_plan.reachable:
         raise ValueError(f"scenario {terrain.name!r}: the goal is unreachable even on the true map")
     rec.truth_plan = (np.asarray(truth_plan.waypoints, np.float32), list(truth_plan.modes))
     mapper = TruthMap(terrain.height, grid) if cfg.map == "truth" else SensedMap(
-        grid, RayCameras(cfg.sensors, cfg.seed), ground_z=world.ground_z(terrain.start))
+        grid, RayCameras(cfg.sensors, cfg.seed), ground_z=world.ground_z(terrain.start), unknown=cfg.unknown)
     follower = Follower(world, cfg.follower, flight_posture=drone)
     follower.height_map = footprint_max_fn(mapper, cfg.follower.footprint_m)
     follower.landing_spot = landing_spot_fn(mapper, cfg.follower.footprint_m + 0.1)
@@ -209,7 +218,8 @@ def _sense(r: _Run, s: LoopState) -> LoopState:
     s = dataclasses.replace(s, pending_pts=r.mapper.observe(r.world, s.t),
                             next_sense=s.next_sense + 1.0 / r.cfg.sensors.rate_hz)
     if r.follower.kind == "drive" and not r.drone:
-        forb = forbidden_cells(r.mapper.height(), r.terrain.grid.resolution, r.energy)
+        forb = forbidden_cells(r.mapper.height(), r.terrain.grid.resolution, r.energy, r.cfg.traversability,
+                               r.mapper.closed())
         if path_blocked(r.follower.task.waypoints[:, :2], r.world.data.qpos[:2], forb, r.terrain.grid):
             s = dataclasses.replace(s, need_plan=True, invalid_replans=s.invalid_replans + 1)
     return s
@@ -234,7 +244,7 @@ def _replan(r: _Run, s: LoopState, reason: str):
     t0 = time.perf_counter()
     try:
         p, err = _make_plan(r.terrain, r.drone, r.mapper.height(), xy, snap=cfg.snap_tolerance_m,
-                            model=r.plan_energy), None
+                            model=r.plan_energy, source=cfg.traversability, closed=r.mapper.closed()), None
     except (ValueError, RuntimeError) as e:  # start/goal forbidden on this map, extraction stall
         p, err = None, e
     s = dataclasses.replace(s, plan_wall_s=s.plan_wall_s + (time.perf_counter() - t0))
@@ -248,7 +258,8 @@ def _replan(r: _Run, s: LoopState, reason: str):
         left = length_left(path, xy)
         advanced = s.cur_left - left
         s = dataclasses.replace(s, cur_left=left)
-        forb = forbidden_cells(r.mapper.height(), r.terrain.grid.resolution, r.energy)
+        forb = forbidden_cells(r.mapper.height(), r.terrain.grid.resolution, r.energy, cfg.traversability,
+                               r.mapper.closed())
         valid = not path_blocked(path, xy, forb, r.terrain.grid, horizon_m=np.inf)
         per_m = r.drive_J_per_m
         remaining = s.cur_E - per_m * (s.cur_L0 - left)
@@ -371,6 +382,9 @@ def run(terrain: Terrain | str, cfg: LoopConfig = LoopConfig(), energy: EnergyMo
     energy = energy or calibrated_modes()
     if cfg.robot not in ("m4", "drone") or cfg.map not in ("truth", "sensed"):
         raise ValueError(f"robot must be 'm4' or 'drone' and map 'truth' or 'sensed', got {cfg.robot!r}, {cfg.map!r}")
+    if cfg.traversability not in ("net", "classical"):
+        raise ValueError(f"traversability must be 'net' or 'classical', got {cfg.traversability!r}")
+    check_policy(cfg.unknown)
     r = _start(terrain, cfg, energy, log_path)
     dt = float(r.world.model.opt.timestep)
     s = LoopState(next_flush=cfg.flush_s, prev_kind=r.follower.kind)
@@ -423,6 +437,7 @@ def _summary(r: _Run, s: LoopState) -> dict:
     fp = s.first_plan
     return {
         "scenario": terrain.name, "robot": cfg.robot, "map": cfg.map, "seed": cfg.seed, "status": rec.status,
+        "traversability": traversability_source("drive", cfg.traversability), "unknown": cfg.unknown,
         "success": success, "goal_dist_m": round(goal_dist, 3), "time_s": round(float(s.t), 2),
         "distance_m": round(path_length(pos), 2),
         "distance_by_mode_m": {k: round(v, 2) for k, v in me["m"].items()},

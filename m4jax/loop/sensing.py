@@ -27,6 +27,7 @@ import numpy as np
 
 from m4jax.grid import GridSpec
 from m4jax.loop.world import World
+from m4jax.planning.unknown import DEFAULT_POLICY, check_policy, closed_to_ground, fill_heights
 from m4jax.robot import CAMERA_GROUP
 
 
@@ -121,81 +122,6 @@ class RayCameras:
         return out
 
 
-def inpaint_nearest(height: np.ndarray, known: np.ndarray, fallback: float) -> np.ndarray:
-    """Unknown cells take the value of the nearest known cell (``fallback`` everywhere when none is known)."""
-    if known.all():
-        return height.astype(np.float32)
-    if not known.any():
-        return np.full(height.shape, fallback, np.float32)
-    from scipy import ndimage
-
-    idx = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
-    return height[idx[0], idx[1]].astype(np.float32)
-
-
-def inpaint_low(height: np.ndarray, known: np.ndarray, fallback: float, radius_cells: int) -> np.ndarray:
-    """Unknown cells take the LOWEST known height within ``radius_cells`` of their nearest known cell.
-
-    Known cells keep their value. Behind a wall seen only from one side, the nearest known cells are the wall's
-    top, but the lowest known cell near them is the ground in front of it, so the unseen space inpaints at ground
-    level instead of as a plateau at wall height. ``fallback`` everywhere when nothing is known."""
-    if known.all():
-        return height.astype(np.float32)
-    if not known.any():
-        return np.full(height.shape, fallback, np.float32)
-    from scipy import ndimage
-
-    r = int(radius_cells)
-    yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
-    low = ndimage.minimum_filter(np.where(known, height, np.inf), footprint=yy**2 + xx**2 <= r * r, mode="nearest")
-    idx = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
-    fill = low[idx[0], idx[1]]
-    return np.where(known, height, fill).astype(np.float32)
-
-
-def inpaint_ground(height: np.ndarray, known: np.ndarray, fallback: float, resolution: float,
-                   robot_rc: tuple[int, int] | None = None, threshold: float = 0.5, rise_m: float = 0.25,
-                   source_fill: float | None = None, lone_rise_m: float = 0.08) -> np.ndarray:
-    """Unknown cells take the height of the nearest known cell of the robot's *drivable ground*, not of the nearest
-    known cell: the sources are the known cells with classical traversability >= ``threshold`` (on the
-    nearest-neighbour map) that are 8-connected to the robot's (at ``robot_rc``; every drivable known cell when
-    None), or not higher than the robot's ground + ``rise_m``. A wall face, or a patch of wall top seen from below,
-    is never copied into the unseen space behind it; lower ground seen beyond a drop is, so a drop-off shows up
-    as a cliff in the unknown before the robot reaches it. With ``source_fill`` (the robot's ground height), the
-    sources' traversability is scored on the map with the unknown cells at that height instead of on the
-    nearest-neighbour map: a wall face seen only up to the cameras' height is a line of known cells that the
-    nearest-neighbour map widens into a flat, "drivable" ledge (and then a plateau behind the wall, whose edges
-    block the planner); against robot-level unknowns it is a step and no source. A known cell with fewer than 3
-    known neighbours is a source only up to ``lone_rise_m`` above ``source_fill`` (a single low hit on a wall
-    passes the step test). Broad known patches (ground, a plateau top seen from above, lower ground beyond a
-    drop) keep all but their rim.
-    Known cells keep their value; with no drivable known cell this is :func:`inpaint_nearest`."""
-    from scipy import ndimage
-
-    from m4jax.traversability import classical_traversability
-
-    nn = inpaint_nearest(height, known, fallback)
-    if known.all() or not known.any():
-        return nn
-    scored = nn if source_fill is None else np.where(known, height, source_fill).astype(np.float32)
-    free = known & (np.asarray(classical_traversability(scored, resolution)) >= threshold)
-    if source_fill is not None:
-        # A lone known cell (a ray that hit a wall face low down) passes the step test against robot-level
-        # unknowns when it is lower than the step limit; it is a source only near the robot's level.
-        support = ndimage.convolve(known.astype(np.int32), np.ones((3, 3), np.int32), mode="constant") - 1
-        free &= (height <= source_fill + lone_rise_m) | (support >= 3)
-    if not free.any():
-        return nn
-    if robot_rc is not None:
-        labels, _ = ndimage.label(free, structure=np.ones((3, 3), bool))
-        r = int(np.clip(robot_rc[0], 0, free.shape[0] - 1))
-        c = int(np.clip(robot_rc[1], 0, free.shape[1] - 1))
-        idx = ndimage.distance_transform_edt(~free, return_distances=False, return_indices=True)
-        rr, cc = idx[0][r, c], idx[1][r, c]
-        free = free & ((labels == labels[rr, cc]) | (nn <= nn[rr, cc] + rise_m))
-    return np.where(known, height, inpaint_nearest(height, free, fallback)).astype(np.float32)
-
-
 class TruthMap:
     """The ground truth, known from the start (``--map truth``)."""
 
@@ -214,6 +140,10 @@ class TruthMap:
     def known(self) -> np.ndarray:
         return np.ones(self._h.shape, bool)
 
+    def closed(self) -> None:
+        """Cells closed to ground modes by the unknown-cell policy: none (every cell is known)."""
+        return None
+
 
 class SensedMap:
     """An elevation map fused from the cameras (``--map sensed``) on the scenario's grid."""
@@ -227,7 +157,8 @@ class SensedMap:
     at the robot's ground height (``source_fill`` of :func:`inpaint_ground`); False, or while flying: on the
     nearest-neighbour map."""
 
-    def __init__(self, grid: GridSpec, cameras: RayCameras, ground_z: float = 0.0, low_radius_m: float = 0.6):
+    def __init__(self, grid: GridSpec, cameras: RayCameras, ground_z: float = 0.0, low_radius_m: float = 0.6,
+                 unknown: str = DEFAULT_POLICY):
         from m4jax.mapping import MapParams, init_state
 
         if abs(grid.origin[0] / grid.resolution - round(grid.origin[0] / grid.resolution)) > 1e-6 or \
@@ -241,6 +172,8 @@ class SensedMap:
         self.state = init_state(self.params, center=(*grid.center, 0.0))
         if self.state.grid() != grid:
             raise RuntimeError(f"mapping window {self.state.grid()} does not line up with the scenario grid {grid}")
+        self.unknown = check_policy(unknown)
+        """The unknown-cell policy (:mod:`m4jax.planning.unknown`) of :meth:`height` and :meth:`closed`."""
         self.ground_z = float(ground_z)
         self.low_radius_cells = max(int(round(low_radius_m / grid.resolution)), 1)
         self._cache = None
@@ -270,20 +203,26 @@ class SensedMap:
         if self._cache is None:
             elev = np.asarray(self.state.world_elevation(), np.float64)
             known = np.isfinite(elev)
-            filled = inpaint_ground(np.where(known, elev, 0.0), known, self.ground_z, self.grid.resolution,
-                                    self.robot_rc if self.connected_sources else None,
-                                    source_fill=self.robot_ground_z if self.robot_level_sources else None)
             ub = np.asarray(self.state.is_upper_bound) > 0.5
-            cap = np.asarray(self.state.upper_bound) + float(self.state.center_z)
-            filled = np.where(~known & ub, np.minimum(filled, cap), filled).astype(np.float32)
+            cap = np.where(ub, np.asarray(self.state.upper_bound, np.float64) + float(self.state.center_z), np.nan)
+            filled = fill_heights(self.unknown, elev, known, self.grid.resolution, upper_bound=cap,
+                                  fallback=self.ground_z,
+                                  ground_z=self.robot_ground_z if self.robot_level_sources else None,
+                                  robot_rc=self.robot_rc if self.connected_sources else None)
             self._cache = (filled, known)
         return self._cache
 
     def height(self) -> np.ndarray:
+        """``(H, W)`` heights, unknown cells filled by the policy (:func:`m4jax.planning.unknown.fill_heights`)."""
         return self._layers()[0]
 
     def known(self) -> np.ndarray:
+        """``(H, W)`` bool: cells the cameras have observed."""
         return self._layers()[1]
+
+    def closed(self) -> np.ndarray | None:
+        """``(H, W)`` bool cells the policy closes to ground modes, or None (:func:`m4jax.planning.unknown.closed_to_ground`)."""
+        return closed_to_ground(self.unknown, self._layers()[1])
 
     def variance(self) -> np.ndarray:
         return np.asarray(self.state.variance, np.float32)

@@ -14,6 +14,7 @@ from m4jax.grid import GridSpec
 from m4jax.planning.calibrated import calibrated_modes
 from m4jax.planning.modes import thesis_modes
 from m4jax.planning.plan import Plan, drone_plan, plan
+from m4jax.planning.unknown import POLICIES, planner_inputs
 from m4jax.terrain import SCENARIOS, scenario
 from m4jax.traversability import traversability_source
 
@@ -72,7 +73,8 @@ class PlanArgs:
     scenario: Literal["hilly", "step", "enclosure", "maze"] = "step"
     """Built-in scenario (ignored with --heightmap)."""
     heightmap: Path | None = None
-    """Your own map: .npz (array 'height' + 'resolution') or .png (+ --resolution, --scale)."""
+    """Your own map: .npz (array 'height' + 'resolution') or .png (+ --resolution, --scale); an elevation map
+    saved by ``m4jax map`` (or any .npz with an 'is_valid' layer) knows only its valid cells (see --unknown)."""
     resolution: float | None = None
     """Metres per cell for --heightmap (required for .png)."""
     scale: float | None = None
@@ -84,6 +86,10 @@ class PlanArgs:
     costmap: Literal["energy", "thesis"] = "energy"
     modes: str = "drive,fly"
     """Comma-separated modes the robot may use, e.g. 'drive' for a ground-only robot."""
+    unknown: Literal["optimistic", "fly", "fly-high"] = "optimistic"
+    """What unobserved cells of a --heightmap are (docs/planning.md): ``optimistic`` = drivable ground at the nearest
+    observed ground's height; ``fly`` = closed to the ground, flown at the nearest observed height; ``fly-high`` =
+    closed to the ground, flown at the map's highest observed height."""
     snap_tolerance_m: float = 0.0
     """Snap a start/goal in a forbidden cell to the nearest allowed cell within this distance."""
     energy: EnergyArgs = dataclasses.field(default_factory=EnergyArgs)
@@ -118,8 +124,10 @@ def load_task(args: PlanArgs):
     return t.name, t.height, t.grid, start, goal
 
 
-def run_pair(height, grid: GridSpec, start, goal, energy, costmap="energy", snap=0.0) -> tuple[Plan, Plan | None]:
-    m4 = plan(height, grid, start, goal, energy=energy, costmap=costmap, snap_tolerance_m=snap)
+def run_pair(height, grid: GridSpec, start, goal, energy, costmap="energy", snap=0.0,
+             traversability=None) -> tuple[Plan, Plan | None]:
+    m4 = plan(height, grid, start, goal, energy=energy, costmap=costmap, snap_tolerance_m=snap,
+              traversability=traversability)
     has_fly = any(not m.ground for m in energy.modes)
     drone = drone_plan(height, grid, start, goal, energy=energy) if has_fly else None
     return m4, drone
@@ -172,11 +180,12 @@ def _main(args: PlanArgs) -> int:
     for out, what in ((args.png, "--png"), (args.save, "--save")):  # refuse a bad output before planning
         if out is not None:
             _exit.check_output(out, what)
+    known = upper = None
     if args.heightmap is not None:
         with _exit.data():
-            from m4jax.terrain.io import load_heightmap
+            from m4jax.terrain.io import load_observed
 
-            height, grid = load_heightmap(args.heightmap, resolution=args.resolution, scale=args.scale)
+            height, grid, known, upper = load_observed(args.heightmap, resolution=args.resolution, scale=args.scale)
     with _exit.usage():
         if args.heightmap is not None:
             if args.start is None or args.goal is None:
@@ -186,14 +195,22 @@ def _main(args: PlanArgs) -> int:
             name, height, grid, start, goal = load_task(args)
         energy = args.energy.model()
         energy = energy.restrict(tuple(m.strip() for m in args.modes.split(",")))
-        m4, drone = run_pair(height, grid, start, goal, energy, args.costmap, args.snap_tolerance_m)
+        layers = [m.traversability for m in energy.modes if m.ground]
+        if known is None:
+            known = np.ones(height.shape, bool)
+        height, trav = planner_inputs(args.unknown, height, known, grid, layers, upper_bound=upper)
+        m4, drone = run_pair(height, grid, start, goal, energy, args.costmap, args.snap_tolerance_m, trav)
     if args.json:
         out = {"scenario": name, "reachable": m4.reachable, "m4": _metrics(m4),
                "drone": _metrics(drone) if drone is not None else None, "start": list(start), "goal": list(goal), "snapped_m": m4.snapped,
-               "traversability": traversability_source("drive")}
+               "traversability": traversability_source("drive"), "unknown": args.unknown,
+               "unknown_cells": int((~known).sum())}
         print(json.dumps(out))
     elif m4.reachable:
         _print_tables(name, m4, drone)
+        if not known.all():
+            print(f"unknown cells: {int((~known).sum())} of {known.size}, policy {args.unknown} "
+                  f"({POLICIES[args.unknown]})")
     else:
         print(f"scenario {name}: goal unreachable for M4 from {start} (no path on the ground or in the air)")
     if args.png is not None:
@@ -201,10 +218,7 @@ def _main(args: PlanArgs) -> int:
 
         draw_plan(args.png, height, grid, m4, drone, title=name)
     if args.save is not None:
-        from m4jax.traversability import default_traversability
-
-        trav = default_traversability(height, grid, ["drive"])["drive"]
-        _save(args.save, height, trav, m4)
+        _save(args.save, height, next(iter(trav.values())) if trav else np.ones(height.shape, np.float32), m4)
     return _exit.OK if m4.reachable else _exit.NO_PLAN
 
 

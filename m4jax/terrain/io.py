@@ -229,3 +229,66 @@ def save_heightmap(path: str | os.PathLike, height, grid: GridSpec, *, scale: fl
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         write(f)
     return path
+
+
+def load_observed(
+    path: str | os.PathLike,
+    resolution: float | None = None,
+    scale: float | None = None,
+    origin: tuple[float, float] | None = None,
+) -> tuple[np.ndarray, GridSpec, np.ndarray, np.ndarray | None]:
+    """Read a height map that may know only some of its cells: ``(height, grid, known, upper_bound)``.
+
+    * An elevation map saved by ``m4jax map`` (:func:`m4jax.mapping.io.save_map`: ``elevation_world``, NaN where
+      unobserved, with ``is_valid`` and ``upper_bound_world``): ``known`` is where the cell is valid and finite,
+      ``upper_bound`` the world heights the terrain lies below (NaN where none).
+    * An ``.npz`` with ``height`` (or ``elevation``) and an ``is_valid`` layer: ``known = is_valid >= 0.5``; the
+      heights of unknown cells are ignored (they may be 0 or NaN).
+    * Anything else :func:`load_heightmap` reads: every cell known, no upper bound.
+
+    Heights of unknown cells are returned as 0: the caller fills them (:func:`m4jax.planning.unknown.fill_heights`).
+    Raises ``ValueError`` when no cell is known or a layer's shape differs from the heights'.
+    """
+    path = Path(path)
+    layers: dict[str, np.ndarray] = {}
+    if path.suffix.lower() == ".npz" and path.is_file() and zipfile.is_zipfile(path):
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                layers = {k: data[k] for k in ("elevation_world", "is_valid", "upper_bound_world", "height",
+                                                "elevation", "resolution", "origin") if k in data.files}
+        except ValueError as err:
+            raise ValueError(f"{path}: holds Python objects (pickle) or is unreadable ({err})") from None
+    if "elevation_world" not in layers and "is_valid" not in layers:
+        height, grid = load_heightmap(path, resolution, scale, origin)
+        return height, grid, np.ones(height.shape, bool), None
+    key = "elevation_world" if "elevation_world" in layers else next((k for k in HEIGHT_KEYS if k in layers), None)
+    if key is None:
+        raise ValueError(f"{path}: an 'is_valid' layer but no 'height' array to go with it")
+    raw = np.asarray(layers[key])
+    if raw.dtype.kind not in "biuf" or raw.ndim != 2 or raw.size == 0:
+        raise ValueError(f"{path}: {key!r} must be a non-empty numeric 2-D (H, W) array, got {raw.dtype} {raw.shape}")
+    raw = raw.astype(np.float64)
+    known = np.isfinite(raw)
+    if "is_valid" in layers:
+        valid = np.asarray(layers["is_valid"])
+        if valid.shape != raw.shape:
+            raise ValueError(f"{path}: 'is_valid' has shape {valid.shape} but {key!r} has {raw.shape}; they must match")
+        known &= valid >= 0.5
+    if not known.any():
+        raise ValueError(f"{path}: the map has no observed cell (is_valid is 0 or the heights are NaN everywhere)")
+    if scale is not None:
+        raw = raw * _positive("scale", scale, path)
+    res_value = resolution if resolution is not None else layers.get("resolution")
+    if res_value is None:
+        raise ValueError(f"{path}: no resolution (metres per cell); store a 'resolution' array or pass resolution=...")
+    res = _positive("resolution", res_value, path)
+    org = _origin(origin, path) if origin is not None else (
+        _origin(layers["origin"], path) if "origin" in layers else (0.0, 0.0))
+    ub = None
+    if "upper_bound_world" in layers:
+        ub = np.asarray(layers["upper_bound_world"], np.float64)
+        if ub.shape != raw.shape:
+            raise ValueError(f"{path}: 'upper_bound_world' has shape {ub.shape} but {key!r} has {raw.shape}")
+        ub = np.where(np.isfinite(ub), ub * (1.0 if scale is None else float(scale)), np.nan).astype(np.float32)
+    height = np.where(known, raw, 0.0).astype(np.float32)
+    return height, GridSpec(res, height.shape, org), known, ub

@@ -37,7 +37,7 @@ def _as_map(terrain, grid, start, goal, variance) -> MapData | None:
 
 
 def show(terrain=None, *, grid=None, start=None, goal=None, variance=None, plan=None, run=None, energy=None,
-         traversability=None, host: str = "127.0.0.1", port: int = 0, block: bool = False):
+         traversability=None, host: str = "127.0.0.1", port: int = 0, block: bool = False, unknown: str = "optimistic"):
     """Open the viewer on a terrain and (optionally) a plan or a run; returns the running
     :class:`~m4jax.viewer.app.ViewerApp`.
 
@@ -53,6 +53,7 @@ def show(terrain=None, *, grid=None, start=None, goal=None, variance=None, plan=
         host: bind address; keep 127.0.0.1 unless you mean to expose it.
         port: 0 picks a free port.
         block: serve until interrupted (for scripts).
+        unknown: unknown-cell policy for a map with unobserved cells (:mod:`m4jax.planning.unknown`).
     """
     from m4jax.viewer.app import ViewerApp
 
@@ -65,7 +66,7 @@ def show(terrain=None, *, grid=None, start=None, goal=None, variance=None, plan=
         terrain = run.map
     m = _as_map(terrain, grid, start, goal, variance)
     app = ViewerApp(m, plan=plan, run=run, energy=energy, traversability=traversability, host=host, port=port,
-                    plan_on_start=plan is None and run is None)
+                    plan_on_start=plan is None and run is None, unknown=unknown)
     print(f"m4jax viewer: {app.url}")
     if block:
         try:

@@ -18,6 +18,7 @@ import numpy as np
 
 from m4jax.planning.calibrated import calibrated_modes
 from m4jax.planning.modes import EnergyModel
+from m4jax.planning.unknown import DEFAULT_POLICY, POLICIES, check_policy, close_scores, closed_to_ground, fill_heights
 from m4jax.viewer import scene as sc
 from m4jax.viewer.io import MapData, RunLog, load_map
 from m4jax.viewer.layers import map_layers, plan_layers
@@ -39,11 +40,11 @@ def _default_planner():
     return plan
 
 
-def _default_traversability(m: MapData, energy: EnergyModel) -> dict[str, np.ndarray]:
+def _default_traversability(m: MapData, energy: EnergyModel, unknown: str = DEFAULT_POLICY) -> dict[str, np.ndarray]:
     """``{layer: (H, W) score}`` for the energy model's ground layers: the planner's default
     (:func:`m4jax.traversability.default_traversability`), computed once per map so that replanning does not redo
-    it and the page shows exactly what the planner sees. Cells outside ``m.valid`` score 0 (unobserved ground is
-    not driven on: the planner flies over it)."""
+    it and the page shows exactly what the planner sees. Cells outside ``m.valid`` that the ``unknown`` policy
+    closes to the ground score 0 (:func:`m4jax.planning.unknown.closed_to_ground`)."""
     from m4jax.traversability import default_traversability
 
     names = sorted({md.traversability for md in energy.modes if md.ground and md.traversability is not None})
@@ -51,7 +52,7 @@ def _default_traversability(m: MapData, energy: EnergyModel) -> dict[str, np.nda
         return {}
     scores = {k: np.asarray(v) for k, v in default_traversability(m.height, m.grid, names).items()}
     if m.valid is not None:
-        scores = {k: np.where(m.valid, v, 0.0).astype(np.float32) for k, v in scores.items()}
+        scores = close_scores(scores, closed_to_ground(unknown, m.valid))
     return scores
 
 
@@ -71,11 +72,14 @@ class ViewerApp:
         host: str = "127.0.0.1",
         port: int = 0,
         error: str | None = None,
+        unknown: str = DEFAULT_POLICY,
     ):
         import viser
 
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.scene.set_up_direction("+z")
+        self.unknown = check_policy(unknown)
+        """Unknown-cell policy (:mod:`m4jax.planning.unknown`) applied to a map's unobserved cells."""
         self.energy = energy or calibrated_modes()
         self._base_energy = self.energy
         self._planner = planner
@@ -160,9 +164,12 @@ class ViewerApp:
     def set_map(self, m: MapData, traversability: dict[str, np.ndarray] | None = None, replan: bool = True) -> None:
         """Show a new height map (start/goal from the file, else 10 % and 90 % across x, mid y)."""
         g = m.grid
+        if m.valid is not None and not m.valid.all():  # the policy's heights: drawn as the planner sees them
+            m = dataclasses.replace(m, height=fill_heights(self.unknown, m.height, m.valid, g.resolution,
+                                                           upper_bound=m.upper_bound))
         start = m.start or (g.origin[0] + 0.1 * g.size[0], g.center[1])
         goal = m.goal or (g.origin[0] + 0.9 * g.size[0], g.center[1])
-        trav = traversability if traversability is not None else _default_traversability(m, self.energy)
+        trav = traversability if traversability is not None else _default_traversability(m, self.energy, self.unknown)
         self.layers = map_layers(m.height, g, m.variance, trav, m.valid)
         self.map, self.start, self.goal = m, tuple(map(float, start)), tuple(map(float, goal))
         self.traversability = trav or None
@@ -174,8 +181,8 @@ class ViewerApp:
         if m.variance is None:
             self.message(f"map {m.name!r} {g.shape[0]}x{g.shape[1]} cells at {g.resolution} m; variance is 0 (ground truth)")
         if m.valid is not None and not m.valid.all():
-            self.message(f"map {m.name!r}: {int((~m.valid).sum())} unobserved cells, drawn at the lowest height "
-                         "(grey in variance); ground modes may not enter them")
+            self.message(f"map {m.name!r}: {int((~m.valid).sum())} unobserved cells (grey in variance), policy "
+                         f"{self.unknown}: {POLICIES[self.unknown]}")
         if replan:
             self.replan()
 

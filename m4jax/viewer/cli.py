@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import Literal
 
 
 @dataclasses.dataclass
@@ -24,6 +25,10 @@ class ViewConfig:
     """Bind address. The default serves this machine only; pass 0.0.0.0 to expose the viewer on the network."""
     port: int = 8080
     """TCP port (0 = any free port)."""
+    unknown: Literal["optimistic", "fly", "fly-high"] = "optimistic"
+    """What unobserved cells of a map are (docs/planning.md): ``optimistic`` = drivable ground at the nearest
+    observed ground's height; ``fly`` = closed to the ground, flown at the nearest observed height; ``fly-high`` =
+    closed to the ground, flown at the map's highest observed height."""
 
 
 def build_app(cfg: ViewConfig):
@@ -66,7 +71,7 @@ def build_app(cfg: ViewConfig):
                 raise
             raise ValueError(f"could not open the input: {err}") from None
     return ViewerApp(m, plan=plan, run=run, host=cfg.host, port=cfg.port, error=None,
-                     plan_on_start=plan is None and run is None)
+                     plan_on_start=plan is None and run is None, unknown=cfg.unknown)
 
 
 def main(argv: list[str]) -> int:

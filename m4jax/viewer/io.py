@@ -51,8 +51,10 @@ class MapData:
     """``(H, W)`` elevation variance (m^2) from mapping; ``None`` for ground truth."""
     name: str = "map"
     valid: np.ndarray | None = None
-    """``(H, W)`` bool: cells the elevation map has observed (``None`` = all). Unobserved cells are drawn
-    at the lowest observed height and get traversability 0, so the planner flies over them."""
+    """``(H, W)`` bool: cells the elevation map has observed (``None`` = all). The viewer gives unobserved cells
+    the height and score of its unknown-cell policy (:mod:`m4jax.planning.unknown`) before drawing and planning."""
+    upper_bound: np.ndarray | None = None
+    """``(H, W)`` world heights (m) the terrain is known to lie below (NaN where none), or ``None``."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -199,25 +201,26 @@ def load_map(path: str | os.PathLike, resolution: float | None = None) -> MapDat
 
 
 def _mapping_output(d: dict, path: Path, resolution: float | None) -> MapData:
-    """An elevation map written by ``m4jax.mapping.io.save_map`` (world heights, NaN where unobserved)."""
-    raw = np.asarray(d["elevation_world"], dtype=np.float64)
+    """An elevation map written by ``m4jax.mapping.io.save_map`` (world heights, NaN where unobserved), read by
+    :func:`m4jax.terrain.io.load_observed`; unobserved cells hold the lowest observed height until a policy fills them."""
+    from m4jax.terrain.io import load_observed
+
+    raw = np.asarray(d["elevation_world"])
     if raw.ndim != 2 or min(raw.shape) < 2:
         raise ValueError(f"{path}: 'elevation_world' has shape {raw.shape}; need a 2-D (H, W) map of at least 2x2")
-    valid = np.isfinite(raw) & ((np.asarray(d["is_valid"]) >= 0.5) if "is_valid" in d else True)
-    if not valid.any():
-        raise ValueError(f"{path}: the elevation map has no observed (valid) cell to show")
-    res = resolution if resolution is not None else d.get("resolution")
-    if res is None:
-        raise ValueError(f"{path}: no 'resolution' (metres per cell) stored with the elevation map")
-    origin = tuple(np.asarray(d.get("origin", (0.0, 0.0)), dtype=np.float64).reshape(2))
-    grid = GridSpec(float(res), raw.shape, origin)
-    height = np.where(valid, raw, raw[valid].min()).astype(np.float32)
+    try:
+        obs, grid, valid, upper = load_observed(path, resolution=resolution)
+    except ValueError as err:
+        if "no observed cell" in str(err):
+            raise ValueError(f"{path}: the elevation map has no observed (valid) cell to show") from None
+        raise
+    height = np.where(valid, obs, obs[valid].min()).astype(np.float32)
     variance = None
     if "variance" in d:
         variance = np.where(valid, np.asarray(d["variance"], np.float64), np.nan).astype(np.float32)
         if variance.shape != raw.shape:
             raise ValueError(f"{path}: 'variance' has shape {variance.shape} but the elevation map has {raw.shape}")
-    return MapData(height, grid, None, None, variance, path.stem, valid)
+    return MapData(height, grid, None, None, variance, path.stem, valid, upper)
 
 
 def save_plan(path: str | os.PathLike, plan, height: np.ndarray, grid: GridSpec, start, goal) -> None:
