@@ -62,6 +62,18 @@ WHEEL_RADIUS_M = 0.09
 LEG_LENGTH_M = 0.14
 """Hip axis to wheel centre, m."""
 
+CAMERA_MOUNTS: dict[str, tuple[tuple[float, float, float], float, float]] = {
+    "front": ((0.18, 0.0, 0.06), 25.0, 0.0),
+    "left": ((0.0, 0.09, 0.06), 25.0, 90.0),
+    "right": ((0.0, -0.09, 0.06), 25.0, -90.0),
+    "down": ((0.0, 0.0, -0.08), 90.0, 0.0),
+}
+"""Depth cameras on the chassis: ``name -> (optical centre (x, y, z) in the chassis frame (m), pitch below the
+chassis x axis (deg), yaw left of it (deg))``. The front camera sits at the chassis's front face (box half-length
+0.17 m) looking 25 deg down; the side cameras look out sideways; the belly camera looks straight down, between
+the belly spheres, to see a landing spot. ``m4jax.sensors.robot_mount`` turns one into a body-to-optical pose;
+both camera backends (height-map ray march, MuJoCo rays) use these."""
+
 CAMERA_GROUP = 0
 """Geom group that ray-cast cameras see: the terrain only."""
 ROBOT_GROUP = 3

@@ -14,6 +14,7 @@ import pytest
 from m4jax.grid import GridSpec
 from m4jax.mapping.filters import fill_holes, for_planning, smooth
 from m4jax.mapping.io import decode_pointcloud2, read_bag, read_npz_sequence
+from m4jax.robot import CAMERA_MOUNTS
 from m4jax.sensors import (
     DepthCamera,
     body_pose,
@@ -26,14 +27,14 @@ from m4jax.sensors import (
 )
 
 DATA = Path(__file__).parent / "data"
-CAM = DepthCamera(width=32, height=20, noise_coeff=0.0, max_depth=6.0)
+CAM = DepthCamera(width=32, height=20, noise_coeff=0.0, noise_floor_m=0.0, max_depth=6.0)
 GRID = GridSpec(0.1, (60, 60), (-3.0, -3.0))
 
 
 def test_down_camera_over_a_plane_matches_closed_form():
     """Flat ground z = 0, camera 1.2 m up looking straight down: depth is 1.2 m for every pixel."""
     height = np.zeros(GRID.shape, np.float32)
-    pose = body_pose(0.1, -0.2, 1.25, 0.4) @ down_mount()
+    pose = body_pose(0.1, -0.2, 1.2 - CAMERA_MOUNTS["down"][0][2], 0.4) @ down_mount()
     depth = np.asarray(render_depth(CAM, height, GRID, pose, jax.random.PRNGKey(0)))
     np.testing.assert_allclose(depth, 1.2, atol=1e-4)
 
@@ -67,8 +68,8 @@ def test_mounts_and_noise():
     with pytest.raises(ValueError, match="facing"):
         mount(facing="up")
     # noise: sigma = c z^2 (flat ground, down camera, 2 m): sample std matches
-    noisy = DepthCamera(width=64, height=40, noise_coeff=0.01, max_depth=6.0)
-    pose = body_pose(0.0, 0.0, 2.05, 0.0) @ down_mount()
+    noisy = DepthCamera(width=64, height=40, noise_coeff=0.01, noise_floor_m=0.0, max_depth=6.0)
+    pose = body_pose(0.0, 0.0, 2.0 - CAMERA_MOUNTS["down"][0][2], 0.0) @ down_mount()
     depth = np.asarray(render_depth(noisy, np.zeros(GRID.shape, np.float32), GRID, pose, jax.random.PRNGKey(1)))
     assert abs(np.nanstd(depth) - 0.01 * 4) < 0.004 and abs(np.nanmean(depth) - 2.0) < 0.005
     pts = np.asarray(simulate_cloud(CAM, np.zeros(GRID.shape, np.float32), GRID, pose, jax.random.PRNGKey(0)))

@@ -1,21 +1,20 @@
 """What the loop knows about the terrain: the ground truth, or a map built from simulated depth cameras.
 
-Cameras. Two depth cameras on the chassis, ray-cast in C MuJoCo (``mj_multiRay`` against geom group 0, i.e.
-the terrain only): a front camera pitched down, and a down camera under the belly. Each returns points in its
-optical frame (z forward, x right, y down) with range noise ``sigma = a + b d^2``, seeded. The map needs only
-``(points, pose7)`` pairs, so any source of those (e.g. :mod:`m4jax.sensors`) can stand in for :class:`RayCameras`.
+Cameras. The one camera model of :mod:`m4jax.sensors` (pinhole intrinsics, the mounts of
+:data:`m4jax.robot.CAMERA_MOUNTS`, depth noise ``sigma(z) = noise_floor_m + noise_coeff z^2``, seeded) with its
+MuJoCo backend (:func:`m4jax.sensors.mujoco_rays.render_depth_mujoco`: ``mj_multiRay`` against geom group 0, the
+terrain only): a front camera pitched down, two side cameras and a belly camera. Each returns points in its
+optical frame (z forward, x right, y down). The map needs only ``(points, pose7)`` pairs, so any source of those
+(e.g. the height-map backend :func:`m4jax.sensors.simulate_cloud`) can stand in for :class:`RayCameras`.
 
 Map. ``--map truth`` hands the planner the terrain itself. ``--map sensed`` fuses the clouds with
 ``m4jax.mapping.update`` into one fixed window covering the scenario grid (same cells, same origin), and the
 planner gets :meth:`SensedMap.height`.
 
-Unknown-cell policy (stated, as Nav2's ``allow_unknown``): **optimistic, from drivable ground**. A cell never
-observed takes the height of the nearest observed cell that is drivable ground (classical traversability >= 0.5),
-capped by the mapper's upper bound where a ray passed over it, and is scored by the same traversability as
-observed cells (:func:`inpaint_ground`). Wall faces and wall tops are never carried into the unseen space behind
-a wall, so the planner assumes unseen ground is drivable, heads into it, and the loop replans as soon as
-observations contradict the plan. The robot's own footprint, which the cameras cannot see, is inpainted the same
-way.
+Unknown cells: the policy of :mod:`m4jax.planning.unknown` (``LoopConfig.unknown``; default ``optimistic``,
+from drivable ground: wall faces and wall tops are never carried into the unseen space behind a wall, so the
+planner assumes unseen ground is drivable, heads into it, and the loop replans as soon as observations
+contradict the plan). The robot's own footprint, which the cameras cannot see, is filled the same way.
 """
 
 from __future__ import annotations
@@ -28,97 +27,59 @@ import numpy as np
 from m4jax.grid import GridSpec
 from m4jax.loop.world import World
 from m4jax.planning.unknown import DEFAULT_POLICY, check_policy, closed_to_ground, fill_heights
-from m4jax.robot import CAMERA_GROUP
+from m4jax.sensors.camera import DepthCamera, optical_in_body
+from m4jax.sensors.mujoco_rays import quat_wxyz, render_depth_mujoco
 
-
-@dataclasses.dataclass(frozen=True)
-class Camera:
-    """One ray-cast depth camera: its mount on the chassis and a ``rows`` x ``cols`` grid of rays."""
-
-    name: str
-    pos_body: tuple[float, float, float]
-    """Optical centre in the chassis frame (m)."""
-    pitch_down_rad: float
-    """Tilt of the optical axis below the chassis x axis (pi/2 looks straight down)."""
-    hfov_rad: float
-    vfov_rad: float
-    cols: int
-    rows: int
-    yaw_rad: float = 0.0
-    """Optical axis turned left of the chassis x axis (side cameras)."""
-
-
-FRONT = Camera("front", (0.18, 0.0, 0.06), np.deg2rad(25.0), np.deg2rad(90.0), np.deg2rad(50.0), 48, 20)
-LEFT = Camera("left", (0.0, 0.09, 0.06), np.deg2rad(25.0), np.deg2rad(90.0), np.deg2rad(50.0), 24, 12, np.pi / 2)
-RIGHT = Camera("right", (0.0, -0.09, 0.06), np.deg2rad(25.0), np.deg2rad(90.0), np.deg2rad(50.0), 24, 12, -np.pi / 2)
-DOWN = Camera("down", (0.0, 0.0, -0.08), np.pi / 2, np.deg2rad(90.0), np.deg2rad(90.0), 10, 10)
+FRONT = DepthCamera(width=48, height=20, hfov_deg=90.0, vfov_deg=50.0, min_depth=0.1, max_depth=8.0)
+"""The loop's front camera: 48 x 20 rays over 90 x 50 deg (a coarse RealSense-like view, quick in C MuJoCo)."""
+SIDE = DepthCamera(width=24, height=12, hfov_deg=90.0, vfov_deg=50.0, min_depth=0.1, max_depth=8.0)
+"""Each side camera: 24 x 12 rays over 90 x 50 deg."""
+DOWN = DepthCamera(width=10, height=10, hfov_deg=90.0, vfov_deg=90.0, min_depth=0.1, max_depth=8.0)
+"""The belly camera: 10 x 10 rays over 90 x 90 deg."""
 
 
 @dataclasses.dataclass(frozen=True)
 class SensorConfig:
-    """The loop's cameras, their rate, range and range noise."""
+    """The loop's cameras (the one camera model, :class:`m4jax.sensors.DepthCamera`) and their rate."""
 
-    cameras: tuple[Camera, ...] = (FRONT, LEFT, RIGHT, DOWN)
-    """A wide front camera, two side cameras (together ~270 deg of view) and a belly camera for landing."""
+    cameras: tuple[tuple[str, DepthCamera], ...] = (("front", FRONT), ("left", SIDE), ("right", SIDE), ("down", DOWN))
+    """``(mount name in m4jax.robot.CAMERA_MOUNTS, camera)`` pairs: a wide front camera, two side cameras (together
+    ~270 deg of view) and a belly camera for landing."""
     rate_hz: float = 4.0
-    max_range_m: float = 8.0
-    noise_a_m: float = 0.003
-    noise_b_per_m: float = 0.0005
-    """Range noise sigma = a + b d^2 (m): 1.6 cm at 5 m, a good stereo / ToF camera."""
 
-
-def _optical_in_body(cam: Camera) -> np.ndarray:
-    """Rotation body <- optical (columns: optical x right, y down, z forward)."""
-    p, a = cam.pitch_down_rad, cam.yaw_rad
-    z = np.array([np.cos(p) * np.cos(a), np.cos(p) * np.sin(a), -np.sin(p)])
-    x = np.array([np.sin(a), -np.cos(a), 0.0])
-    y = np.cross(z, x)
-    return np.column_stack([x, y, z])
-
-
-def _quat_wxyz(R: np.ndarray) -> np.ndarray:
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, R.reshape(-1))
-    return q
+    @property
+    def max_range_m(self) -> float:
+        """The farthest depth any camera returns, m."""
+        return max(cam.max_depth for _, cam in self.cameras)
 
 
 class RayCameras:
-    """Depth cameras by ray casting; ``capture(world) -> [(points_optical (n, 3), pose7 wxyz_xyz), ...]``."""
+    """The cameras' MuJoCo backend (:func:`m4jax.sensors.mujoco_rays.render_depth_mujoco`) on the chassis;
+    ``capture(world) -> [(points_optical (n, 3), pose7 wxyz_xyz), ...]``, one pair per camera."""
 
     def __init__(self, cfg: SensorConfig = SensorConfig(), seed: int = 0):
+        from m4jax.robot import CAMERA_MOUNTS
+
         self.cfg = cfg
         self.rng = np.random.default_rng(seed)
-        self._dirs = []
-        for cam in cfg.cameras:
-            u = np.tan(np.linspace(-cam.hfov_rad / 2, cam.hfov_rad / 2, cam.cols))
-            v = np.tan(np.linspace(-cam.vfov_rad / 2, cam.vfov_rad / 2, cam.rows))
-            uu, vv = np.meshgrid(u, v)
-            d = np.stack([uu, vv, np.ones_like(uu)], -1).reshape(-1, 3)
-            self._dirs.append(d / np.linalg.norm(d, axis=1, keepdims=True))
-        self._rot = [_optical_in_body(c) for c in cfg.cameras]
-        self._group = np.zeros(6, np.uint8)
-        self._group[CAMERA_GROUP] = 1
+        for name, _ in cfg.cameras:
+            if name not in CAMERA_MOUNTS:
+                raise ValueError(f"SensorConfig camera mount {name!r} is not one of {', '.join(CAMERA_MOUNTS)}")
+        self._mounts = [(np.asarray(CAMERA_MOUNTS[name][0], np.float64), optical_in_body(*CAMERA_MOUNTS[name][1:]))
+                        for name, _ in cfg.cameras]
+        self._rays = [cam.pixel_rays() for _, cam in cfg.cameras]
 
     def capture(self, world: World) -> list[tuple[np.ndarray, np.ndarray]]:
-        m, d = world.model, world.data
         Rb = world.rotation()
-        pb = d.xpos[world.chassis]
+        pb = world.data.xpos[world.chassis]
         out = []
-        for cam, dirs, Rc in zip(self.cfg.cameras, self._dirs, self._rot):
+        for (_, cam), (pos, Rc), rays in zip(self.cfg.cameras, self._mounts, self._rays):
             Rw = Rb @ Rc
-            origin = pb + Rb @ np.asarray(cam.pos_body)
-            vec = (dirs @ Rw.T).astype(np.float64)
-            n = len(vec)
-            dist = np.zeros(n)
-            geom = np.zeros(n, np.int32)
-            mujoco.mj_multiRay(m, d, origin.astype(np.float64), vec.reshape(-1), self._group, 1, -1, geom, dist, None, n,
-                               self.cfg.max_range_m)
-            hit = (geom >= 0) & (dist > 0) & (dist <= self.cfg.max_range_m)
-            r = dist[hit]
-            r = r + self.rng.normal(0.0, 1.0, r.shape) * (self.cfg.noise_a_m + self.cfg.noise_b_per_m * r**2)
-            pts = dirs[hit] * r[:, None]
-            pose7 = np.concatenate([_quat_wxyz(Rw), origin])
-            out.append((pts.astype(np.float32), pose7))
+            origin = pb + Rb @ pos
+            depth = render_depth_mujoco(cam, world.model, world.data, Rw, origin, self.rng).reshape(-1)
+            hit = np.isfinite(depth)
+            pts = rays[hit] * depth[hit, None]
+            out.append((pts.astype(np.float32), np.concatenate([quat_wxyz(Rw), origin])))
         return out
 
 

@@ -13,6 +13,7 @@ import numpy as np
 from m4jax.grid import GridSpec
 from m4jax.mapping.state import MapParams, MapState, init_state, move_to
 from m4jax.mapping.update import update
+from m4jax.robot import LEG_LENGTH_M, WHEEL_RADIUS_M
 from m4jax.sensors.camera import DepthCamera, body_pose, down_mount, forward_mount, height_at, simulate_cloud
 from m4jax.terrain import Terrain
 
@@ -28,8 +29,8 @@ class SimConfig:
     speed: float = 1.0
     """m/s, for the cloud stamps."""
     sweep_spacing: float = 4.0
-    body_height: float = 0.2
-    """Body origin above the terrain when driving (m)."""
+    body_height: float = WHEEL_RADIUS_M + LEG_LENGTH_M
+    """Body origin above the terrain when driving (m): the M4's ride height with its legs down (0.23 m)."""
     fly_height: float = 0.0
     """> 0: fly this high above the terrain and use the down camera too."""
     camera: DepthCamera = DepthCamera()

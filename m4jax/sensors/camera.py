@@ -1,10 +1,22 @@
-"""Simulated pinhole depth cameras (RealSense-like), ray-cast against a ground-truth height map, jitted.
+"""The depth camera model (pinhole intrinsics, mount, noise law) and its height-map backend, jitted.
+
+One model, two backends that return the same depth image for the same terrain and pose:
+
+* :func:`render_depth` (here) ray-marches a height map: every pixel's ray advances in fixed steps of depth (a
+  static step count), the first step that ends below the terrain surface (bilinear in the height map) is
+  refined by bisection. ``m4jax map`` and :mod:`m4jax.mapping.simulate` use it.
+* :func:`m4jax.sensors.mujoco_rays.render_depth_mujoco` casts the same rays in C MuJoCo (``mj_multiRay``). The
+  closed loop uses it.
 
 Frames: the camera's *optical* frame has z forward (depth), x right, y down (ROS/REP 103 ``_optical``).
-The robot body frame has x forward, y left, z up. ``render_depth`` marches every pixel's ray in fixed steps
-of depth (a static step count), finds the first step that ends below the terrain surface (bilinear in the
-height map) and refines the crossing by bisection; depth noise is Gaussian with sigma ``noise_coeff * z**2``
-(stereo depth error grows with the square of depth).
+The robot body frame has x forward, y left, z up. Mounts on the M4 are :data:`m4jax.robot.CAMERA_MOUNTS`
+(:func:`robot_mount`).
+
+Noise law (:func:`depth_sigma`): Gaussian depth noise along the optical axis with
+``sigma(z) = noise_floor_m + noise_coeff * z**2``; the point moves along its own ray. The quadratic term is stereo
+triangulation (``z = f B / d``, so a disparity error ``sigma_d`` gives ``sigma_z = z**2 sigma_d / (f B)``); the
+defaults ``noise_coeff = 0.001 /m`` and ``noise_floor_m = 2 mm`` correspond to a RealSense D435-class camera
+(50 mm baseline, ~450 px focal length at 848 px) with 0.02 px disparity noise: 3 mm at 1 m, 2.7 cm at 5 m.
 """
 
 from __future__ import annotations
@@ -37,7 +49,9 @@ class DepthCamera:
     min_depth: float = 0.3
     max_depth: float = 10.0
     noise_coeff: float = 0.001
-    """Depth sigma ``noise_coeff * z**2`` (m); 0 for a noise-free camera."""
+    """Quadratic term of the depth sigma ``noise_floor_m + noise_coeff * z**2`` (1/m); 0 with a zero floor: noise-free."""
+    noise_floor_m: float = 0.002
+    """Constant term of the depth sigma (m)."""
     march_step: float = 0.05
     """Depth step of the coarse ray march (m); thinner features than this may be missed."""
     refine_iters: int = 12
@@ -49,6 +63,8 @@ class DepthCamera:
             raise ValueError("DepthCamera field of view must be in (0, 180) degrees")
         if not (0 < self.min_depth < self.max_depth) or self.march_step <= 0:
             raise ValueError("DepthCamera needs 0 < min_depth < max_depth and march_step > 0")
+        if not (self.noise_coeff >= 0 and self.noise_floor_m >= 0):
+            raise ValueError("DepthCamera noise_coeff and noise_floor_m must be >= 0")
 
     @property
     def fx(self) -> float:
@@ -68,6 +84,20 @@ class DepthCamera:
         return np.stack([uu.ravel(), vv.ravel(), np.ones(uu.size)], axis=1).astype(np.float32)
 
 
+def depth_sigma(cam: DepthCamera, z):
+    """The noise law: depth sigma (m) at depth ``z`` (m, any shape; NumPy or JAX), ``noise_floor_m + noise_coeff z**2``."""
+    return cam.noise_floor_m + cam.noise_coeff * z * z
+
+
+def optical_in_body(pitch_deg: float = 0.0, yaw_deg: float = 0.0) -> np.ndarray:
+    """``(3, 3)`` rotation body <- optical of a camera looking along the body's x axis turned left by ``yaw_deg``
+    and tilted down by ``pitch_deg`` (columns: optical x right, y down, z forward, in body coordinates)."""
+    p, a = math.radians(pitch_deg), math.radians(yaw_deg)
+    z = np.array([math.cos(p) * math.cos(a), math.cos(p) * math.sin(a), -math.sin(p)])
+    x = np.array([math.sin(a), -math.cos(a), 0.0])
+    return np.column_stack([x, np.cross(z, x), z])
+
+
 def mount(xyz=(0.0, 0.0, 0.0), pitch_deg: float = 0.0, yaw_deg: float = 0.0, facing: str = "forward") -> jaxlie.SE3:
     """Body-to-optical transform of a camera at ``xyz`` (body frame), looking ``facing`` ("forward" or "down"),
     pitched down by ``pitch_deg`` and yawed left by ``yaw_deg``: a jaxlie SE3 (a ``(7,)`` wxyz_xyz float32)."""
@@ -83,16 +113,27 @@ def mount(xyz=(0.0, 0.0, 0.0), pitch_deg: float = 0.0, yaw_deg: float = 0.0, fac
     return jaxlie.SE3.from_rotation_and_translation(rot, jnp.asarray(xyz, jnp.float32))
 
 
+def robot_mount(name: str) -> jaxlie.SE3:
+    """Body-to-optical pose (SE3, a ``(7,)`` wxyz_xyz) of the M4's camera ``name`` in :data:`m4jax.robot.CAMERA_MOUNTS`."""
+    from m4jax.robot import CAMERA_MOUNTS
+
+    if name not in CAMERA_MOUNTS:
+        raise ValueError(f"the M4 has cameras {', '.join(CAMERA_MOUNTS)}, not {name!r}")
+    xyz, pitch, yaw = CAMERA_MOUNTS[name]
+    rot = jaxlie.SO3.from_matrix(jnp.asarray(optical_in_body(pitch, yaw), jnp.float32))
+    return jaxlie.SE3.from_rotation_and_translation(rot, jnp.asarray(xyz, jnp.float32))
+
+
 def forward_mount() -> jaxlie.SE3:
-    """The M4's front RealSense: 0.25 m ahead of and 0.15 m above the body origin, pitched 25 degrees down
-    (body-to-optical SE3, a ``(7,)`` wxyz_xyz)."""
-    return mount((0.25, 0.0, 0.15), pitch_deg=25.0)
+    """The M4's front camera (:data:`m4jax.robot.CAMERA_MOUNTS` ``front``: at the chassis's front face, pitched
+    25 degrees down; body-to-optical SE3, a ``(7,)`` wxyz_xyz)."""
+    return robot_mount("front")
 
 
 def down_mount() -> jaxlie.SE3:
-    """The bottom camera added for flight (thesis §4.1), under the body looking straight down (body-to-optical
-    SE3, a ``(7,)`` wxyz_xyz)."""
-    return mount((0.0, 0.0, -0.05), facing="down")
+    """The belly camera added for flight (thesis §4.1; :data:`m4jax.robot.CAMERA_MOUNTS` ``down``), under the body
+    looking straight down (body-to-optical SE3, a ``(7,)`` wxyz_xyz)."""
+    return robot_mount("down")
 
 
 def body_pose(x: float, y: float, z: float, yaw: float) -> jaxlie.SE3:
@@ -154,7 +195,7 @@ def _render(cam: DepthCamera, resolution: float, height, origin, pose7, key):
 
     (lo, hi), _ = jax.lax.scan(bisect, (t_lo, t_hi), None, length=cam.refine_iters)
     depth = 0.5 * (lo + hi)
-    depth = depth + cam.noise_coeff * depth**2 * jax.random.normal(key, depth.shape)
+    depth = depth + depth_sigma(cam, depth) * jax.random.normal(key, depth.shape)
     ok = found & (depth >= cam.min_depth) & (depth <= cam.max_depth)
     return jnp.where(ok, depth, jnp.nan).reshape(cam.height, cam.width)
 
