@@ -161,7 +161,7 @@ def test_fill_holes_and_smooth_match_numpy():
     np.testing.assert_array_equal(sm[~known], h[~known])
 
 
-def test_for_planning_policies():
+def test_for_planning_export():
     from m4jax.mapping import MapParams, init_state, update
 
     p = MapParams(shape=(40, 40), noise_factor=0.002)
@@ -172,7 +172,3 @@ def test_for_planning_policies():
     assert np.isfinite(fill).all() and 0.2 < known.mean() < 0.3 and grid.shape == (40, 40)
     np.testing.assert_allclose(fill[known], np.asarray(s.world_elevation())[known])
     assert np.allclose(fill[~known], 0.1, atol=0.02)  # min-filter: unknown ground ~ the lowest ground nearby
-    wall, _, _ = for_planning(s, policy="wall", smoothing=False)
-    assert (wall[~known] > fill[known].max() + 1.5).all()
-    with pytest.raises(ValueError, match="policy"):
-        for_planning(s, policy="guess")

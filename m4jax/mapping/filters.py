@@ -1,13 +1,10 @@
 """Post-processing for planning: hole filling (min filter), smoothing, export of elevation + validity.
 
-Unknown-cell policy of :func:`for_planning` (stated once, used by the CLI and the closed loop):
-
-* ``"fill"`` (default, as elevation_mapping_cupy's min-filter inpainting): an unknown cell takes the lowest height among its
-  known 8-neighbours, repeated until every cell is filled; where a ray proved the terrain lies lower (an upper
-  bound), the fill is capped by that bound. Optimistic: unknown ground looks like the lowest ground near it.
-  The ``known`` mask is returned so a planner can still penalise or forbid unknown cells.
-* ``"wall"``: unknown cells become ``max(known) + wall_height`` (pessimistic: a ground robot must not enter
-  them; a flyer can still cross at altitude).
+:func:`for_planning` exports finite heights and the ``known`` mask. Its heights at unknown cells are the mapper's
+min-filter inpainting (as elevation_mapping_cupy's): an unknown cell takes the lowest height among its known
+8-neighbours, repeated until every cell is filled, capped by the ray upper bound where there is one. What the
+planner assumes about unknown cells is not decided here but by the policy of :mod:`m4jax.planning.unknown`,
+applied to ``(height, known)``.
 """
 
 from __future__ import annotations
@@ -64,7 +61,7 @@ def smooth(height: jax.Array, known: jax.Array) -> jax.Array:
     return jnp.where(known, tot / jnp.maximum(cnt, 1.0), height)
 
 
-def for_planning(state: MapState, policy: str = "fill", smoothing: bool = True, wall_height: float = 2.0):
+def for_planning(state: MapState, smoothing: bool = True):
     """Export the map to the traversability / costmap stage.
 
     ``smoothing`` (default on, as elevation_mapping_cupy's post-update filter) takes the 3x3 mean over known cells first, which
@@ -78,17 +75,10 @@ def for_planning(state: MapState, policy: str = "fill", smoothing: bool = True, 
     height = state.elevation + state.center_z
     if smoothing:
         height = smooth(height, known)
-    if policy == "fill":
-        filled, reached = fill_holes(height, known)
-        ub = state.upper_bound + state.center_z
-        capped = jnp.where(~known & (state.is_upper_bound > 0), jnp.minimum(filled, ub), filled)
-        out = jnp.where(reached, capped, jnp.where(state.is_upper_bound > 0, ub, state.center_z))
-    elif policy == "wall":
-        top = jnp.max(jnp.where(known, height, -_BIG))
-        top = jnp.where(jnp.any(known), top, state.center_z)
-        out = jnp.where(known, height, top + wall_height)
-    else:
-        raise ValueError(f"for_planning: policy must be 'fill' or 'wall', got {policy!r}")
+    filled, reached = fill_holes(height, known)
+    ub = state.upper_bound + state.center_z
+    capped = jnp.where(~known & (state.is_upper_bound > 0), jnp.minimum(filled, ub), filled)
+    out = jnp.where(reached, capped, jnp.where(state.is_upper_bound > 0, ub, state.center_z))
     out = np.asarray(out, np.float32)
     return out, np.asarray(known), state.grid()
 

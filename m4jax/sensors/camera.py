@@ -85,7 +85,8 @@ class DepthCamera:
 
 
 def depth_sigma(cam: DepthCamera, z):
-    """The noise law: depth sigma (m) at depth ``z`` (m, any shape; NumPy or JAX), ``noise_floor_m + noise_coeff z**2``."""
+    """The noise law: depth sigma (m) at depth ``z`` (m; NumPy or JAX, e.g. ``(N,)`` or ``(H, W)``) -> the same shape,
+    ``noise_floor_m + noise_coeff z**2``."""
     return cam.noise_floor_m + cam.noise_coeff * z * z
 
 
