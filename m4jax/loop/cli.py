@@ -26,8 +26,9 @@ class RunArgs:
     map: Literal["truth", "sensed"] = "sensed"
     """``sensed``: the planner sees only what the cameras mapped; ``truth``: the terrain itself."""
     seed: int = 0
-    traversability: Literal["net", "classical"] = "net"
-    """Ground score: ``net`` (the shipped net at the map's resolution; classical where no weights exist) or ``classical``."""
+    traversability: Literal["net", "classical"] = "classical"
+    """Ground score: ``classical`` or ``net`` (the shipped net at the map's resolution; classical where no weights
+    exist). docs/loop.md has both measured."""
     unknown: Literal["optimistic", "fly", "fly-high"] = "optimistic"
     """Unknown-cell policy of the sensed map (docs/planning.md): ``optimistic`` drives into unseen space as
     ground, ``fly`` / ``fly-high`` close it to the ground (flight at the nearest / the highest observed height)."""

@@ -31,11 +31,13 @@ def drive_score(height, resolution: float, source: str = "net", closed: np.ndarr
 
 
 def forbidden_cells(height: np.ndarray, resolution: float, energy: EnergyModel, source: str = "net",
-                    closed: np.ndarray | None = None) -> np.ndarray:
-    """``(H, W)`` bool: cells a ground mode may not enter on this ``(H, W)`` map (score below the threshold,
-    inflated by the robot radius; ``source`` and ``closed`` as :func:`drive_score`). The map's edge does not
-    inflate here: :func:`path_blocked` asks about cells on the map only."""
-    forb = ground_forbidden(drive_score(height, resolution, source, closed), energy.traversability_threshold,
+                    closed: np.ndarray | None = None, margin: float = 0.0) -> np.ndarray:
+    """``(H, W)`` bool: cells a ground mode may not enter on this ``(H, W)`` map (score below the threshold minus
+    ``margin``, inflated by the robot radius; ``source`` and ``closed`` as :func:`drive_score`). The map's edge does
+    not inflate here: :func:`path_blocked` asks about cells on the map only. A positive ``margin`` is the
+    path-validity hysteresis: a plan avoids scores below the threshold, an existing path is invalid only where
+    scores fall clearly below it, so cells scoring near the threshold do not flicker a path in and out."""
+    forb = ground_forbidden(drive_score(height, resolution, source, closed), energy.traversability_threshold - margin,
                             energy.robot_radius_m / resolution, edge=False)
     return np.asarray(forb)
 

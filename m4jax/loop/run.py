@@ -88,11 +88,17 @@ class LoopConfig:
     world: WorldConfig = WorldConfig()
     follower: FollowerConfig = FollowerConfig()
     sensors: SensorConfig = SensorConfig()
-    traversability: Literal["net", "classical"] = "net"
-    """Ground score of the loop's plans and path checks: ``net`` (the shipped net at the map's resolution, where
-    weights exist for ``drive``; else classical) or ``classical`` (:func:`m4jax.loop.queries.drive_score`)."""
+    traversability: Literal["net", "classical"] = "classical"
+    """Ground score of the loop's plans and path checks (:func:`m4jax.loop.queries.drive_score`): ``classical``
+    (default) or ``net`` (the shipped net at the map's resolution through resolution-aware inference, where weights
+    exist for ``drive``; else classical). The default stays classical while the net fails sensed runs that the
+    classical score completes (docs/loop.md)."""
     unknown: str = DEFAULT_POLICY
     """Unknown-cell policy of the sensed map, a name of :data:`m4jax.planning.unknown.POLICIES`."""
+    valid_margin: float = 0.0
+    """Path-validity hysteresis: the current path becomes invalid only where the score falls below the planner's
+    threshold minus this (:func:`m4jax.loop.queries.forbidden_cells`), so cells near the threshold, which sensor
+    noise moves across it, do not force a replan at every camera frame."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -219,7 +225,7 @@ def _sense(r: _Run, s: LoopState) -> LoopState:
                             next_sense=s.next_sense + 1.0 / r.cfg.sensors.rate_hz)
     if r.follower.kind == "drive" and not r.drone:
         forb = forbidden_cells(r.mapper.height(), r.terrain.grid.resolution, r.energy, r.cfg.traversability,
-                               r.mapper.closed())
+                               r.mapper.closed(), r.cfg.valid_margin)
         if path_blocked(r.follower.task.waypoints[:, :2], r.world.data.qpos[:2], forb, r.terrain.grid):
             s = dataclasses.replace(s, need_plan=True, invalid_replans=s.invalid_replans + 1)
     return s
@@ -259,7 +265,7 @@ def _replan(r: _Run, s: LoopState, reason: str):
         advanced = s.cur_left - left
         s = dataclasses.replace(s, cur_left=left)
         forb = forbidden_cells(r.mapper.height(), r.terrain.grid.resolution, r.energy, cfg.traversability,
-                               r.mapper.closed())
+                               r.mapper.closed(), cfg.valid_margin)
         valid = not path_blocked(path, xy, forb, r.terrain.grid, horizon_m=np.inf)
         per_m = r.drive_J_per_m
         remaining = s.cur_E - per_m * (s.cur_L0 - left)

@@ -66,13 +66,14 @@ class Lattice:
 def lattice(map_shape: tuple[int, int], map_res: float, net_res: float) -> Lattice:
     """The :class:`Lattice` of a ``map_shape`` map of ``map_res`` m cells for a net trained at ``net_res`` m."""
     ratio = map_res / net_res
+    shape = (int(map_shape[0]), int(map_shape[1]))
     if abs(ratio - 1.0) < 1e-6:
-        net_shape = tuple(map_shape)
+        net_shape = shape
     else:  # a hair of tolerance so that 0.1 / 0.05 * H is exactly 2H, not 2H + 1
-        net_shape = tuple(max(1, math.ceil(n * ratio - 1e-6)) for n in map_shape)
+        net_shape = (max(1, math.ceil(shape[0] * ratio - 1e-6)), max(1, math.ceil(shape[1] * ratio - 1e-6)))
     k = net_res / map_res
     prefilter = int(round(k)) // 2 if k >= 2.0 - 1e-6 else 0
-    return Lattice(tuple(int(n) for n in map_shape), float(map_res), float(net_res), net_shape, prefilter)
+    return Lattice(shape, float(map_res), float(net_res), net_shape, prefilter)
 
 
 def to_net(height: jax.Array, lat: Lattice) -> jax.Array:
