@@ -150,12 +150,13 @@ def test_plan_cli_honours_is_valid(tmp_path, capsys):
 
     path, known = _saved_map(tmp_path)
     args = ["--heightmap", str(path), "--start", "0.8,1.2", "--goal", "3.6,1.2", "--energy.name", "thesis",
-            "--energy.robot-radius-m", "0.25", "--json"]
+            "--energy.robot-radius-m", "0.25", "--traversability", "classical", "--json"]
     out = {}
     for p in POLICIES:
         assert main(args + ["--unknown", p]) == 0
         out[p] = json.loads(capsys.readouterr().out)
         assert out[p]["unknown"] == p and out[p]["unknown_cells"] == int((~known).sum())
+        assert out[p]["traversability"] == "classical"
     assert out["optimistic"]["m4"]["modes"] == ["drive"]
     assert "fly" in out["fly"]["m4"]["modes"] and "fly" in out["fly-high"]["m4"]["modes"]
     assert out["fly-high"]["m4"]["energy_J"] > out["fly"]["m4"]["energy_J"]
@@ -165,7 +166,7 @@ def test_viewer_plans_with_the_policy(tmp_path):
     from m4jax.viewer.cli import ViewConfig, build_app
 
     path, known = _saved_map(tmp_path)
-    for p in ("optimistic", "fly-high"):
+    for p in ("fly-high",):  # the fill and the closed cells at once; the viewer's own tests cover fly
         app = build_app(ViewConfig(map=path, port=0, unknown=p))
         try:
             hp, trav = planner_inputs(p, *_world(), GRID, ["drive"])

@@ -91,6 +91,9 @@ class PlanArgs:
     costmap: Literal["energy", "thesis"] = "energy"
     modes: str = "drive,fly"
     """Comma-separated modes the robot may use, e.g. 'drive' for a ground-only robot."""
+    traversability: Literal["net", "classical"] = "net"
+    """Ground score: ``net`` (the shipped net at the map's resolution where weights exist; else classical) or
+    ``classical``."""
     unknown: Literal["optimistic", "fly", "fly-high"] = "optimistic"
     """What unobserved cells of a --heightmap are (docs/planning.md): ``optimistic`` = drivable ground at the nearest
     observed ground's height; ``fly`` = closed to the ground, flown at the nearest observed height; ``fly-high`` =
@@ -158,7 +161,7 @@ def _table(rows, header) -> str:
     return "\n".join([fmt.format(*header), fmt.format(*("-" * w for w in widths))] + [fmt.format(*r) for r in rows])
 
 
-def _print_tables(name, m4: Plan, drone: Plan) -> None:
+def _print_tables(name, m4: Plan, drone: Plan, source: str = "net") -> None:
     print(f"scenario {name}: M4 segments")
     rows = [(i, s.mode, f"{s.energy_J:.1f}", f"{s.time_s:.2f}", f"{s.length_m:.2f}", len(s.waypoints))
             for i, s in enumerate(m4.segments)]
@@ -169,7 +172,7 @@ def _print_tables(name, m4: Plan, drone: Plan) -> None:
     rows = [(lbl, f"{p.energy_J:.1f}", f"{p.time_s:.2f}", f"{p.length_m:.2f}", p.mode_switches, ",".join(sorted({s.mode for s in p.segments})))
             for lbl, p in (("M4", m4), ("drone", drone)) if p is not None]
     print(_table(rows, ("robot", "energy J", "time s", "length m", "switches", "modes")))
-    print(f"\ntraversability: {traversability_source('drive')}")
+    print(f"\ntraversability: {traversability_source('drive', source)}")
     print(f"solver: {m4.rounds} rounds, {m4.solve_s * 1e3:.1f} ms (first call includes jit compile)")
 
 
@@ -280,17 +283,18 @@ def _main(args: PlanArgs) -> int:
         layers = [m.traversability for m in energy.modes if m.ground]
         if known is None:
             known = np.ones(height.shape, bool)
-        height, trav = planner_inputs(args.unknown, height, known, grid, layers, upper_bound=upper)
+        height, trav = planner_inputs(args.unknown, height, known, grid, layers, upper_bound=upper,
+                                      source=args.traversability)
         m4, drone = run_pair(height, grid, start, goal, energy, args.costmap, args.snap_tolerance_m, trav)
     valid = None if known.all() else known
     if args.json:
         out = {"scenario": name, "reachable": m4.reachable, "m4": _metrics(m4), "path": _path_json(m4, frame_id),
                "drone": _metrics(drone) if drone is not None else None, "start": list(start), "goal": list(goal), "snapped_m": m4.snapped,
-               "traversability": traversability_source("drive"), "unknown": args.unknown,
+               "traversability": traversability_source("drive", args.traversability), "unknown": args.unknown,
                "unknown_cells": int((~known).sum())}
         print(json.dumps(out))
     elif m4.reachable:
-        _print_tables(name, m4, drone)
+        _print_tables(name, m4, drone, args.traversability)
         if not known.all():
             print(f"unknown cells: {int((~known).sum())} of {known.size}, policy {args.unknown} "
                   f"({POLICIES[args.unknown]})")
@@ -303,7 +307,8 @@ def _main(args: PlanArgs) -> int:
     if args.save is not None:
         from m4jax.traversability import default_traversability
 
-        drive = trav["drive"] if trav and "drive" in trav else default_traversability(height, grid, ["drive"])["drive"]
+        drive = trav["drive"] if trav and "drive" in trav else default_traversability(
+            height, grid, ["drive"], source=args.traversability)["drive"]
         _save(args.save, height, grid, drive, m4, start, goal, frame_id, valid)
     if args.bag is not None:
         _write_bag(args.bag, m4, height, grid, frame_id, valid)
