@@ -18,7 +18,7 @@ short and their altitude follows the map (see :mod:`m4jax.loop.follow`). The dro
 then only adjusts its altitude to the map (raise-only).
 
 Unknown cells: the policy ``LoopConfig.unknown`` of :mod:`m4jax.planning.unknown` (default optimistic). Ground
-scores (``LoopConfig.traversability``: the shipped net by default) and forbidden cells: :mod:`m4jax.loop.queries`.
+scores (``LoopConfig.traversability``: classical by default, or the shipped net) and forbidden cells: :mod:`m4jax.loop.queries`.
 """
 
 from __future__ import annotations
