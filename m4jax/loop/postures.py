@@ -22,13 +22,22 @@ CLASSICAL: dict[str, ClassicalParams] = {
 """Classical score limits per ground mode name; a ground mode not listed uses the drive limits."""
 
 
-def ground_scores(height, resolution: float, energy: EnergyModel) -> dict:
-    """``{layer: (H, W) score}`` for every ground mode of ``energy`` on the ``(H, W)`` map ``height``: the
-    classical score with that mode's :data:`CLASSICAL` limits, keyed by the mode's traversability layer."""
+def ground_scores(height, resolution: float, energy: EnergyModel, source: str = "classical", closed=None) -> dict:
+    """``{layer: (H, W) score}`` for every ground mode of ``energy`` on the ``(H, W)`` map ``height``, keyed by the
+    mode's traversability layer: drive's by ``source`` (:func:`m4jax.loop.queries.drive_score`), every other
+    posture's the classical score with that mode's :data:`CLASSICAL` limits; 0 on the ``(H, W)`` bool ``closed``
+    cells."""
+    from m4jax.loop.queries import drive_score
+    from m4jax.planning.unknown import close_scores
+
     out = {}
     for m in energy.modes:
         if m.ground and m.traversability not in out:
-            out[m.traversability] = classical_traversability(height, resolution, CLASSICAL.get(m.name, CLASSICAL["drive"]))
+            if m.name == "drive":
+                out[m.traversability] = drive_score(height, resolution, source, closed)
+            else:
+                out[m.traversability] = close_scores(
+                    classical_traversability(height, resolution, CLASSICAL.get(m.name, CLASSICAL["drive"])), closed)
     return out
 
 
@@ -60,13 +69,18 @@ def start_in_posture(tasks: list, posture: str, energy: EnergyModel, height=None
     return [Task("morph", duration_s=sw.time_s if sw else 2.0, to_mode=want), *tasks]
 
 
-def forbidden_for(height, resolution: float, energy: EnergyModel, mode: str):
+def forbidden_for(height, resolution: float, energy: EnergyModel, mode: str, source: str = "classical",
+                  closed=None, margin: float = 0.0):
     """``(H, W)`` bool: cells ground mode ``mode`` may not enter on this map (its :func:`ground_scores` layer below
-    the threshold, inflated by the robot radius; the map's edge does not inflate), as
-    :func:`m4jax.loop.queries.forbidden_cells` does for drive. A mode that is not a ground mode gets drive's."""
+    the threshold minus ``margin``, inflated by the robot radius; the map's edge does not inflate): drive's is
+    :func:`m4jax.loop.queries.forbidden_cells`. A mode that is not a ground mode gets drive's."""
+    from m4jax.loop.queries import forbidden_cells
     from m4jax.planning.costmap import ground_forbidden
+    from m4jax.planning.unknown import close_scores
 
     name = mode if any(m.name == mode and m.ground for m in energy.modes) else "drive"
-    score = classical_traversability(height, resolution, CLASSICAL.get(name, CLASSICAL["drive"]))
-    return np.asarray(ground_forbidden(score, energy.traversability_threshold, energy.robot_radius_m / resolution,
-                                       edge=False))
+    if name == "drive":
+        return forbidden_cells(height, resolution, energy, source, closed, margin)
+    score = close_scores(classical_traversability(height, resolution, CLASSICAL.get(name, CLASSICAL["drive"])), closed)
+    return np.asarray(ground_forbidden(score, energy.traversability_threshold - margin,
+                                       energy.robot_radius_m / resolution, edge=False))

@@ -17,8 +17,8 @@ by the robot radius). A plan always starts on the ground, so the M4 replans only
 short and their altitude follows the map (see :mod:`m4jax.loop.follow`). The drone plans once at the start and
 then only adjusts its altitude to the map (raise-only).
 
-Unknown cells: the optimistic policy of :mod:`m4jax.loop.sensing`. Ground scores and forbidden cells:
-:mod:`m4jax.loop.queries`.
+Unknown cells: the policy ``LoopConfig.unknown`` of :mod:`m4jax.planning.unknown` (default optimistic). Ground
+scores (``LoopConfig.traversability``: classical by default, or the shipped net) and forbidden cells: :mod:`m4jax.loop.queries`.
 """
 
 from __future__ import annotations
@@ -46,7 +46,9 @@ from m4jax.loop.world import World, WorldConfig, build_world, reset
 from m4jax.planning import drone_plan, plan
 from m4jax.planning.calibrated import calibrated_modes
 from m4jax.planning.modes import EnergyModel
+from m4jax.planning.unknown import DEFAULT_POLICY, check_policy
 from m4jax.terrain import Terrain, scenario
+from m4jax.traversability import traversability_source
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,6 +87,17 @@ class LoopConfig:
     world: WorldConfig = WorldConfig()
     follower: FollowerConfig = FollowerConfig()
     sensors: SensorConfig = SensorConfig()
+    traversability: Literal["net", "classical"] = "classical"
+    """Ground score of the loop's plans and path checks (:func:`m4jax.loop.queries.drive_score`): ``classical``
+    (default) or ``net`` (the shipped net at the map's resolution through resolution-aware inference, where weights
+    exist for ``drive``; else classical). The default stays classical while the net fails sensed runs that the
+    classical score completes (docs/loop.md)."""
+    unknown: str = DEFAULT_POLICY
+    """Unknown-cell policy of the sensed map, a name of :data:`m4jax.planning.unknown.POLICIES`."""
+    valid_margin: float = 0.0
+    """Path-validity hysteresis: the current path becomes invalid only where the score falls below the planner's
+    threshold minus this (:func:`m4jax.loop.queries.forbidden_cells`), so cells near the threshold, which sensor
+    noise moves across it, do not force a replan at every camera frame."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -166,12 +179,13 @@ class _Run:
         return next(md.power_W / md.speed_mps for md in self.plan_energy.modes if md.ground)
 
 
-def _make_plan(terrain: Terrain, drone: bool, height, xy, *, snap: float, model: EnergyModel):
+def _make_plan(terrain: Terrain, drone: bool, height, xy, *, snap: float, model: EnergyModel, source: str = "net",
+               closed=None):
     """The robot's plan on ``height`` from ``xy`` to the terrain's goal (the drone's, or the M4's on the loop's
-    ground score)."""
+    ground score by ``source``, 0 on the ``closed`` cells)."""
     if drone:
         return drone_plan(height, terrain.grid, xy, terrain.goal, energy=model)
-    trav = ground_scores(height, terrain.grid.resolution, model)  # per ground posture (m4jax.loop.postures)
+    trav = ground_scores(height, terrain.grid.resolution, model, source, closed)  # per ground posture
     return plan(height, terrain.grid, xy, terrain.goal, energy=model, traversability=trav, snap_tolerance_m=snap)
 
 
@@ -185,12 +199,13 @@ def _start(terrain: Terrain, cfg: LoopConfig, energy: EnergyModel, log_path) -> 
     wall0 = time.perf_counter()
     plan_energy = energy if cfg.plan_drive_W is None else dataclasses.replace(energy, modes=tuple(
         dataclasses.replace(md, power_W=float(cfg.plan_drive_W)) if md.ground else md for md in energy.modes))
-    truth_plan = _make_plan(terrain, drone, terrain.height, terrain.start, snap=cfg.snap_tolerance_m, model=energy)
+    truth_plan = _make_plan(terrain, drone, terrain.height, terrain.start, snap=cfg.snap_tolerance_m, model=energy,
+                            source=cfg.traversability)
     if not truth_plan.reachable:
         raise ValueError(f"scenario {terrain.name!r}: the goal is unreachable even on the true map")
     rec.truth_plan = (np.asarray(truth_plan.waypoints, np.float32), list(truth_plan.modes))
     mapper = TruthMap(terrain.height, grid) if cfg.map == "truth" else SensedMap(
-        grid, RayCameras(cfg.sensors, cfg.seed), ground_z=world.ground_z(terrain.start))
+        grid, RayCameras(cfg.sensors, cfg.seed), ground_z=world.ground_z(terrain.start), unknown=cfg.unknown)
     follower = Follower(world, cfg.follower, flight_posture=drone)
     follower.height_map = footprint_max_fn(mapper, cfg.follower.footprint_m)
     follower.landing_spot = landing_spot_fn(mapper, cfg.follower.footprint_m + 0.1)
@@ -208,7 +223,8 @@ def _sense(r: _Run, s: LoopState) -> LoopState:
     s = dataclasses.replace(s, pending_pts=r.mapper.observe(r.world, s.t),
                             next_sense=s.next_sense + 1.0 / r.cfg.sensors.rate_hz)
     if r.follower.kind == "drive" and not r.drone:
-        forb = forbidden_for(r.mapper.height(), r.terrain.grid.resolution, r.energy, r.follower.mode)
+        forb = forbidden_for(r.mapper.height(), r.terrain.grid.resolution, r.energy, r.follower.mode,
+                             r.cfg.traversability, r.mapper.closed(), r.cfg.valid_margin)
         if path_blocked(r.follower.task.waypoints[:, :2], r.world.data.qpos[:2], forb, r.terrain.grid):
             s = dataclasses.replace(s, need_plan=True, invalid_replans=s.invalid_replans + 1)
     return s
@@ -233,7 +249,7 @@ def _replan(r: _Run, s: LoopState, reason: str):
     t0 = time.perf_counter()
     try:
         p, err = _make_plan(r.terrain, r.drone, r.mapper.height(), xy, snap=cfg.snap_tolerance_m,
-                            model=r.plan_energy), None
+                            model=r.plan_energy, source=cfg.traversability, closed=r.mapper.closed()), None
     except (ValueError, RuntimeError) as e:  # start/goal forbidden on this map, extraction stall
         p, err = None, e
     s = dataclasses.replace(s, plan_wall_s=s.plan_wall_s + (time.perf_counter() - t0))
@@ -247,7 +263,8 @@ def _replan(r: _Run, s: LoopState, reason: str):
         left = length_left(path, xy)
         advanced = s.cur_left - left
         s = dataclasses.replace(s, cur_left=left)
-        forb = forbidden_for(r.mapper.height(), r.terrain.grid.resolution, r.energy, r.follower.mode)
+        forb = forbidden_for(r.mapper.height(), r.terrain.grid.resolution, r.energy, r.follower.mode,
+                             cfg.traversability, r.mapper.closed(), cfg.valid_margin)
         valid = not path_blocked(path, xy, forb, r.terrain.grid, horizon_m=np.inf)
         per_m = r.drive_J_per_m
         remaining = s.cur_E - per_m * (s.cur_L0 - left)
@@ -371,6 +388,9 @@ def run(terrain: Terrain | str, cfg: LoopConfig = LoopConfig(), energy: EnergyMo
     energy = energy or calibrated_modes()
     if cfg.robot not in ("m4", "drone") or cfg.map not in ("truth", "sensed"):
         raise ValueError(f"robot must be 'm4' or 'drone' and map 'truth' or 'sensed', got {cfg.robot!r}, {cfg.map!r}")
+    if cfg.traversability not in ("net", "classical"):
+        raise ValueError(f"traversability must be 'net' or 'classical', got {cfg.traversability!r}")
+    check_policy(cfg.unknown)
     r = _start(terrain, cfg, energy, log_path)
     dt = float(r.world.model.opt.timestep)
     s = LoopState(next_flush=cfg.flush_s, prev_kind=r.follower.kind)
@@ -423,6 +443,7 @@ def _summary(r: _Run, s: LoopState) -> dict:
     fp = s.first_plan
     return {
         "scenario": terrain.name, "robot": cfg.robot, "map": cfg.map, "seed": cfg.seed, "status": rec.status,
+        "traversability": traversability_source("drive", cfg.traversability), "unknown": cfg.unknown,
         "success": success, "goal_dist_m": round(goal_dist, 3), "time_s": round(float(s.t), 2),
         "distance_m": round(path_length(pos), 2),
         "distance_by_mode_m": {k: round(v, 2) for k, v in me["m"].items()},

@@ -15,6 +15,7 @@ from m4jax.planning.calibrated import calibrated_modes
 from m4jax.planning.m4_modes import m4_modes
 from m4jax.planning.modes import thesis_modes
 from m4jax.planning.plan import Plan, drone_plan, plan
+from m4jax.planning.unknown import POLICIES, planner_inputs
 from m4jax.terrain import SCENARIOS, scenario
 from m4jax.traversability import traversability_source
 
@@ -74,11 +75,12 @@ class PlanArgs:
     """Built-in scenario (ignored with --heightmap); ``sideslope`` is for ``--energy.name m4_modes`` (crouch)."""
     heightmap: Path | None = None
     """Your own map: .npz (array 'height' + 'resolution'), .png (+ --resolution, --scale), a GeoTIFF DEM, or a bag
-    (rosbag2 folder / .mcap / .db3 / ROS 1 .bag) holding grid_map_msgs/GridMap."""
+    (rosbag2 folder / .mcap / .db3 / ROS 1 .bag) holding grid_map_msgs/GridMap; an elevation map saved by
+    ``m4jax map`` (or any .npz with an 'is_valid' layer) knows only its valid cells (see --unknown)."""
     gridmap_topic: str | None = None
     """GridMap topic of a --heightmap bag (default: its only GridMap topic); the last message is used."""
     layer: str = "elevation"
-    """GridMap layer holding heights (unknown cells: NaN, or is_valid < 0.5; ground modes stay out of them)."""
+    """GridMap layer holding heights (unknown cells: NaN, or is_valid < 0.5; treated by --unknown)."""
     resolution: float | None = None
     """Metres per cell for --heightmap (required for .png)."""
     scale: float | None = None
@@ -91,6 +93,13 @@ class PlanArgs:
     modes: str = ""
     """Comma-separated modes the robot may use, e.g. 'drive' for a ground-only robot (default: every mode of the
     energy model: drive,fly; with --energy.name m4_modes drive,crouch,fly)."""
+    traversability: Literal["net", "classical"] = "net"
+    """Ground score: ``net`` (the shipped net at the map's resolution where weights exist; else classical) or
+    ``classical``."""
+    unknown: Literal["optimistic", "fly", "fly-high"] = "optimistic"
+    """What unobserved cells of a --heightmap are (docs/planning.md): ``optimistic`` = drivable ground at the nearest
+    observed ground's height; ``fly`` = closed to the ground, flown at the nearest observed height; ``fly-high`` =
+    closed to the ground, flown at the map's highest observed height."""
     snap_tolerance_m: float = 0.0
     """Snap a start/goal in a forbidden cell to the nearest allowed cell within this distance."""
     energy: EnergyArgs = dataclasses.field(default_factory=EnergyArgs)
@@ -154,7 +163,7 @@ def _table(rows, header) -> str:
     return "\n".join([fmt.format(*header), fmt.format(*("-" * w for w in widths))] + [fmt.format(*r) for r in rows])
 
 
-def _print_tables(name, m4: Plan, drone: Plan, layers=("drive",)) -> None:
+def _print_tables(name, m4: Plan, drone: Plan, layers=("drive",), source: str = "net") -> None:
     print(f"scenario {name}: M4 segments")
     rows = [(i, s.mode, f"{s.energy_J:.1f}", f"{s.time_s:.2f}", f"{s.length_m:.2f}", len(s.waypoints))
             for i, s in enumerate(m4.segments)]
@@ -165,8 +174,8 @@ def _print_tables(name, m4: Plan, drone: Plan, layers=("drive",)) -> None:
     rows = [(lbl, f"{p.energy_J:.1f}", f"{p.time_s:.2f}", f"{p.length_m:.2f}", p.mode_switches, ",".join(sorted({s.mode for s in p.segments})))
             for lbl, p in (("M4", m4), ("drone", drone)) if p is not None]
     print(_table(rows, ("robot", "energy J", "time s", "length m", "switches", "modes")))
-    print("\ntraversability: " + ", ".join(f"{k}: {traversability_source(k)}" if len(layers) > 1 else traversability_source(k)
-                                         for k in layers))
+    print("\ntraversability: " + ", ".join(f"{k}: {traversability_source(k, source)}" if len(layers) > 1
+                                         else traversability_source(k, source) for k in layers))
     print(f"solver: {m4.rounds} rounds, {m4.solve_s * 1e3:.1f} ms (first call includes jit compile)")
 
 
@@ -249,20 +258,22 @@ def _main(args: PlanArgs) -> int:
             _exit.check_output(out, what)
     if args.bag is not None:
         _check_bag(args.bag, "--bag")
-    valid, frame_id = None, args.frame_id
+    known = upper = None
+    frame_id = args.frame_id
     if args.heightmap is not None:
         with _exit.data():
             from m4jax.interop.sources import load_terrain
-            from m4jax.terrain.io import load_heightmap
+            from m4jax.terrain.io import load_observed
 
             if not args.heightmap.exists():
                 raise FileNotFoundError(f"height map {args.heightmap} does not exist")
             src = load_terrain(args.heightmap, layer=args.layer, topic=args.gridmap_topic)
             if src is not None:
-                height, grid, valid = src.height, src.grid, src.valid
+                height, grid = src.height, src.grid
+                known = np.ones(height.shape, bool) if src.valid is None else np.asarray(src.valid, bool)
                 frame_id = src.frame_id if args.frame_id == "map" else args.frame_id
             else:
-                height, grid = load_heightmap(args.heightmap, resolution=args.resolution, scale=args.scale)
+                height, grid, known, upper = load_observed(args.heightmap, resolution=args.resolution, scale=args.scale)
     with _exit.usage():
         if args.heightmap is not None:
             if args.start is None or args.goal is None:
@@ -273,21 +284,24 @@ def _main(args: PlanArgs) -> int:
         energy = args.energy.model()
         if args.modes:
             energy = energy.restrict(tuple(m.strip() for m in args.modes.split(",")))
-        trav = None
-        if valid is not None and not valid.all():  # unknown cells: no ground mode enters them
-            from m4jax.traversability import default_traversability
-
-            layers = [m.traversability for m in energy.modes if m.ground]
-            trav = {k: np.where(valid, v, 0.0).astype(np.float32)
-                    for k, v in default_traversability(height, grid, layers).items()}
+        layers = [m.traversability for m in energy.modes if m.ground]
+        if known is None:
+            known = np.ones(height.shape, bool)
+        height, trav = planner_inputs(args.unknown, height, known, grid, layers, upper_bound=upper,
+                                      source=args.traversability)
         m4, drone = run_pair(height, grid, start, goal, energy, args.costmap, args.snap_tolerance_m, trav)
+    valid = None if known.all() else known
     if args.json:
         out = {"scenario": name, "reachable": m4.reachable, "m4": _metrics(m4), "path": _path_json(m4, frame_id),
                "drone": _metrics(drone) if drone is not None else None, "start": list(start), "goal": list(goal), "snapped_m": m4.snapped,
-               "traversability": traversability_source("drive")}
+               "traversability": traversability_source("drive", args.traversability), "unknown": args.unknown,
+               "unknown_cells": int((~known).sum())}
         print(json.dumps(out))
     elif m4.reachable:
-        _print_tables(name, m4, drone, tuple(m.traversability for m in energy.modes if m.ground))
+        _print_tables(name, m4, drone, tuple(m.traversability for m in energy.modes if m.ground), args.traversability)
+        if not known.all():
+            print(f"unknown cells: {int((~known).sum())} of {known.size}, policy {args.unknown} "
+                  f"({POLICIES[args.unknown]})")
     else:
         print(f"scenario {name}: goal unreachable for M4 from {start} (no path on the ground or in the air)")
     if args.png is not None:
@@ -297,7 +311,8 @@ def _main(args: PlanArgs) -> int:
     if args.save is not None:
         from m4jax.traversability import default_traversability
 
-        drive = trav["drive"] if trav and "drive" in trav else default_traversability(height, grid, ["drive"])["drive"]
+        drive = trav["drive"] if trav and "drive" in trav else default_traversability(
+            height, grid, ["drive"], source=args.traversability)["drive"]
         _save(args.save, height, grid, drive, m4, start, goal, frame_id, valid)
     if args.bag is not None:
         _write_bag(args.bag, m4, height, grid, frame_id, valid)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import Literal
 
 
 @dataclasses.dataclass
@@ -27,6 +28,10 @@ class ViewConfig:
     """Bind address. The default serves this machine only; pass 0.0.0.0 to expose the viewer on the network."""
     port: int = 8080
     """TCP port (0 = any free port)."""
+    unknown: Literal["optimistic", "fly", "fly-high"] = "optimistic"
+    """What unobserved cells of a map are (docs/planning.md): ``optimistic`` = drivable ground at the nearest
+    observed ground's height; ``fly`` = closed to the ground, flown at the nearest observed height; ``fly-high`` =
+    closed to the ground, flown at the map's highest observed height."""
 
 
 def build_app(cfg: ViewConfig):
@@ -75,7 +80,7 @@ def build_app(cfg: ViewConfig):
     if cfg.energy not in ENERGY_MODELS:
         raise _exit.CliError(_exit.USAGE, f"unknown --energy {cfg.energy!r}; choose from {', '.join(ENERGY_MODELS)}")
     return ViewerApp(m, plan=plan, run=run, energy=energy_model(cfg.energy), host=cfg.host, port=cfg.port, error=None,
-                     plan_on_start=plan is None and run is None)
+                     plan_on_start=plan is None and run is None, unknown=cfg.unknown)
 
 
 def main(argv: list[str]) -> int:
