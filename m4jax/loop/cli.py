@@ -13,14 +13,16 @@ from m4jax.loop.run import LoopConfig, run
 from m4jax.loop.tables import mode_table, summary_table, verdicts
 from m4jax.loop.world import WorldConfig
 from m4jax.loop.worlds import WorldSpec
+from m4jax.planning.calibrated import energy_model
 from m4jax.terrain import SCENARIOS, Terrain
+from m4jax.terrain.mode_scenarios import MODE_SCENARIOS
 
 
 @dataclasses.dataclass
 class RunArgs:
     """Closed loop in MuJoCo: see, map, plan, morph, drive and fly to a goal, with measured energy."""
 
-    scenario: Literal["hilly", "step", "enclosure", "maze"] = "step"
+    scenario: Literal["hilly", "step", "enclosure", "maze", "sideslope"] = "step"
     """Built-in scenario (ignored with --heightmap or --world)."""
     all: bool = False
     """Run every scenario, M4 and drone, and print the table beside the thesis's table 4.1."""
@@ -52,6 +54,12 @@ class RunArgs:
     """``sensed``: the planner sees only what the cameras mapped; ``truth``: the terrain itself."""
     seed: int = 0
     """Sensor-noise seed."""
+    traversability: Literal["net", "classical"] = "classical"
+    """Ground score: ``classical`` or ``net`` (the shipped net at the map's resolution; classical where no weights
+    exist). docs/loop.md has both measured."""
+    unknown: Literal["optimistic", "fly", "fly-high"] = "optimistic"
+    """Unknown-cell policy of the sensed map (docs/planning.md): ``optimistic`` drives into unseen space as
+    ground, ``fly`` / ``fly-high`` close it to the ground (flight at the nearest / the highest observed height)."""
     replan_s: float = 2.0
     """Fixed replanning period while driving (s of simulated time)."""
     max_time_s: float | None = None
@@ -59,6 +67,8 @@ class RunArgs:
     """Experiment only: drive power the M4's loop planner assumes (W); None: the energy model's, as ``m4jax plan``."""
     wheel_damping: float | None = None
     """Experiment only: wheel-joint viscous damping (N m s/rad) set in memory; None: the MJCF's 0.02."""
+    energy: Literal["calibrated", "thesis", "m4_modes"] = "calibrated"
+    """Energy model of the plans (:func:`m4jax.planning.calibrated.energy_model`); ``m4_modes`` adds crouch."""
     power: Literal["physical", "thesis"] = "physical"
     """Power model of the energy meter: ``physical`` (DC motors, momentum-theory rotors, avionics; docs/energy.md)
     or ``thesis`` (1 W drive, 60 W fly, 30 W morph, as table 4.1 assumes)."""
@@ -105,7 +115,7 @@ def _terrains(args: RunArgs, robots) -> list[Terrain | str]:
                                                             args.goal, args.layer, args.gridmap_topic)
         for robot in robots:
             with _exit.usage():
-                p = check_task(height, grid, start, goal, robot)
+                p = check_task(height, grid, start, goal, robot, energy_model(args.energy), args.traversability)
             if not p.reachable:
                 raise _exit.CliError(_exit.NO_PLAN, f"{name}: the goal {goal} is unreachable for the {robot} from "
                                                     f"{start} even on the true map")
@@ -124,12 +134,14 @@ def _terrains(args: RunArgs, robots) -> list[Terrain | str]:
 
 def _one(terrain: Terrain | str, robot: str, args: RunArgs, png: Path | None) -> dict:
     cfg = LoopConfig(robot=robot, map=args.map, seed=args.seed, replan_s=args.replan_s, max_time_s=args.max_time_s,
-                     plan_drive_W=args.plan_drive_W, power=args.power, world=WorldConfig(wheel_damping=args.wheel_damping))
+                     plan_drive_W=args.plan_drive_W, power=args.power, world=WorldConfig(wheel_damping=args.wheel_damping),
+                     traversability=args.traversability, unknown=args.unknown)
     name = terrain if isinstance(terrain, str) else terrain.name
     path = args.out / f"{name}_{robot}_{args.map}.npz"
     if not args.quiet:
         print(f"{name} / {robot} / map {args.map} -> {path}", file=sys.stderr, flush=True)
-    s = run(terrain, cfg, log_path=path, progress=_progress(f"{name} {robot}", args.quiet))
+    s = run(terrain, cfg, energy=energy_model(args.energy), log_path=path,
+            progress=_progress(f"{name} {robot}", args.quiet))
     s["log"] = str(path)
     if png is not None:
         from m4jax.loop.figure import draw_run
@@ -159,6 +171,8 @@ def _main(args: RunArgs) -> int:
     with _exit.usage():
         for t in terrains:
             name = t if isinstance(t, str) else t.name
+            if isinstance(t, str) and t not in SCENARIOS + MODE_SCENARIOS:
+                raise ValueError(f"unknown scenario {t!r}; choose from {', '.join(SCENARIOS + MODE_SCENARIOS)}")
             results[name] = {}
             for robot in robots:
                 png = args.png

@@ -20,7 +20,9 @@ def escape_hop(r, s):
     :class:`~m4jax.loop.run.LoopState`; returns the new state (``s`` itself when no hop can be planned)."""
     grid, xy = r.terrain.grid, r.world.data.qpos[:2].copy()
     h = r.mapper.height()
-    ok = ~forbidden_cells(h, grid.resolution, r.energy, r.blocked) & ~r.blocked
+    closed = r.mapper.closed()
+    closed = r.blocked if closed is None else (closed | r.blocked)
+    ok = ~forbidden_cells(h, grid.resolution, r.energy, r.cfg.traversability, closed) & ~closed
     cand = np.argwhere(ok)
     if not len(cand):
         return s
@@ -38,7 +40,7 @@ def escape_hop(r, s):
         return s
     sw = {(w.src, w.dst): w for w in r.energy.switches}
     fly = next(m.name for m in r.energy.modes if not m.ground)
-    drive = next(m.name for m in r.energy.modes if m.ground)
+    drive = r.follower.posture if r.follower.posture in {m.name for m in r.energy.modes} else "drive"
     tasks = [Task("morph", duration_s=sw[(drive, fly)].time_s, to_mode="fly"),
              *tasks_from_plan(p, r.energy, drone=True),
              Task("morph", duration_s=sw[(fly, drive)].time_s, to_mode="drive")]

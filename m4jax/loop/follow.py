@@ -31,7 +31,7 @@ import numpy as np
 from m4jax.loop import control as C
 from m4jax.loop.world import World
 from m4jax.planning.modes import EnergyModel
-from m4jax.robot import FLIGHT_HIP, HIP_SIGN, SPIN, UNDERSIDE_M
+from m4jax.robot import FLIGHT_HIP, HIP_SIGN, POSTURE_HIP, SPIN, UNDERSIDE_M, wheel_spin_scale
 
 
 @dataclasses.dataclass
@@ -45,7 +45,8 @@ class Task:
     duration_s: float = 0.0
     """Morph time."""
     to_mode: str = ""
-    """Posture after a morph: ``"drive"`` or ``"fly"``."""
+    """Posture after a morph (``"drive"``, ``"crouch"`` or ``"fly"``); for a drive task the ground mode it runs in
+    (empty: ``"drive"``)."""
     headings: np.ndarray | None = None
     """``(k,)`` planned yaw leaving each drive waypoint (a plan with headings), or None: the follower picks its own
     (drive straight at the next vertex, turn on the spot beyond ``GroundGains.turn_start_rad``)."""
@@ -66,7 +67,7 @@ def tasks_from_plan(plan, energy: EnergyModel, drone: bool = False) -> list[Task
         ground = names[seg.mode].ground
         h = getattr(seg, "headings", None)  # plans with headings (per waypoint, NaN in flight)
         h = np.asarray(h, float) if h is not None and len(h) == len(w) and np.isfinite(h).all() else None
-        tasks.append(Task("drive", w, headings=h) if ground else Task("fly", w))
+        tasks.append(Task("drive", w, to_mode=seg.mode, headings=h) if ground else Task("fly", w))
         if i + 1 < len(segs):
             src, dst = seg.mode, segs[i + 1].mode
             sw = next(s for s in energy.switches if s.src == src and s.dst == dst)
@@ -74,7 +75,9 @@ def tasks_from_plan(plan, energy: EnergyModel, drone: bool = False) -> list[Task
             if ground and not names[dst].ground:
                 tasks += [Task("morph", duration_s=sw.time_s, to_mode="fly"), Task("takeoff", nxt[:1])]
             elif not ground and names[dst].ground:
-                tasks += [Task("land", nxt[:1]), Task("morph", duration_s=sw.time_s, to_mode="drive")]
+                tasks += [Task("land", nxt[:1]), Task("morph", duration_s=sw.time_s, to_mode=dst)]
+            elif ground:  # between ground postures (drive <-> crouch), in place
+                tasks.append(Task("morph", duration_s=sw.time_s, to_mode=dst))
     return tasks
 
 
@@ -137,6 +140,7 @@ class Follower:
         self.task: Task | None = None
         self.t_task = 0.0
         self.hip = FLIGHT_HIP if flight_posture else 0.0
+        self._hip0 = self.hip
         self.posture = "fly" if flight_posture else "drive"
         self._err = 0.0
         self._turn = ("drive", 0.0)
@@ -210,7 +214,9 @@ class Follower:
     @property
     def mode(self) -> str:
         """Mode name of the current task (``drive``, ``morph``, ``fly``), or the posture when idle."""
-        return MODE_OF_TASK[self.task.kind] if self.task else self.posture
+        if self.task is None:
+            return self.posture
+        return self.task.to_mode or "drive" if self.task.kind == "drive" else MODE_OF_TASK[self.task.kind]
 
     @property
     def kind(self) -> str:
@@ -266,17 +272,16 @@ class Follower:
             self._blocked_t, self._blocked_xy = 0.0, None
             self._blocked.append((xy, w.yaw() + (np.pi if v < 0 else 0.0)))  # the spot in the direction of travel
             self.blocked_events += 1
-            self.tasks.insert(0, task)
             self._back_dir = 1.0 if v >= 0 else -1.0
             self.back_off()
             return
-        w.data.ctrl[w.wheel] = C.wheel_speeds(v, om, w.wheel_radius_m, cfg.ground)
+        w.data.ctrl[w.wheel] = C.wheel_speeds(v, om, w.wheel_radius_m, cfg.ground) * wheel_spin_scale(self.hip)
         w.data.ctrl[w.thrust] = 0.0
 
     def _back(self, task: Task, dt: float) -> None:
         w = self.w
         v = -np.sign(self._back_dir) * self.cfg.backoff_mps if self.t_task < task.duration_s else 0.0
-        w.data.ctrl[w.wheel] = C.wheel_speeds(v, 0.0, w.wheel_radius_m, self.cfg.ground)
+        w.data.ctrl[w.wheel] = C.wheel_speeds(v, 0.0, w.wheel_radius_m, self.cfg.ground) * wheel_spin_scale(self.hip)
         w.data.ctrl[w.thrust] = 0.0
         if self.t_task >= task.duration_s + self.cfg.settle_s:
             self._next()
@@ -286,7 +291,9 @@ class Follower:
         w.data.ctrl[w.wheel] = 0.0
         w.data.ctrl[w.thrust] = 0.0
         a = min(self.t_task / max(task.duration_s, 1e-6), 1.0)
-        self.hip = FLIGHT_HIP * (a if task.to_mode == "fly" else 1.0 - a)
+        if self.t_task <= dt:
+            self._hip0 = self.hip
+        self.hip = self._hip0 + a * (POSTURE_HIP[task.to_mode] - self._hip0)
         w.data.ctrl[w.hip] = HIP_SIGN * self.hip
         if self.t_task >= task.duration_s + self.cfg.settle_s:
             self.posture = task.to_mode

@@ -23,8 +23,8 @@ follower back off and the loop forbid the spot and the raised feature there (``_
 no plan can start where the robot stands, an escape hop flies it to the nearest allowed cell
 (:func:`m4jax.loop.escape.escape_hop`). A band of ``edge_margin_m`` along the map's edge is forbidden to the loop's planner.
 
-Unknown cells: the optimistic policy of :mod:`m4jax.loop.sensing`. Ground scores and forbidden cells:
-:mod:`m4jax.loop.queries`.
+Unknown cells: the policy ``LoopConfig.unknown`` of :mod:`m4jax.planning.unknown` (default optimistic). Ground
+scores (``LoopConfig.traversability``: classical by default, or the shipped net) and forbidden cells: :mod:`m4jax.loop.queries`.
 """
 
 from __future__ import annotations
@@ -42,10 +42,9 @@ from m4jax.loop.escape import escape_hop
 from m4jax.loop.follow import Follower, FollowerConfig, Task, tasks_from_plan
 from m4jax.loop.log import RunRecorder
 from m4jax.loop.metrics import EnergyMeter, model_energy
+from m4jax.loop.postures import forbidden_for, ground_scores, start_in_posture
 from m4jax.loop.queries import (
-    drive_score_blocked,
     footprint_max_fn,
-    forbidden_cells,
     landing_spot_fn,
     length_left,
     mark_blocked,
@@ -58,6 +57,7 @@ from m4jax.loop.world import World, WorldConfig, build_world, reset
 from m4jax.planning import drone_plan, plan
 from m4jax.planning.calibrated import calibrated_modes
 from m4jax.planning.modes import EnergyModel
+from m4jax.planning.unknown import DEFAULT_POLICY, check_policy
 from m4jax.terrain import Terrain, scenario
 
 
@@ -105,6 +105,17 @@ class LoopConfig:
     world: WorldConfig = WorldConfig()
     follower: FollowerConfig = FollowerConfig()
     sensors: SensorConfig = SensorConfig()
+    traversability: Literal["net", "classical"] = "classical"
+    """Ground score of the loop's plans and path checks (:func:`m4jax.loop.queries.drive_score`): ``classical``
+    (default) or ``net`` (the shipped net at the map's resolution through resolution-aware inference, where weights
+    exist for ``drive``; else classical). The default stays classical while the net fails sensed runs that the
+    classical score completes (docs/loop.md)."""
+    unknown: str = DEFAULT_POLICY
+    """Unknown-cell policy of the sensed map, a name of :data:`m4jax.planning.unknown.POLICIES`."""
+    valid_margin: float = 0.0
+    """Path-validity hysteresis: the current path becomes invalid only where the score falls below the planner's
+    threshold minus this (:func:`m4jax.loop.queries.forbidden_cells`), so cells near the threshold, which sensor
+    noise moves across it, do not force a replan at every camera frame."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -209,18 +220,19 @@ _PLAN_TAKES_HEADING = "start_heading_rad" in inspect.signature(plan).parameters
 """Whether the planner plans over headings from a start yaw (then the loop passes the robot's yaw)."""
 
 
-def _make_plan(terrain: Terrain, drone: bool, height, xy, *, snap: float, model: EnergyModel, blocked=None,
-               yaw: float | None = None):
+def _make_plan(terrain: Terrain, drone: bool, height, xy, *, snap: float, model: EnergyModel, source: str = "net",
+               closed=None, yaw: float | None = None):
     """The robot's plan on ``height`` from ``xy`` (heading ``yaw``, where the planner takes one) to the terrain's
-    goal (the drone's, or the M4's on the loop's ground score, 0 where the robot was ``blocked``)."""
+    goal (the drone's, or the M4's on the loop's ground score by ``source``, 0 on the ``closed`` cells)."""
     if drone:
         return drone_plan(height, terrain.grid, xy, terrain.goal, energy=model)
-    trav = {"drive": drive_score_blocked(height, terrain.grid.resolution, blocked)}
+    trav = ground_scores(height, terrain.grid.resolution, model, source, closed)  # per ground posture
     kw = {"start_heading_rad": float(yaw)} if yaw is not None and _PLAN_TAKES_HEADING else {}
     return plan(height, terrain.grid, xy, terrain.goal, energy=model, traversability=trav, snap_tolerance_m=snap, **kw)
 
 
-def check_task(height, grid, start, goal, robot: str = "m4", energy: EnergyModel | None = None):
+def check_task(height, grid, start, goal, robot: str = "m4", energy: EnergyModel | None = None,
+               source: str = "classical"):
     """The robot's plan on the true ``(H, W)`` map ``height`` from ``start`` to ``goal``, with no snapping, as the
     loop makes it: ``ValueError`` (the planner's message) when the start or goal is off the map, not finite, or in a
     cell the loop's ground score forbids. The plan may be unreachable (``Plan.reachable``); :func:`run` refuses
@@ -229,7 +241,14 @@ def check_task(height, grid, start, goal, robot: str = "m4", energy: EnergyModel
     if robot == "drone":
         return drone_plan(height, grid, start, goal, energy=energy)
     return plan(height, grid, start, goal, energy=energy,
-                traversability={"drive": drive_score_blocked(height, grid.resolution)})
+                traversability=ground_scores(height, grid.resolution, energy, source))
+
+
+def _closed(r) -> np.ndarray:
+    """``(H, W)`` bool: the cells closed to ground modes: the unknown-cell policy's and where the robot was blocked
+    (plus the edge band)."""
+    c = r.mapper.closed()
+    return r.blocked if c is None else (np.asarray(c, bool) | r.blocked)
 
 
 def _start(terrain: Terrain, cfg: LoopConfig, energy: EnergyModel, log_path) -> _Run:
@@ -243,13 +262,13 @@ def _start(terrain: Terrain, cfg: LoopConfig, energy: EnergyModel, log_path) -> 
     plan_energy = energy if cfg.plan_drive_W is None else dataclasses.replace(energy, modes=tuple(
         dataclasses.replace(md, power_W=float(cfg.plan_drive_W)) if md.ground else md for md in energy.modes))
     truth_plan = _make_plan(terrain, drone, terrain.height, terrain.start, snap=cfg.snap_tolerance_m, model=energy,
-                            yaw=world.yaw())
+                            source=cfg.traversability, yaw=world.yaw())
     if not truth_plan.reachable:
         raise ValueError(f"scenario {terrain.name!r}: the goal is unreachable even on the true map")
     rec.truth_plan = (np.asarray(truth_plan.waypoints, np.float32), list(truth_plan.modes))
     rec.predicted = predicted_curve(truth_plan)
     mapper = TruthMap(terrain.height, grid) if cfg.map == "truth" else SensedMap(
-        grid, RayCameras(cfg.sensors, cfg.seed), ground_z=world.ground_z(terrain.start))
+        grid, RayCameras(cfg.sensors, cfg.seed), ground_z=world.ground_z(terrain.start), unknown=cfg.unknown)
     follower = Follower(world, cfg.follower, flight_posture=drone)
     follower.height_map = footprint_max_fn(mapper, cfg.follower.footprint_m)
     follower.landing_spot = landing_spot_fn(mapper, cfg.follower.footprint_m + 0.1)
@@ -277,7 +296,8 @@ def _sense(r: _Run, s: LoopState) -> LoopState:
     s = dataclasses.replace(s, pending_pts=r.mapper.observe(r.world, s.t),
                             next_sense=s.next_sense + 1.0 / r.cfg.sensors.rate_hz)
     if r.follower.kind == "drive" and not r.drone:
-        forb = forbidden_cells(r.mapper.height(), r.terrain.grid.resolution, r.energy, r.blocked)
+        forb = forbidden_for(r.mapper.height(), r.terrain.grid.resolution, r.energy, r.follower.mode,
+                             r.cfg.traversability, _closed(r), r.cfg.valid_margin)
         if path_blocked(r.follower.task.waypoints[:, :2], r.world.data.qpos[:2], forb, r.terrain.grid):
             s = dataclasses.replace(s, need_plan=True, invalid_replans=s.invalid_replans + 1)
         # Never drive into what the cameras should see by now and do not: the shadow beyond a drop-off, which the
@@ -294,7 +314,7 @@ def _replan_due(r: _Run, s: LoopState) -> bool:
     """Whether to plan now: one is due (flagged, or the period passed while driving) and the robot is where a plan
     may start (on the ground; the drone only before its one plan), and the last plan is not finished."""
     f = r.follower
-    can_replan = (f.kind in ("drive", "idle") and f.posture == ("fly" if r.drone else "drive")
+    can_replan = (f.kind in ("drive", "idle") and (f.posture == "fly") == r.drone
                   and not (r.drone and s.plans > 0))
     due = s.need_plan or (not r.drone and s.t >= s.next_plan)
     return bool(can_replan and due and not (f.done and s.plans and not s.need_plan))
@@ -309,7 +329,8 @@ def _replan(r: _Run, s: LoopState, reason: str):
     t0 = time.perf_counter()
     try:
         p, err = _make_plan(r.terrain, r.drone, r.mapper.height(), xy, snap=cfg.snap_tolerance_m,
-                            model=r.plan_energy, blocked=r.blocked, yaw=r.world.yaw()), None
+                            model=r.plan_energy, source=cfg.traversability, closed=_closed(r),
+                            yaw=r.world.yaw()), None
     except (ValueError, RuntimeError) as e:  # start/goal forbidden on this map, extraction stall
         p, err = None, e
     s = dataclasses.replace(s, plan_wall_s=s.plan_wall_s + (time.perf_counter() - t0))
@@ -325,7 +346,8 @@ def _replan(r: _Run, s: LoopState, reason: str):
         left = length_left(path, xy)
         advanced = s.cur_left - left
         s = dataclasses.replace(s, cur_left=left)
-        forb = forbidden_cells(r.mapper.height(), r.terrain.grid.resolution, r.energy, r.blocked)
+        forb = forbidden_for(r.mapper.height(), r.terrain.grid.resolution, r.energy, r.follower.mode,
+                             cfg.traversability, _closed(r), cfg.valid_margin)
         valid = not path_blocked(path, xy, forb, r.terrain.grid, horizon_m=np.inf)
         per_m = r.drive_J_per_m
         remaining = s.cur_E - per_m * (s.cur_L0 - left)
@@ -340,7 +362,8 @@ def _take_plan(r: _Run, s: LoopState, p) -> LoopState:
     r.rec.plan(s.t, p)
     if r.mapper.kind == "sensed":
         r.rec.map_snapshot(s.t, r.mapper.height(), r.mapper.known())
-    f.set_tasks(tasks_from_plan(p, r.energy, drone=r.drone))
+    f.set_tasks(start_in_posture(tasks_from_plan(p, r.energy, drone=r.drone), f.posture, r.energy,
+                                 r.mapper.height(), r.terrain.grid))
     s = dataclasses.replace(s, cur_E=float(p.energy_J), cur_task=f.task, backed_off=False)
     if f.task is not None and f.task.kind == "drive":
         left = length_left(f.task.waypoints[:, :2], xy)
@@ -356,7 +379,7 @@ def _log_frame(r: _Run, s: LoopState, t: float) -> LoopState:
     # robot (+ ride height, continuous with the chassis at take-off), not the chassis, whose bobbing on slopes
     # and when braking would count as climbing.
     p = pose[:3].copy()
-    if mode == "drive":
+    if mode in ("drive", "crouch"):
         p[2] = world.ground_z(p[:2]) + world.ride_height_m
     e_model = s.e_model
     if s.last_frame is not None:
@@ -389,7 +412,7 @@ def _goal_reached(r: _Run, s: LoopState) -> tuple[LoopState, bool]:
         return dataclasses.replace(s, escape_pending=False, need_plan=True), False
     world, d, goal = r.world, r.world.data, r.terrain.goal
     gap = np.asarray(goal) - d.qpos[:2]
-    if (not r.drone and not s.final_approach and f.posture == "drive"
+    if (not r.drone and not s.final_approach and f.posture != "fly"
             and cfg.goal_tol_m < float(np.hypot(*gap)) <= cfg.snap_tolerance_m + 0.2):
         z = world.ground_z(d.qpos[:2]) + world.ride_height_m
         goal3 = [goal[0], goal[1], world.ground_z(goal) + world.ride_height_m]
@@ -465,6 +488,9 @@ def run(terrain: Terrain | str, cfg: LoopConfig = LoopConfig(), energy: EnergyMo
     energy = energy or calibrated_modes()
     if cfg.robot not in ("m4", "drone") or cfg.map not in ("truth", "sensed"):
         raise ValueError(f"robot must be 'm4' or 'drone' and map 'truth' or 'sensed', got {cfg.robot!r}, {cfg.map!r}")
+    if cfg.traversability not in ("net", "classical"):
+        raise ValueError(f"traversability must be 'net' or 'classical', got {cfg.traversability!r}")
+    check_policy(cfg.unknown)
     r = _start(terrain, cfg, energy, log_path)
     dt = float(r.world.model.opt.timestep)
     s = LoopState(next_flush=cfg.flush_s, prev_kind=r.follower.kind)
@@ -477,7 +503,7 @@ def run(terrain: Terrain | str, cfg: LoopConfig = LoopConfig(), energy: EnergyMo
                 if p is not None:
                     s = dataclasses.replace(s, plans=s.plans + 1, first_plan=s.first_plan or p)
                     s = _take_plan(r, s, p)
-                elif not r.drone and s.last_failed and r.follower.posture == "drive" and s.invalid_streak:
+                elif not r.drone and s.last_failed and r.follower.posture != "fly" and s.invalid_streak:
                     # The path ahead is invalid and no new plan starts here: back away from what made it invalid
                     # once (do not drive on along it); if planning still fails from there, hop out.
                     if not s.backed_off and r.follower.kind == "drive":

@@ -1,21 +1,20 @@
 """What the loop knows about the terrain: the ground truth, or a map built from simulated depth cameras.
 
-Cameras. Two depth cameras on the chassis, ray-cast in C MuJoCo (``mj_multiRay`` against geom group 0, i.e.
-the terrain only): a front camera pitched down, and a down camera under the belly. Each returns points in its
-optical frame (z forward, x right, y down) with range noise ``sigma = a + b d^2``, seeded. The map needs only
-``(points, pose7)`` pairs, so any source of those (e.g. :mod:`m4jax.sensors`) can stand in for :class:`RayCameras`.
+Cameras. The one camera model of :mod:`m4jax.sensors` (pinhole intrinsics, the mounts of
+:data:`m4jax.robot.CAMERA_MOUNTS`, depth noise ``sigma(z) = noise_floor_m + noise_coeff z^2``, seeded) with its
+MuJoCo backend (:func:`m4jax.sensors.mujoco_rays.render_depth_mujoco`: ``mj_multiRay`` against geom group 0, the
+terrain only): a front camera pitched down, two side cameras and a belly camera. Each returns points in its
+optical frame (z forward, x right, y down). The map needs only ``(points, pose7)`` pairs, so any source of those
+(e.g. the height-map backend :func:`m4jax.sensors.simulate_cloud`) can stand in for :class:`RayCameras`.
 
 Map. ``--map truth`` hands the planner the terrain itself. ``--map sensed`` fuses the clouds with
 ``m4jax.mapping.update`` into one fixed window covering the scenario grid (same cells, same origin), and the
 planner gets :meth:`SensedMap.height`.
 
-Unknown-cell policy (stated, as Nav2's ``allow_unknown``): **optimistic, from drivable ground**. A cell never
-observed takes the height of the nearest observed cell that is drivable ground (classical traversability >= 0.5),
-capped by the mapper's upper bound where a ray passed over it, and is scored by the same traversability as
-observed cells (:func:`inpaint_ground`). Wall faces and wall tops are never carried into the unseen space behind
-a wall, so the planner assumes unseen ground is drivable, heads into it, and the loop replans as soon as
-observations contradict the plan. The robot's own footprint, which the cameras cannot see, is inpainted the same
-way.
+Unknown cells: the policy of :mod:`m4jax.planning.unknown` (``LoopConfig.unknown``; default ``optimistic``,
+from drivable ground: wall faces and wall tops are never carried into the unseen space behind a wall, so the
+planner assumes unseen ground is drivable, heads into it, and the loop replans as soon as observations
+contradict the plan). The robot's own footprint, which the cameras cannot see, is filled the same way.
 """
 
 from __future__ import annotations
@@ -27,173 +26,61 @@ import numpy as np
 
 from m4jax.grid import GridSpec
 from m4jax.loop.world import World
-from m4jax.robot import CAMERA_GROUP
+from m4jax.planning.unknown import DEFAULT_POLICY, check_policy, closed_to_ground, fill_heights
+from m4jax.sensors.camera import DepthCamera, optical_in_body
+from m4jax.sensors.mujoco_rays import quat_wxyz, render_depth_mujoco
 
-
-@dataclasses.dataclass(frozen=True)
-class Camera:
-    """One ray-cast depth camera: its mount on the chassis and a ``rows`` x ``cols`` grid of rays."""
-
-    name: str
-    pos_body: tuple[float, float, float]
-    """Optical centre in the chassis frame (m)."""
-    pitch_down_rad: float
-    """Tilt of the optical axis below the chassis x axis (pi/2 looks straight down)."""
-    hfov_rad: float
-    vfov_rad: float
-    cols: int
-    rows: int
-    yaw_rad: float = 0.0
-    """Optical axis turned left of the chassis x axis (side cameras)."""
-
-
-FRONT = Camera("front", (0.18, 0.0, 0.06), np.deg2rad(25.0), np.deg2rad(90.0), np.deg2rad(50.0), 48, 20)
-LEFT = Camera("left", (0.0, 0.09, 0.06), np.deg2rad(25.0), np.deg2rad(90.0), np.deg2rad(50.0), 24, 12, np.pi / 2)
-RIGHT = Camera("right", (0.0, -0.09, 0.06), np.deg2rad(25.0), np.deg2rad(90.0), np.deg2rad(50.0), 24, 12, -np.pi / 2)
-DOWN = Camera("down", (0.0, 0.0, -0.08), np.pi / 2, np.deg2rad(90.0), np.deg2rad(90.0), 10, 10)
+FRONT = DepthCamera(width=48, height=20, hfov_deg=90.0, vfov_deg=50.0, min_depth=0.1, max_depth=8.0)
+"""The loop's front camera: 48 x 20 rays over 90 x 50 deg (a coarse RealSense-like view, quick in C MuJoCo)."""
+SIDE = DepthCamera(width=24, height=12, hfov_deg=90.0, vfov_deg=50.0, min_depth=0.1, max_depth=8.0)
+"""Each side camera: 24 x 12 rays over 90 x 50 deg."""
+DOWN = DepthCamera(width=10, height=10, hfov_deg=90.0, vfov_deg=90.0, min_depth=0.1, max_depth=8.0)
+"""The belly camera: 10 x 10 rays over 90 x 90 deg."""
 
 
 @dataclasses.dataclass(frozen=True)
 class SensorConfig:
-    """The loop's cameras, their rate, range and range noise."""
+    """The loop's cameras (the one camera model, :class:`m4jax.sensors.DepthCamera`) and their rate."""
 
-    cameras: tuple[Camera, ...] = (FRONT, LEFT, RIGHT, DOWN)
-    """A wide front camera, two side cameras (together ~270 deg of view) and a belly camera for landing."""
+    cameras: tuple[tuple[str, DepthCamera], ...] = (("front", FRONT), ("left", SIDE), ("right", SIDE), ("down", DOWN))
+    """``(mount name in m4jax.robot.CAMERA_MOUNTS, camera)`` pairs: a wide front camera, two side cameras (together
+    ~270 deg of view) and a belly camera for landing."""
     rate_hz: float = 4.0
-    max_range_m: float = 8.0
-    noise_a_m: float = 0.003
-    noise_b_per_m: float = 0.0005
-    """Range noise sigma = a + b d^2 (m): 1.6 cm at 5 m, a good stereo / ToF camera."""
 
-
-def _optical_in_body(cam: Camera) -> np.ndarray:
-    """Rotation body <- optical (columns: optical x right, y down, z forward)."""
-    p, a = cam.pitch_down_rad, cam.yaw_rad
-    z = np.array([np.cos(p) * np.cos(a), np.cos(p) * np.sin(a), -np.sin(p)])
-    x = np.array([np.sin(a), -np.cos(a), 0.0])
-    y = np.cross(z, x)
-    return np.column_stack([x, y, z])
-
-
-def _quat_wxyz(R: np.ndarray) -> np.ndarray:
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, R.reshape(-1))
-    return q
+    @property
+    def max_range_m(self) -> float:
+        """The farthest depth any camera returns, m."""
+        return max(cam.max_depth for _, cam in self.cameras)
 
 
 class RayCameras:
-    """Depth cameras by ray casting; ``capture(world) -> [(points_optical (n, 3), pose7 wxyz_xyz), ...]``."""
+    """The cameras' MuJoCo backend (:func:`m4jax.sensors.mujoco_rays.render_depth_mujoco`) on the chassis;
+    ``capture(world) -> [(points_optical (n, 3), pose7 wxyz_xyz), ...]``, one pair per camera."""
 
     def __init__(self, cfg: SensorConfig = SensorConfig(), seed: int = 0):
+        from m4jax.robot import CAMERA_MOUNTS
+
         self.cfg = cfg
         self.rng = np.random.default_rng(seed)
-        self._dirs = []
-        for cam in cfg.cameras:
-            u = np.tan(np.linspace(-cam.hfov_rad / 2, cam.hfov_rad / 2, cam.cols))
-            v = np.tan(np.linspace(-cam.vfov_rad / 2, cam.vfov_rad / 2, cam.rows))
-            uu, vv = np.meshgrid(u, v)
-            d = np.stack([uu, vv, np.ones_like(uu)], -1).reshape(-1, 3)
-            self._dirs.append(d / np.linalg.norm(d, axis=1, keepdims=True))
-        self._rot = [_optical_in_body(c) for c in cfg.cameras]
-        self._group = np.zeros(6, np.uint8)
-        self._group[CAMERA_GROUP] = 1
+        for name, _ in cfg.cameras:
+            if name not in CAMERA_MOUNTS:
+                raise ValueError(f"SensorConfig camera mount {name!r} is not one of {', '.join(CAMERA_MOUNTS)}")
+        self._mounts = [(np.asarray(CAMERA_MOUNTS[name][0], np.float64), optical_in_body(*CAMERA_MOUNTS[name][1:]))
+                        for name, _ in cfg.cameras]
+        self._rays = [cam.pixel_rays() for _, cam in cfg.cameras]
 
     def capture(self, world: World) -> list[tuple[np.ndarray, np.ndarray]]:
-        m, d = world.model, world.data
         Rb = world.rotation()
-        pb = d.xpos[world.chassis]
+        pb = world.data.xpos[world.chassis]
         out = []
-        for cam, dirs, Rc in zip(self.cfg.cameras, self._dirs, self._rot):
+        for (_, cam), (pos, Rc), rays in zip(self.cfg.cameras, self._mounts, self._rays):
             Rw = Rb @ Rc
-            origin = pb + Rb @ np.asarray(cam.pos_body)
-            vec = (dirs @ Rw.T).astype(np.float64)
-            n = len(vec)
-            dist = np.zeros(n)
-            geom = np.zeros(n, np.int32)
-            mujoco.mj_multiRay(m, d, origin.astype(np.float64), vec.reshape(-1), self._group, 1, -1, geom, dist, None, n,
-                               self.cfg.max_range_m)
-            hit = (geom >= 0) & (dist > 0) & (dist <= self.cfg.max_range_m)
-            r = dist[hit]
-            r = r + self.rng.normal(0.0, 1.0, r.shape) * (self.cfg.noise_a_m + self.cfg.noise_b_per_m * r**2)
-            pts = dirs[hit] * r[:, None]
-            pose7 = np.concatenate([_quat_wxyz(Rw), origin])
-            out.append((pts.astype(np.float32), pose7))
+            origin = pb + Rb @ pos
+            depth = render_depth_mujoco(cam, world.model, world.data, Rw, origin, self.rng).reshape(-1)
+            hit = np.isfinite(depth)
+            pts = rays[hit] * depth[hit, None]
+            out.append((pts.astype(np.float32), np.concatenate([quat_wxyz(Rw), origin])))
         return out
-
-
-def inpaint_nearest(height: np.ndarray, known: np.ndarray, fallback: float) -> np.ndarray:
-    """Unknown cells take the value of the nearest known cell (``fallback`` everywhere when none is known)."""
-    if known.all():
-        return height.astype(np.float32)
-    if not known.any():
-        return np.full(height.shape, fallback, np.float32)
-    from scipy import ndimage
-
-    idx = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
-    return height[idx[0], idx[1]].astype(np.float32)
-
-
-def inpaint_low(height: np.ndarray, known: np.ndarray, fallback: float, radius_cells: int) -> np.ndarray:
-    """Unknown cells take the LOWEST known height within ``radius_cells`` of their nearest known cell.
-
-    Known cells keep their value. Behind a wall seen only from one side, the nearest known cells are the wall's
-    top, but the lowest known cell near them is the ground in front of it, so the unseen space inpaints at ground
-    level instead of as a plateau at wall height. ``fallback`` everywhere when nothing is known."""
-    if known.all():
-        return height.astype(np.float32)
-    if not known.any():
-        return np.full(height.shape, fallback, np.float32)
-    from scipy import ndimage
-
-    r = int(radius_cells)
-    yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
-    low = ndimage.minimum_filter(np.where(known, height, np.inf), footprint=yy**2 + xx**2 <= r * r, mode="nearest")
-    idx = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
-    fill = low[idx[0], idx[1]]
-    return np.where(known, height, fill).astype(np.float32)
-
-
-def inpaint_ground(height: np.ndarray, known: np.ndarray, fallback: float, resolution: float,
-                   robot_rc: tuple[int, int] | None = None, threshold: float = 0.5, rise_m: float = 0.25,
-                   source_fill: float | None = None, lone_rise_m: float = 0.08) -> np.ndarray:
-    """Unknown cells take the height of the nearest known cell of the robot's *drivable ground*, not of the nearest
-    known cell: the sources are the known cells with classical traversability >= ``threshold`` (on the
-    nearest-neighbour map) that are 8-connected to the robot's (at ``robot_rc``; every drivable known cell when
-    None), or not higher than the robot's ground + ``rise_m``. A wall face, or a patch of wall top seen from below,
-    is never copied into the unseen space behind it; lower ground seen beyond a drop is, so a drop-off shows up
-    as a cliff in the unknown before the robot reaches it. With ``source_fill`` (the robot's ground height), the
-    sources' traversability is scored on the map with the unknown cells at that height instead of on the
-    nearest-neighbour map: a wall face seen only up to the cameras' height is a line of known cells that the
-    nearest-neighbour map widens into a flat, "drivable" ledge (and then a plateau behind the wall, whose edges
-    block the planner); against robot-level unknowns it is a step and no source. A known cell with fewer than 3
-    known neighbours is a source only up to ``lone_rise_m`` above ``source_fill`` (a single low hit on a wall
-    passes the step test). Broad known patches (ground, a plateau top seen from above, lower ground beyond a
-    drop) keep all but their rim.
-    Known cells keep their value; with no drivable known cell this is :func:`inpaint_nearest`."""
-    from scipy import ndimage
-
-    from m4jax.traversability import classical_traversability
-
-    nn = inpaint_nearest(height, known, fallback)
-    if known.all() or not known.any():
-        return nn
-    scored = nn if source_fill is None else np.where(known, height, source_fill).astype(np.float32)
-    free = known & (np.asarray(classical_traversability(scored, resolution)) >= threshold)
-    if source_fill is not None:
-        # A lone known cell (a ray that hit a wall face low down) passes the step test against robot-level
-        # unknowns when it is lower than the step limit; it is a source only near the robot's level.
-        support = ndimage.convolve(known.astype(np.int32), np.ones((3, 3), np.int32), mode="constant") - 1
-        free &= (height <= source_fill + lone_rise_m) | (support >= 3)
-    if not free.any():
-        return nn
-    if robot_rc is not None:
-        labels, _ = ndimage.label(free, structure=np.ones((3, 3), bool))
-        r = int(np.clip(robot_rc[0], 0, free.shape[0] - 1))
-        c = int(np.clip(robot_rc[1], 0, free.shape[1] - 1))
-        idx = ndimage.distance_transform_edt(~free, return_distances=False, return_indices=True)
-        rr, cc = idx[0][r, c], idx[1][r, c]
-        free = free & ((labels == labels[rr, cc]) | (nn <= nn[rr, cc] + rise_m))
-    return np.where(known, height, inpaint_nearest(height, free, fallback)).astype(np.float32)
 
 
 class TruthMap:
@@ -214,6 +101,10 @@ class TruthMap:
     def known(self) -> np.ndarray:
         return np.ones(self._h.shape, bool)
 
+    def closed(self) -> None:
+        """Cells closed to ground modes by the unknown-cell policy: none (every cell is known)."""
+        return None
+
 
 class SensedMap:
     """An elevation map fused from the cameras (``--map sensed``) on the scenario's grid."""
@@ -227,7 +118,8 @@ class SensedMap:
     at the robot's ground height (``source_fill`` of :func:`inpaint_ground`); False, or while flying: on the
     nearest-neighbour map."""
 
-    def __init__(self, grid: GridSpec, cameras: RayCameras, ground_z: float = 0.0, low_radius_m: float = 0.6):
+    def __init__(self, grid: GridSpec, cameras: RayCameras, ground_z: float = 0.0, low_radius_m: float = 0.6,
+                 unknown: str = DEFAULT_POLICY):
         from m4jax.mapping import MapParams, init_state
 
         if abs(grid.origin[0] / grid.resolution - round(grid.origin[0] / grid.resolution)) > 1e-6 or \
@@ -241,6 +133,8 @@ class SensedMap:
         self.state = init_state(self.params, center=(*grid.center, 0.0))
         if self.state.grid() != grid:
             raise RuntimeError(f"mapping window {self.state.grid()} does not line up with the scenario grid {grid}")
+        self.unknown = check_policy(unknown)
+        """The unknown-cell policy (:mod:`m4jax.planning.unknown`) of :meth:`height` and :meth:`closed`."""
         self.ground_z = float(ground_z)
         self.low_radius_cells = max(int(round(low_radius_m / grid.resolution)), 1)
         self._cache = None
@@ -270,20 +164,26 @@ class SensedMap:
         if self._cache is None:
             elev = np.asarray(self.state.world_elevation(), np.float64)
             known = np.isfinite(elev)
-            filled = inpaint_ground(np.where(known, elev, 0.0), known, self.ground_z, self.grid.resolution,
-                                    self.robot_rc if self.connected_sources else None,
-                                    source_fill=self.robot_ground_z if self.robot_level_sources else None)
             ub = np.asarray(self.state.is_upper_bound) > 0.5
-            cap = np.asarray(self.state.upper_bound) + float(self.state.center_z)
-            filled = np.where(~known & ub, np.minimum(filled, cap), filled).astype(np.float32)
+            cap = np.where(ub, np.asarray(self.state.upper_bound, np.float64) + float(self.state.center_z), np.nan)
+            filled = fill_heights(self.unknown, elev, known, self.grid.resolution, upper_bound=cap,
+                                  fallback=self.ground_z,
+                                  ground_z=self.robot_ground_z if self.robot_level_sources else None,
+                                  robot_rc=self.robot_rc if self.connected_sources else None)
             self._cache = (filled, known)
         return self._cache
 
     def height(self) -> np.ndarray:
+        """``(H, W)`` heights, unknown cells filled by the policy (:func:`m4jax.planning.unknown.fill_heights`)."""
         return self._layers()[0]
 
     def known(self) -> np.ndarray:
+        """``(H, W)`` bool: cells the cameras have observed."""
         return self._layers()[1]
+
+    def closed(self) -> np.ndarray | None:
+        """``(H, W)`` bool cells the policy closes to ground modes, or None (:func:`m4jax.planning.unknown.closed_to_ground`)."""
+        return closed_to_ground(self.unknown, self._layers()[1])
 
     def variance(self) -> np.ndarray:
         return np.asarray(self.state.variance, np.float32)

@@ -9,6 +9,7 @@ import numpy as np
 
 from m4jax.loop.metrics import model_energy, path_length, plan_energy_by_mode
 from m4jax.loop.outcome import cause
+from m4jax.traversability import traversability_source
 
 
 def predicted_curve(p) -> tuple[np.ndarray, np.ndarray]:
@@ -38,11 +39,12 @@ def summary(r, s) -> dict:
     xy = world.data.qpos[:2]
     R = world.rotation()
     goal_dist = float(np.hypot(*(np.asarray(terrain.goal) - xy)))
-    on_ground = follower.posture == ("fly" if cfg.robot == "drone" else "drive") and follower.done
+    on_ground = (follower.posture == "fly") == (cfg.robot == "drone") and follower.done
     success = bool(rec.status == "done" and follower.done and goal_dist <= cfg.goal_tol_m and R[2, 2] > 0.8 and on_ground)
     fp = s.first_plan
     out = {
         "scenario": terrain.name, "robot": cfg.robot, "map": cfg.map, "seed": cfg.seed, "status": rec.status,
+        "traversability": traversability_source("drive", cfg.traversability), "unknown": cfg.unknown,
         "success": success, "goal_dist_m": round(goal_dist, 3), "time_s": round(float(s.t), 2),
         "distance_m": round(path_length(pos), 2),
         "distance_by_mode_m": {k: round(v, 2) for k, v in me["m"].items()},

@@ -12,8 +12,10 @@ import numpy as np
 from m4jax import _exit
 from m4jax.grid import GridSpec
 from m4jax.planning.calibrated import calibrated_modes
+from m4jax.planning.m4_modes import m4_modes
 from m4jax.planning.modes import thesis_modes
 from m4jax.planning.plan import Plan, drone_plan, plan
+from m4jax.planning.unknown import POLICIES, planner_inputs
 from m4jax.terrain import SCENARIOS, scenario
 from m4jax.traversability import traversability_source
 
@@ -31,7 +33,7 @@ class EnergyArgs:
     rollouts) or ``thesis`` (1 W drive, 60 W fly, 30 W x 5 s morph at 1 m/s). A number given here replaces the
     model's."""
 
-    name: Literal["calibrated", "thesis"] = "calibrated"
+    name: Literal["calibrated", "thesis", "m4_modes"] = "calibrated"
     drive_power_W: float | None = None
     fly_power_W: float | None = None
     speed_mps: float | None = None
@@ -54,7 +56,7 @@ class EnergyArgs:
         if self.climb_efficiency is not None:
             raise ValueError("--energy.climb-efficiency applies to --energy.name thesis only (the calibrated model "
                              "has measured climb costs)")
-        e = calibrated_modes(**geo)
+        e = m4_modes(calibrated_modes(), **geo) if self.name == "m4_modes" else calibrated_modes(**geo)
         power = {"drive": self.drive_power_W, "fly": self.fly_power_W}
         modes = tuple(dataclasses.replace(
             m, **({"power_W": power[m.name]} if power.get(m.name) is not None else {}),
@@ -69,15 +71,16 @@ class EnergyArgs:
 class PlanArgs:
     """Plan an energy-optimal drive-and-fly path and compare it with a drone."""
 
-    scenario: Literal["hilly", "step", "enclosure", "maze"] = "step"
-    """Built-in scenario (ignored with --heightmap)."""
+    scenario: Literal["hilly", "step", "enclosure", "maze", "sideslope"] = "step"
+    """Built-in scenario (ignored with --heightmap); ``sideslope`` is for ``--energy.name m4_modes`` (crouch)."""
     heightmap: Path | None = None
     """Your own map: .npz (array 'height' + 'resolution'), .png (+ --resolution, --scale), a GeoTIFF DEM, or a bag
-    (rosbag2 folder / .mcap / .db3 / ROS 1 .bag) holding grid_map_msgs/GridMap."""
+    (rosbag2 folder / .mcap / .db3 / ROS 1 .bag) holding grid_map_msgs/GridMap; an elevation map saved by
+    ``m4jax map`` (or any .npz with an 'is_valid' layer) knows only its valid cells (see --unknown)."""
     gridmap_topic: str | None = None
     """GridMap topic of a --heightmap bag (default: its only GridMap topic); the last message is used."""
     layer: str = "elevation"
-    """GridMap layer holding heights (unknown cells: NaN, or is_valid < 0.5; ground modes stay out of them)."""
+    """GridMap layer holding heights (unknown cells: NaN, or is_valid < 0.5; treated by --unknown)."""
     resolution: float | None = None
     """Metres per cell for --heightmap (required for .png)."""
     scale: float | None = None
@@ -87,8 +90,16 @@ class PlanArgs:
     goal: str | None = None
     """Goal as X,Y metres (default: the scenario's)."""
     costmap: Literal["energy", "thesis"] = "energy"
-    modes: str = "drive,fly"
-    """Comma-separated modes the robot may use, e.g. 'drive' for a ground-only robot."""
+    modes: str = ""
+    """Comma-separated modes the robot may use, e.g. 'drive' for a ground-only robot (default: every mode of the
+    energy model: drive,fly; with --energy.name m4_modes drive,crouch,fly)."""
+    traversability: Literal["net", "classical"] = "net"
+    """Ground score: ``net`` (the shipped net at the map's resolution where weights exist; else classical) or
+    ``classical``."""
+    unknown: Literal["optimistic", "fly", "fly-high"] = "optimistic"
+    """What unobserved cells of a --heightmap are (docs/planning.md): ``optimistic`` = drivable ground at the nearest
+    observed ground's height; ``fly`` = closed to the ground, flown at the nearest observed height; ``fly-high`` =
+    closed to the ground, flown at the map's highest observed height."""
     snap_tolerance_m: float = 0.0
     """Snap a start/goal in a forbidden cell to the nearest allowed cell within this distance."""
     energy: EnergyArgs = dataclasses.field(default_factory=EnergyArgs)
@@ -134,33 +145,35 @@ def load_task(args: PlanArgs):
 
 def load_user_heightmap(path: Path, resolution: float | None = None, scale: float | None = None,
                         layer: str = "elevation", topic: str | None = None):
-    """``(height, grid, valid, frame_id)`` of a user's ``--heightmap`` file: a GridMap bag or GeoTIFF DEM
-    (:func:`m4jax.interop.sources.load_terrain`: ``valid`` marks the known cells, ``frame_id`` the file's frame),
-    else a height-map file (:func:`m4jax.terrain.io.load_heightmap`; ``valid`` and ``frame_id`` None). A missing
-    or unreadable file is a ``NO_INPUT`` error, bad contents a ``DATA`` error (:class:`m4jax._exit.CliError`)."""
+    """``(height, grid, known, upper, frame_id)`` of a user's ``--heightmap`` file: a GridMap bag or GeoTIFF DEM
+    (:func:`m4jax.interop.sources.load_terrain`: ``known`` from its valid cells, ``frame_id`` the file's frame), else
+    a height-map file (:func:`m4jax.terrain.io.load_observed`: ``known`` and ``upper`` where the file has them;
+    ``frame_id`` None). A missing or unreadable file is a ``NO_INPUT`` error, bad contents a ``DATA`` error
+    (:class:`m4jax._exit.CliError`)."""
     with _exit.data():
         from m4jax.interop.sources import load_terrain
-        from m4jax.terrain.io import load_heightmap
+        from m4jax.terrain.io import load_observed
 
         if not path.exists():
             raise FileNotFoundError(f"height map {path} does not exist")
         src = load_terrain(path, layer=layer, topic=topic)
         if src is not None:
-            return src.height, src.grid, src.valid, src.frame_id
-        height, grid = load_heightmap(path, resolution=resolution, scale=scale)
-        return height, grid, None, None
+            known = np.ones(src.height.shape, bool) if src.valid is None else np.asarray(src.valid, bool)
+            return src.height, src.grid, known, None, src.frame_id
+        height, grid, known, upper = load_observed(path, resolution=resolution, scale=scale)
+        return height, grid, known, upper, None
 
 
 def heightmap_task(path: Path, resolution: float | None, scale: float | None, start: str | None,
                    goal: str | None, layer: str = "elevation", topic: str | None = None):
-    """``(name, height, grid, start, goal, valid)`` of a user's height map and ``X,Y`` start and goal, as
+    """``(name, height, grid, start, goal, known)`` of a user's height map and ``X,Y`` start and goal, as
     ``--heightmap`` reads them (:func:`load_user_heightmap`); a missing or malformed start or goal is a ``USAGE``
     error (:class:`m4jax._exit.CliError`)."""
-    height, grid, valid, _ = load_user_heightmap(path, resolution, scale, layer, topic)
+    height, grid, known, _, _ = load_user_heightmap(path, resolution, scale, layer, topic)
     with _exit.usage():
         if start is None or goal is None:
             raise ValueError("--heightmap needs --start X,Y and --goal X,Y")
-        return path.stem, height, grid, _xy(start, "start"), _xy(goal, "goal"), valid
+        return path.stem, height, grid, _xy(start, "start"), _xy(goal, "goal"), known
 
 
 def run_pair(height, grid: GridSpec, start, goal, energy, costmap="energy", snap=0.0,
@@ -183,7 +196,7 @@ def _table(rows, header) -> str:
     return "\n".join([fmt.format(*header), fmt.format(*("-" * w for w in widths))] + [fmt.format(*r) for r in rows])
 
 
-def _print_tables(name, m4: Plan, drone: Plan) -> None:
+def _print_tables(name, m4: Plan, drone: Plan, layers=("drive",), source: str = "net") -> None:
     print(f"scenario {name}: M4 segments")
     rows = [(i, s.mode, f"{s.energy_J:.1f}", f"{s.time_s:.2f}", f"{s.length_m:.2f}", len(s.waypoints))
             for i, s in enumerate(m4.segments)]
@@ -194,7 +207,8 @@ def _print_tables(name, m4: Plan, drone: Plan) -> None:
     rows = [(lbl, f"{p.energy_J:.1f}", f"{p.time_s:.2f}", f"{p.length_m:.2f}", p.mode_switches, ",".join(sorted({s.mode for s in p.segments})))
             for lbl, p in (("M4", m4), ("drone", drone)) if p is not None]
     print(_table(rows, ("robot", "energy J", "time s", "length m", "switches", "modes")))
-    print(f"\ntraversability: {traversability_source('drive')}")
+    print("\ntraversability: " + ", ".join(f"{k}: {traversability_source(k, source)}" if len(layers) > 1
+                                         else traversability_source(k, source) for k in layers))
     print(f"solver: {m4.rounds} rounds, {m4.solve_s * 1e3:.1f} ms (first call includes jit compile)")
 
 
@@ -277,10 +291,11 @@ def _main(args: PlanArgs) -> int:
             _exit.check_output(out, what)
     if args.bag is not None:
         _check_bag(args.bag, "--bag")
-    valid, frame_id = None, args.frame_id
+    known = upper = None
+    frame_id = args.frame_id
     if args.heightmap is not None:
-        height, grid, valid, src_frame = load_user_heightmap(args.heightmap, args.resolution, args.scale, args.layer,
-                                                             args.gridmap_topic)
+        height, grid, known, upper, src_frame = load_user_heightmap(args.heightmap, args.resolution, args.scale,
+                                                                    args.layer, args.gridmap_topic)
         if src_frame is not None and args.frame_id == "map":
             frame_id = src_frame
     with _exit.usage():
@@ -291,22 +306,26 @@ def _main(args: PlanArgs) -> int:
         else:
             name, height, grid, start, goal = load_task(args)
         energy = args.energy.model()
-        energy = energy.restrict(tuple(m.strip() for m in args.modes.split(",")))
-        trav = None
-        if valid is not None and not valid.all():  # unknown cells: no ground mode enters them
-            from m4jax.traversability import default_traversability
-
-            layers = [m.traversability for m in energy.modes if m.ground]
-            trav = {k: np.where(valid, v, 0.0).astype(np.float32)
-                    for k, v in default_traversability(height, grid, layers).items()}
+        if args.modes:
+            energy = energy.restrict(tuple(m.strip() for m in args.modes.split(",")))
+        layers = [m.traversability for m in energy.modes if m.ground]
+        if known is None:
+            known = np.ones(height.shape, bool)
+        height, trav = planner_inputs(args.unknown, height, known, grid, layers, upper_bound=upper,
+                                      source=args.traversability)
         m4, drone = run_pair(height, grid, start, goal, energy, args.costmap, args.snap_tolerance_m, trav)
+    valid = None if known.all() else known
     if args.json:
         out = {"scenario": name, "reachable": m4.reachable, "m4": _metrics(m4), "path": _path_json(m4, frame_id),
                "drone": _metrics(drone) if drone is not None else None, "start": list(start), "goal": list(goal), "snapped_m": m4.snapped,
-               "traversability": traversability_source("drive")}
+               "traversability": traversability_source("drive", args.traversability), "unknown": args.unknown,
+               "unknown_cells": int((~known).sum())}
         print(json.dumps(out))
     elif m4.reachable:
-        _print_tables(name, m4, drone)
+        _print_tables(name, m4, drone, tuple(m.traversability for m in energy.modes if m.ground), args.traversability)
+        if not known.all():
+            print(f"unknown cells: {int((~known).sum())} of {known.size}, policy {args.unknown} "
+                  f"({POLICIES[args.unknown]})")
     else:
         print(f"scenario {name}: goal unreachable for M4 from {start} (no path on the ground or in the air)")
     if args.png is not None:
@@ -316,7 +335,8 @@ def _main(args: PlanArgs) -> int:
     if args.save is not None:
         from m4jax.traversability import default_traversability
 
-        drive = trav["drive"] if trav and "drive" in trav else default_traversability(height, grid, ["drive"])["drive"]
+        drive = trav["drive"] if trav and "drive" in trav else default_traversability(
+            height, grid, ["drive"], source=args.traversability)["drive"]
         _save(args.save, height, grid, drive, m4, start, goal, frame_id, valid)
     if args.bag is not None:
         _write_bag(args.bag, m4, height, grid, frame_id, valid)
@@ -329,6 +349,9 @@ class ScenariosArgs:
 
     energy: EnergyArgs = dataclasses.field(default_factory=EnergyArgs)
     json: bool = False
+    more_modes: bool = True
+    """Also plan the scenarios of modes beyond drive and fly (``sideslope``: crouch) with the ``m4_modes`` model:
+    its M4, the same M4 without them, and the drone (JSON key ``more_modes``)."""
 
 
 WHY = {
@@ -365,6 +388,9 @@ def _scenarios(args: ScenariosArgs) -> int:
                      f"{m4.time_s:.1f}", fmt(th and th["m4"][1]), f"{drone.time_s:.1f}", fmt(th and th["drone"][1]),
                      f"{m4.length_m:.1f}", fmt(th and th["m4"][2]), f"{drone.length_m:.1f}", fmt(th and th["drone"][2]),
                      ",".join(sorted({s.mode for s in tm4.segments}))))
+    more = _more_modes(args) if args.more_modes else {}
+    if more:
+        out["more_modes"] = more
     if args.json:
         print(json.dumps(out))
         return 0
@@ -377,4 +403,29 @@ def _scenarios(args: ScenariosArgs) -> int:
     print()
     for name in SCENARIOS:
         print(f"{name}: {WHY[name]}")
+    if more:
+        rows = [(name, r["modes_model"], lbl, f"{r[k]['energy_J']:.0f}", f"{r[k]['time_s']:.1f}", f"{r[k]['length_m']:.1f}",
+                 ",".join(r[k]["modes"]))
+                for name, r in more.items() for k, lbl in (("m4", "M4, all modes"), ("m4_drive_fly", "M4, drive+fly"),
+                                                          ("drone", "drone"))]
+        print("\nmodes beyond drive and fly (energy model m4_modes: models/energy_m4.json + models/energy_modes.json):")
+        print(_table(rows, ("scenario", "model", "robot", "energy J", "time s", "length m", "modes")))
+        for name, r in more.items():
+            print(f"{name}: {r['why']}")
     return 0
+
+
+def _more_modes(args: ScenariosArgs) -> dict:
+    """``{scenario: {"m4", "m4_drive_fly", "drone", "modes_model", "why"}}`` for each scenario of
+    :data:`m4jax.terrain.mode_scenarios.MODE_SCENARIOS`, planned with :func:`m4_modes`."""
+    from m4jax.terrain.mode_scenarios import BUILDERS, MODE_SCENARIOS
+
+    e = m4_modes(calibrated_modes(), clearance_m=args.energy.clearance_m, robot_radius_m=args.energy.robot_radius_m)
+    out = {}
+    for name in MODE_SCENARIOS:
+        t = scenario(name)
+        m4, drone = run_pair(t.height, t.grid, t.start, t.goal, e)
+        two = plan(t.height, t.grid, t.start, t.goal, energy=e.restrict(("drive", "fly")))
+        out[name] = {"m4": _metrics(m4), "m4_drive_fly": _metrics(two), "drone": _metrics(drone), "modes_model": "m4_modes",
+                     "why": BUILDERS[name]().description}
+    return out

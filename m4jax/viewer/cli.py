@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import Literal
 
 
 @dataclasses.dataclass
@@ -11,7 +12,9 @@ class ViewConfig:
     """Serve the m4jax viewer (open the printed URL in a browser)."""
 
     scenario: str | None = None
-    """Thesis scenario to show and plan on: hilly, step, enclosure, maze."""
+    """Scenario to show and plan on: hilly, step, enclosure, maze (the thesis's) or sideslope (crouch)."""
+    energy: str = "calibrated"
+    """Energy model the page plans with: calibrated, thesis or m4_modes (drive, crouch, fly)."""
     map: Path | None = None
     """Height-map file (.npz with height + resolution [+ origin, variance, start, goal], .npy/.png need --resolution),
     a GeoTIFF DEM, or a bag holding grid_map_msgs/GridMap (its last message, layer 'elevation')."""
@@ -25,6 +28,10 @@ class ViewConfig:
     """Bind address. The default serves this machine only; pass 0.0.0.0 to expose the viewer on the network."""
     port: int = 8080
     """TCP port (0 = any free port)."""
+    unknown: Literal["optimistic", "fly", "fly-high"] = "optimistic"
+    """What unobserved cells of a map are (docs/planning.md): ``optimistic`` = drivable ground at the nearest
+    observed ground's height; ``fly`` = closed to the ground, flown at the nearest observed height; ``fly-high`` =
+    closed to the ground, flown at the map's highest observed height."""
 
 
 def build_app(cfg: ViewConfig):
@@ -44,10 +51,12 @@ def build_app(cfg: ViewConfig):
         raise _exit.CliError(_exit.USAGE, "pass --scenario NAME, --map FILE, --plan FILE or --run LOG")
     m = plan = run = None
     if cfg.scenario is not None:
+        from m4jax.terrain.mode_scenarios import MODE_SCENARIOS
         from m4jax.terrain.scenarios import SCENARIOS, scenario
 
-        if cfg.scenario not in SCENARIOS:
-            raise _exit.CliError(_exit.USAGE, f"unknown scenario {cfg.scenario!r}; choose from {', '.join(SCENARIOS)}")
+        if cfg.scenario not in SCENARIOS + MODE_SCENARIOS:
+            raise _exit.CliError(_exit.USAGE, f"unknown scenario {cfg.scenario!r}; choose from "
+                                 f"{', '.join(SCENARIOS + MODE_SCENARIOS)}")
         t = scenario(cfg.scenario)
         m = io.MapData(t.height, t.grid, t.start, t.goal, None, t.name)
     with _exit.data():
@@ -66,8 +75,12 @@ def build_app(cfg: ViewConfig):
             if isinstance(err, FileNotFoundError | PermissionError | IsADirectoryError):
                 raise
             raise ValueError(f"could not open the input: {err}") from None
-    return ViewerApp(m, plan=plan, run=run, host=cfg.host, port=cfg.port, error=None,
-                     plan_on_start=plan is None and run is None)
+    from m4jax.planning.calibrated import ENERGY_MODELS, energy_model
+
+    if cfg.energy not in ENERGY_MODELS:
+        raise _exit.CliError(_exit.USAGE, f"unknown --energy {cfg.energy!r}; choose from {', '.join(ENERGY_MODELS)}")
+    return ViewerApp(m, plan=plan, run=run, energy=energy_model(cfg.energy), host=cfg.host, port=cfg.port, error=None,
+                     plan_on_start=plan is None and run is None, unknown=cfg.unknown)
 
 
 def main(argv: list[str]) -> int:
