@@ -156,5 +156,5 @@ def test_fresh_corner_is_predicted_by_the_turn_line():
     c = DOC["planner"]["drive"]
     a = np.radians(112.5)
     assert res["ok"]
-    assert (res["E_J"] - base["E_J"]) == pytest.approx(c["turn_J"] + c["turn_J_per_rad"] * a, rel=0.12)
-    assert (res["T_s"] - base["T_s"]) == pytest.approx(c["turn_s"] + c["turn_s_per_rad"] * a, rel=0.15)
+    assert (res["E_J"] - base["E_J"]) == pytest.approx(c["turn_J_per_rad"] * a, rel=0.08)
+    assert (res["T_s"] - base["T_s"]) == pytest.approx(c["turn_s_per_rad"] * a, rel=0.12)

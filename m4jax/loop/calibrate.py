@@ -458,13 +458,13 @@ def fit(records: dict) -> dict:
         graph = morph_df + to_a + to_b * res["rise_m"] + e_fly - fly_over + ld_a + ld_b * res["drop_m"] + morph_fd
         rows.append(_err(key, trip, graph, "J", r.held_out) | {"fit": "hop_as_planned"})
 
-    # corners: E(a) - E(0) = turn_J + turn_J_per_rad |a| (and the same line for the time), the follower's own
+    # corners: E(a) - E(0) = turn_J_per_rad |a| (and the same line for the time), the follower's own
     corners = {r.angle_deg: res for _, r, res in g["corner"]}
     cf = fit_corners({a: res for a, res in corners.items()})
     for row in cf["rows"]:
         key = Rollout("corner", angle_deg=row["angle_deg"]).key
         rows.append(_err(key, row["E_J"], row["E_pred_J"], "J", row["held_out"]) | {"fit": "corner"})
-    turn = {k: cf[k] for k in ("turn_J", "turn_J_per_rad", "turn_s", "turn_s_per_rad")}
+    turn = {k: cf[k] for k in ("turn_J_per_rad", "turn_s_per_rad")}
 
     params = {
         "drive_flat_W": {"p0": p[0], "p1": p[1], "p2": p[2], "form": "P(v) = p0 + p1 v + p2 v^2, v in m/s"},
@@ -485,8 +485,8 @@ def fit(records: dict) -> dict:
         "morph_drive_fly_J": morph_df,
         "morph_fly_drive_J": morph_fd,
         "morph_s": MORPH_S,
-        "corner": turn | {"form": "E(a) = turn_J + turn_J_per_rad |a|, T(a) = turn_s + turn_s_per_rad |a| (a: the "
-                                  "corner's turn, rad; beyond the straight path of the same length)"},
+        "corner": turn | {"form": "E(a) = turn_J_per_rad |a|, T(a) = turn_s_per_rad |a| (a: the corner's turn, rad; "
+                                  "beyond the straight path of the same length; the follower turning in place)"},
     }
     planner = {
         "drive": {"power_W": P_flat(CRUISE_MPS), "speed_mps": CRUISE_MPS, "climb_J_per_m": k_up, **turn},

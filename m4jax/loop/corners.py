@@ -2,12 +2,14 @@
 ``angle_deg`` between its legs, minus those of the straight path of the same length.
 
 The robot starts at rest, yaw 0, on a flat plane and runs one ``drive`` task of the loop's own
-:class:`~m4jax.loop.follow.Follower` along ``(0, 0) -> (L, 0) -> (L + L/2 cos a, L/2 sin a)`` (``L = leg_m``; the second leg is half as long so that a
+:class:`~m4jax.loop.follow.Follower`, with the headings a plan of the heading lattice gives it (0 on the first
+leg, ``a`` on the second: it turns in place at the vertex), along ``(0, 0) -> (L, 0) -> (L + L/2 cos a, L/2 sin a)`` (``L = leg_m``; the second leg is half as long so that a
 U-turn does not end where it started),
 metered with the physical power model; the straight path (``a = 0``) run the same way is the baseline. What
 the difference holds is everything a corner makes the follower do: slow down before the vertex, brake, turn on
-the spot, accelerate again. :func:`fit_corners` fits ``E(a) = turn_J + turn_J_per_rad |a|`` and the same line for
-the time: the turn prices of the planner's heading states (:mod:`m4jax.loop.calibrate`).
+the spot, accelerate again. :func:`fit_corners` fits ``E(a) = turn_J_per_rad |a|`` and the same line for the time:
+the turn prices of the planner's heading states, which turn in steps of 45 deg, each priced in proportion to its
+angle (:mod:`m4jax.loop.calibrate`).
 """
 
 from __future__ import annotations
@@ -71,7 +73,8 @@ def corner_rollout(angle_deg: float, leg_m: float = LEG_M, settle_s: float = 0.5
         sim.step("drive")
     d.qpos[:2] = 0.0
     f = Follower(w, FollowerConfig())
-    f.set_tasks([Task("drive", corner_path(angle_deg, leg_m))])
+    a = np.radians(angle_deg)
+    f.set_tasks([Task("drive", corner_path(angle_deg, leg_m), headings=np.array([0.0, a, a]))])
     e0, t0 = sim.meter.total_J, sim.t
     yaw_prev, turned, dist = w.yaw(), 0.0, 0.0
     while not f.done and sim.t - t0 < limit_s:
@@ -87,26 +90,26 @@ def corner_rollout(angle_deg: float, leg_m: float = LEG_M, settle_s: float = 0.5
 
 
 def fit_corners(results: dict[float, dict]) -> dict:
-    """Fit the corner line to ``{angle_deg: corner_rollout(...)}`` (0 deg must be among them: the baseline).
+    """Fit the corner line through the origin to ``{angle_deg: corner_rollout(...)}`` (0 deg must be among them:
+    the baseline).
 
-    Returns ``{"turn_J", "turn_J_per_rad", "turn_s", "turn_s_per_rad"}``, from least squares over
-    :data:`FIT_ANGLES_DEG`, and ``"rows"``: per angle the measured and predicted corner energy and time.
-    Slopes and intercepts are clipped at 0 (an energy and a time)."""
+    Returns ``{"turn_J_per_rad", "turn_s_per_rad"}``, least squares over :data:`FIT_ANGLES_DEG` of the corner's
+    energy and time beyond the straight path against the turn in radians (clipped at 0), and ``"rows"``: per angle
+    the measured and predicted corner energy and time."""
     base = results[0.0]
     fit = [a for a in FIT_ANGLES_DEG if a in results]
-    if len(fit) < 2:
-        raise ValueError(f"fit_corners needs at least two of {FIT_ANGLES_DEG} beside 0 deg, got {sorted(results)}")
-    X = np.array([[1.0, np.radians(a)] for a in fit])
-    cE, *_ = np.linalg.lstsq(X, [results[a]["E_J"] - base["E_J"] for a in fit], rcond=None)
-    cT, *_ = np.linalg.lstsq(X, [results[a]["T_s"] - base["T_s"] for a in fit], rcond=None)
-    out = {"turn_J": max(float(cE[0]), 0.0), "turn_J_per_rad": max(float(cE[1]), 0.0),
-           "turn_s": max(float(cT[0]), 0.0), "turn_s_per_rad": max(float(cT[1]), 0.0)}
+    if not fit:
+        raise ValueError(f"fit_corners needs one of {FIT_ANGLES_DEG} beside 0 deg, got {sorted(results)}")
+    x = np.radians(fit)
+    e = np.array([results[a]["E_J"] - base["E_J"] for a in fit])
+    t = np.array([results[a]["T_s"] - base["T_s"] for a in fit])
+    out = {"turn_J_per_rad": max(float(x @ e / (x @ x)), 0.0), "turn_s_per_rad": max(float(x @ t / (x @ x)), 0.0)}
     rows = []
     for a, res in sorted(results.items()):
         if a == 0.0:
             continue
         r = np.radians(a)
         rows.append({"angle_deg": a, "held_out": a not in FIT_ANGLES_DEG,
-                     "E_J": res["E_J"] - base["E_J"], "E_pred_J": out["turn_J"] + out["turn_J_per_rad"] * r,
-                     "T_s": res["T_s"] - base["T_s"], "T_pred_s": out["turn_s"] + out["turn_s_per_rad"] * r})
+                     "E_J": res["E_J"] - base["E_J"], "E_pred_J": out["turn_J_per_rad"] * r,
+                     "T_s": res["T_s"] - base["T_s"], "T_pred_s": out["turn_s_per_rad"] * r})
     return out | {"rows": rows}
