@@ -1,11 +1,15 @@
 """Multimodal costmap: terrain + traversability + energy model -> the exact graph the planner solves.
 
-The graph over states (mode, cell) is exposed as two dense arrays so anyone can check it (e.g. against
-Dijkstra, see :mod:`m4jax.planning.reference`):
+The graph over states (layer, cell) is exposed as two dense arrays so anyone can check it (e.g. against
+Dijkstra, see :mod:`m4jax.planning.reference`). A layer is a heading-free mode, or one heading of a mode with
+``Mode.headings`` (:mod:`m4jax.planning.lattice`; ``Graph.layer_mode`` and ``Graph.layer_heading`` say which);
+without heading modes, layer m is mode m.
 
-* ``move[m, d, r, c]``: joules to go from cell (r, c) to (r + DIRS[d][0], c + DIRS[d][1]) in mode m
-  (``inf`` where forbidden: either cell not allowed for the mode, or the neighbour off the map);
-* ``switch[a, b, r, c]``: joules to morph from mode a to mode b at cell (r, c), including the vertical
+* ``move[l, d, r, c]``: joules to go from cell (r, c) to (r + DIRS[d][0], c + DIRS[d][1]) in layer l
+  (``inf`` where forbidden: either cell not allowed for the mode, the neighbour off the map, or d not the
+  layer's heading (or its opposite, for a mode that reverses));
+* ``switch[a, b, r, c]``: joules to turn in place (between two headings 45 deg apart of one mode) or to morph
+  from layer a's mode to layer b's at cell (r, c), the morph including the vertical
   take-off climb or landing descent between the ground and the flight altitude (``inf`` where no such
   switch exists or a ground mode is not allowed there; 0 on the diagonal). The vertical part is the aerial
   mode's :meth:`~m4jax.planning.modes.Mode.takeoff_energy_J` / :meth:`~m4jax.planning.modes.Mode.land_energy_J`
@@ -37,6 +41,7 @@ import numpy as np
 
 from m4jax._filters import disc_max
 from m4jax.grid import GridSpec
+from m4jax.planning.lattice import Lattice, expand, lattice
 from m4jax.planning.modes import EnergyModel
 
 DIRS: tuple[tuple[int, int], ...] = ((0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1))
@@ -45,16 +50,21 @@ DIRS: tuple[tuple[int, int], ...] = ((0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (
 
 @jdc.pytree_dataclass
 class Graph:
-    """The state graph of one map, as dense arrays (see the module docstring); a pytree, read by field name."""
+    """The state graph of one map over L layers, as dense arrays (see the module docstring); a pytree, read by
+    field name."""
 
     move: jax.Array
-    """``(M, 8, H, W)`` move energy, J; inf = forbidden."""
+    """``(L, 8, H, W)`` move energy, J; inf = forbidden."""
     switch: jax.Array
-    """``(M, M, H, W)`` switch energy, J; inf = forbidden; 0 on the diagonal."""
+    """``(L, L, H, W)`` turn and morph energy, J; inf = forbidden; 0 on the diagonal."""
     z: jax.Array
-    """``(M, H, W)`` height of the robot's path in each mode: terrain for ground modes, flight altitude else."""
+    """``(L, H, W)`` height of the robot's path in each layer: terrain for ground modes, flight altitude else."""
     allowed: jax.Array
-    """``(M, H, W)`` bool: where each mode may be."""
+    """``(L, H, W)`` bool: where each layer may be."""
+    layer_mode: jax.Array
+    """``(L,)`` int32: the mode (index into ``EnergyModel.modes``) of each layer."""
+    layer_heading: jax.Array
+    """``(L,)`` int32: the heading of each layer (index into ``DIRS``, yaw ``k * pi / 4``), -1 where heading-free."""
 
 
 def ground_forbidden(score, threshold, radius_cells: float, *, edge: bool = True) -> jax.Array:
@@ -93,6 +103,7 @@ class _Structure:
     radius_cells: float
     resolution: float
     preset: str
+    lattice: Lattice
 
 
 def _structure(energy: EnergyModel, resolution: float, preset: str) -> _Structure:
@@ -105,6 +116,7 @@ def _structure(energy: EnergyModel, resolution: float, preset: str) -> _Structur
         radius_cells=energy.robot_radius_m / resolution,
         resolution=float(resolution),
         preset=preset,
+        lattice=lattice(energy),
     )
 
 
@@ -122,6 +134,8 @@ def _numbers(energy: EnergyModel) -> dict:
         "land": jnp.array([[m.land_energy_J(0.0), m.land_energy_J(1.0) - m.land_energy_J(0.0)]
                            for m in energy.modes], jnp.float32),
         "morph": jnp.asarray(morph),
+        "turn_J": jnp.array([m.turn_J for m in energy.modes], jnp.float32),
+        "reverse_factor": jnp.array([m.reverse_factor for m in energy.modes], jnp.float32),
         "clearance": jnp.float32(energy.clearance_m),
         "threshold": jnp.float32(energy.traversability_threshold),
     }
@@ -189,7 +203,11 @@ def _build(height, trav: dict, num: dict, st: _Structure) -> Graph:
             row.append(jnp.where(allowed[a] & allowed[b], e, jnp.inf))
         rows.append(jnp.stack(row))
     switch = jnp.stack(rows)
-    return Graph(move=move, switch=switch, z=z, allowed=allowed)
+    lat = st.lattice
+    move, switch = expand(move, switch, allowed, lat, num["turn_J"], num["reverse_factor"])
+    lm = np.asarray(lat.layer_mode)
+    return Graph(move=move, switch=switch, z=z[lm], allowed=allowed[lm], layer_mode=jnp.asarray(lm, jnp.int32),
+                 layer_heading=jnp.asarray(lat.layer_heading, jnp.int32))
 
 
 def build_graph(
@@ -199,7 +217,7 @@ def build_graph(
     traversability: dict,
     preset: str = "energy",
 ) -> Graph:
-    """Build the exact (mode, cell) graph for ``height`` on ``grid``.
+    """Build the exact (layer, cell) graph for ``height`` on ``grid`` (layers: :mod:`m4jax.planning.lattice`).
 
     Args:
         height: ``(H, W)`` finite terrain heights, metres.

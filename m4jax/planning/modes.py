@@ -56,6 +56,28 @@ class Mode:
     """Aerial modes: fixed energy of one landing (touchdown, thrust ramp-out), on top of ``land_J_per_m``."""
     land_J_per_m: float | None = None
     """Aerial modes: energy per metre of the vertical landing descent; ``None``: ``power_W / speed_mps``."""
+    headings: bool = False
+    """Ground modes: plan over (heading, cell) states, 8 headings ``DIRS``; moves go along the heading and a change of
+    heading is a turn in place of +-45 deg priced by ``turn_J_per_rad`` (:mod:`m4jax.planning.lattice`)."""
+    turn_J_per_rad: float = 0.0
+    """With ``headings``: energy of turning in place, per radian (a 45 deg turn costs ``pi / 4`` of it); > 0."""
+    turn_s_per_rad: float = 0.0
+    """With ``headings``: time of turning in place, per radian."""
+    reverse: bool = False
+    """With ``headings``: the mode may also move backward (against its heading), at ``reverse_factor`` x the
+    forward energy of the same move."""
+    reverse_factor: float = 1.0
+    """With ``reverse``: energy of a backward move over the forward one (>= 1)."""
+
+    @property
+    def turn_J(self) -> float:
+        """Energy of one 45 deg turn in place, J."""
+        return float(self.turn_J_per_rad * math.pi / 4)
+
+    @property
+    def turn_s(self) -> float:
+        """Time of one 45 deg turn in place, s."""
+        return float(self.turn_s_per_rad * math.pi / 4)
 
     def takeoff_energy_J(self, rise_m: float) -> float:
         """Energy of a vertical take-off rising ``rise_m`` (>= 0)."""
@@ -110,6 +132,16 @@ class EnergyModel:
             for f in ("descent_J_per_m", "takeoff_J", "takeoff_J_per_m", "land_J", "land_J_per_m"):
                 if getattr(m, f) is not None:
                     _check(f"mode {m.name!r}: {f}", getattr(m, f), low=0.0)
+            if m.headings:
+                if not m.ground:
+                    raise ValueError(f"mode {m.name!r}: headings=True needs a ground mode (flight is heading-free)")
+                _check(f"mode {m.name!r}: turn_J_per_rad", m.turn_J_per_rad, low=0.0, strict=True,
+                       why="with headings every turn must cost energy (a free turn makes zero-cost cycles)")
+                _check(f"mode {m.name!r}: turn_s_per_rad", m.turn_s_per_rad, low=0.0)
+            elif m.reverse:
+                raise ValueError(f"mode {m.name!r}: reverse=True needs headings=True (backward is against a heading)")
+            if m.reverse:
+                _check(f"mode {m.name!r}: reverse_factor", m.reverse_factor, low=1.0, high=1e6)
         for s in self.switches:
             if s.src not in names or s.dst not in names or s.src == s.dst:
                 raise ValueError(f"switch {s.src!r}->{s.dst!r} must join two different known modes {names}")

@@ -26,6 +26,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
+from m4jax.planning.lattice import Lattice
 from m4jax.planning.solve.lines import solve_lines
 from m4jax.planning.solve.relax import INF, KEY_ORDER, relax_switches
 from m4jax.planning.solve.scan import solve_scan
@@ -37,9 +38,10 @@ __all__ = [
 ]
 
 
-@partial(jax.jit, static_argnames=("method", "max_rounds", "tile", "batch", "options"))
+@partial(jax.jit, static_argnames=("method", "max_rounds", "tile", "batch", "options", "lattice"))
 def solve_value(move, switch, goal_value, *, method: str = "lines", max_rounds: int = 100_000,
-                tile: int | None = None, batch: int | None = None, options: KernelOptions = KERNEL_DEFAULT):
+                tile: int | None = None, batch: int | None = None, options: KernelOptions = KERNEL_DEFAULT,
+                lattice: Lattice | None = None):
     """Cost-to-go from an initial value array (0 at goal states, inf elsewhere).
 
     Args:
@@ -52,17 +54,25 @@ def solve_value(move, switch, goal_value, *, method: str = "lines", max_rounds: 
         tile, batch: ``"tiles"`` only: tile side in cells (default 32, ``tiles.GPU_TILE`` with the GPU kernel) and
             tiles relaxed at once (default :func:`.tiles.auto_batch`).
         options: ``"tiles"`` only: the loop and kernel options (:class:`KernelOptions`, static).
+        lattice: which moves and switches can be finite (:class:`~m4jax.planning.lattice.Lattice`, static;
+            ``Graph`` layers: ``lattice(energy)``); the solvers skip the rest, which must be inf. ``None``: all may be.
     Returns:
         ``(value (M, H, W) float32, rounds)``; rounds == max_rounds means it stopped before converging. For
         ``"tiles"``, rounds counts tile batches.
     """
+    if lattice is not None:
+        if lattice.n_layers != move.shape[0]:
+            raise ValueError(f"lattice has {lattice.n_layers} layers, the graph {move.shape[0]}")
+        if lattice.is_dense():
+            lattice = None
     if method == "tiles":
-        return solve_tiles(move, switch, goal_value, tile=tile, batch=batch, max_iters=max_rounds, options=options)
+        return solve_tiles(move, switch, goal_value, tile=tile, batch=batch, max_iters=max_rounds, options=options,
+                           lattice=lattice)
     if method not in ("lines", "scan"):
         raise ValueError(f"unknown method {method!r}; use 'lines', 'scan' or 'tiles'")
     v0 = jnp.asarray(goal_value, jnp.float32)
-    v0 = relax_switches(v0, switch)
-    return (solve_lines if method == "lines" else solve_scan)(move, switch, v0, max_rounds)
+    v0 = relax_switches(v0, switch, pairs=None if lattice is None else lattice.switch_pairs)
+    return (solve_lines if method == "lines" else solve_scan)(move, switch, v0, max_rounds, lattice)
 
 
 TILES_MIN_CELLS = 384 * 384

@@ -13,18 +13,25 @@ KEY_ORDER = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1
 each tile's own key (the XLA path and the GPU kernel both)."""
 
 
-def relax_switches(v, switch, base=None):
+def relax_switches(v, switch, base=None, pairs=None):
     """``min(base, min_b switch[:, b] + v[b])`` (``base`` defaults to ``v``): one morph relaxation at every cell.
 
     Args:
         v: ``(M, H, W)`` values.
         switch: ``(M, M, H, W)`` switch costs a -> b (inf = forbidden).
         base: optional ``(M, H, W)`` values to take the minimum with instead of ``v``.
+        pairs: optional static ``((a, b), ...)``: the only switches that can be finite (``Lattice.switch_pairs``);
+            the others are not read.
     Returns:
         ``(M, H, W)``. Written as M elementwise terms rather than a reduction over the mode axis (XLA's CPU
         reduce over a small axis is much slower).
     """
     out = v if base is None else base
+    if pairs is not None:
+        rows = [out[a] for a in range(v.shape[0])]
+        for a, b in pairs:
+            rows[a] = jnp.minimum(rows[a], switch[a, b] + v[b])
+        return jnp.stack(rows)
     for b in range(v.shape[0]):
         out = jnp.minimum(out, switch[:, b] + v[b][None])
     return out

@@ -47,30 +47,46 @@ def _unskew(x, w: int, anti: bool):
     return back[..., :w]
 
 
-def _round_scan(v, move, switch):
-    """One round: the 8 directions in ``DIRS`` order, each followed by a morph relaxation; ``v``: (M, H, W)."""
+def _round_scan(v, move, switch, lattice=None):
+    """One round: the 8 directions in ``DIRS`` order, each followed by a morph relaxation; ``v``: (M, H, W). With a
+    ``lattice``, each direction scans only the layers whose moves along it can be finite."""
     h, w = v.shape[-2:]
-    for d, (dr, dc) in enumerate(DIRS):
-        wd = move[:, d]
-        if dr == 0:  # along rows: V[c] from V[c + dc]
-            v = _relax_axis(v, wd, axis=2, reverse=dc > 0)
-        elif dc == 0:
-            v = _relax_axis(v, wd, axis=1, reverse=dr > 0)
-        else:  # (dr, dc) diagonal: on the skewed grid the neighbour is in the same column, next row
-            anti = dr != dc
-            vs = _relax_axis(_skew(v, anti), _skew(wd, anti), axis=1, reverse=dr > 0)
-            v = jnp.minimum(v, _unskew(vs, w, anti))
-        v = relax_switches(v, switch)
+    pairs = None if lattice is None else lattice.sweep_order()
+    for d in range(len(DIRS)):
+        layers = None if lattice is None else [a for a in range(v.shape[0]) if d in lattice.move_dirs[a]]
+        if layers is None or len(layers) == v.shape[0]:
+            v = _direction(v, move[:, d], d, w)
+        elif layers:
+            sub = _direction(jnp.stack([v[a] for a in layers]), jnp.stack([move[a, d] for a in layers]), d, w)
+            rows = [v[a] for a in range(v.shape[0])]
+            for i, a in enumerate(layers):
+                rows[a] = sub[i]
+            v = jnp.stack(rows)
+        v = relax_switches(v, switch, pairs=pairs)
     return v
 
 
-def solve_scan(move, switch, v0, max_rounds: int):
+def _direction(v, wd, d: int, w: int):
+    """Relax ``v`` (n, H, W) along direction ``d`` with weights ``wd`` (n, H, W)."""
+    dr, dc = DIRS[d]
+    if dr == 0:  # along rows: V[c] from V[c + dc]
+        return _relax_axis(v, wd, axis=2, reverse=dc > 0)
+    if dc == 0:
+        return _relax_axis(v, wd, axis=1, reverse=dr > 0)
+    # (dr, dc) diagonal: on the skewed grid the neighbour is in the same column, next row
+    anti = dr != dc
+    vs = _relax_axis(_skew(v, anti), _skew(wd, anti), axis=1, reverse=dr > 0)
+    return jnp.minimum(v, _unskew(vs, w, anti))
+
+
+def solve_scan(move, switch, v0, max_rounds: int, lattice=None):
     """Rounds of :func:`_round_scan` from ``v0`` until one changes nothing (or ``max_rounds`` ran).
 
     Args:
         move: ``(M, 8, H, W)`` move costs; switch: ``(M, M, H, W)`` switch costs (inf = forbidden).
         v0: ``(M, H, W)`` float32 initial values (morphs already relaxed once).
+        lattice: optional static :class:`~m4jax.planning.lattice.Lattice` (skips what it rules out).
     Returns:
         ``(value (M, H, W), rounds)``.
     """
-    return iterate(lambda v, k: _round_scan(v, move, switch), v0, max_rounds)
+    return iterate(lambda v, k: _round_scan(v, move, switch, lattice), v0, max_rounds)

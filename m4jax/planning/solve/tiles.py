@@ -280,7 +280,7 @@ def auto_batch(n_tiles: int, backend: str = "cpu") -> int:
 
 def solve_tiles(move, switch, goal_value, *, tile: int | None = None, batch: int | None = None,
                 local_rounds: int | None = None, max_iters: int = 1_000_000, unroll: bool | None = None,
-                kernel: bool | None = None, options: KernelOptions = KERNEL_DEFAULT):
+                kernel: bool | None = None, options: KernelOptions = KERNEL_DEFAULT, lattice=None):
     """Cost-to-go by tile-ordered relaxation (see module docstring).
 
     Args:
@@ -296,6 +296,8 @@ def solve_tiles(move, switch, goal_value, *, tile: int | None = None, batch: int
             runs in Pallas' interpreter, for tests only (slow). It handles maps of at most
             ``tile_kernel.MAX_SELECT_TILES`` tiles (ValueError beyond).
         options: :class:`KernelOptions` (static).
+        lattice: optional static :class:`~m4jax.planning.lattice.Lattice`: the XLA path skips the switches it rules
+            out (the kernel reads the dense arrays; the same values).
     Returns:
         ``(value (M, H, W) float32, batches)``: the number of tile batches that relaxed a tile.
     """
@@ -312,11 +314,14 @@ def solve_tiles(move, switch, goal_value, *, tile: int | None = None, batch: int
                         batch=batch or auto_batch(-(-h // tile) * -(-w // tile), jax.default_backend()),
                         local_rounds=local_rounds,
                         unroll=jax.default_backend() != "cpu" if unroll is None else bool(unroll),
-                        kernel=kernel, options=options, max_iters=max_iters)
+                        kernel=kernel, options=options, max_iters=max_iters,
+                        lattice=None if lattice is None or lattice.is_dense() else lattice)
 
 
-@partial(jax.jit, static_argnames=("tile", "batch", "local_rounds", "max_iters", "unroll", "kernel", "options"))
-def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_iters, unroll, kernel, options):
+@partial(jax.jit, static_argnames=("tile", "batch", "local_rounds", "max_iters", "unroll", "kernel", "options",
+                                   "lattice"))
+def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_iters, unroll, kernel, options,
+                 lattice=None):
     m, _, h, w = move.shape
     t = tile
     w8, wc, swr, swc, ring, ny, nx = _prepare(move, switch, t)
@@ -324,7 +329,7 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
     p = min(batch, nt)
     nb = {k: jnp.asarray(v) for k, v in _neighbours(ny, nx).items()}
     v0 = jnp.asarray(goal_value, jnp.float32)
-    v0 = relax_switches(v0, switch)
+    v0 = relax_switches(v0, switch, pairs=None if lattice is None else lattice.sweep_order())
     vp = jnp.pad(v0, ((0, 0), (0, ny * t - h), (0, nx * t - w)), constant_values=INF)  # (M, Hp, Wp)
     vt = jnp.transpose(vp.reshape(m, ny, t, nx, t), (1, 3, 2, 0, 4)).reshape(nt, t, m, t)
     vt = jnp.concatenate([vt, jnp.full((1, t, m, t), INF, jnp.float32)])  # + the dummy tile
