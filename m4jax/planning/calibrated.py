@@ -33,19 +33,53 @@ def calibration(path: str | Path | None = None) -> dict:
     return _load(str(Path(path or ENERGY_FILE).resolve()))
 
 
-def calibrated_modes(path: str | Path | None = None, **overrides) -> EnergyModel:
+SPIN_COMMAND_RAD_S = 1.0
+"""The ground follower's least turn-on-the-spot command (``GroundGains.min_turn_rad_s`` of the loop's control law),
+at which it finishes every turn: the on-the-spot turn rate is the calibration's measured yaw rate at this command."""
+SPIN_RATE_RAD_S = 0.55
+"""Yaw rate measured at ``SPIN_COMMAND_RAD_S`` when the file has no such rollout (the shipped file's: 0.549)."""
+
+
+def turn_costs(doc: dict) -> tuple[float, float]:
+    """``(turn_J_per_rad, turn_s_per_rad)`` of the drive mode's turns in place from a calibration ``doc``.
+
+    ``planner.drive.turn_J_per_rad`` / ``turn_s_per_rad`` where the file has them; else from the fitted on-the-spot
+    power ``params.turn_spot_W`` (``P(w) = s0 + s1 |w|``) at the follower's on-the-spot yaw rate ``w`` (the measured
+    yaw rate of the file's spin rollout at ``SPIN_COMMAND_RAD_S``, else ``SPIN_RATE_RAD_S``): ``P(w) / w`` J and
+    ``1 / w`` s per radian.
+    """
+    d = doc["planner"]["drive"]
+    if "turn_J_per_rad" in d and "turn_s_per_rad" in d:
+        return float(d["turn_J_per_rad"]), float(d["turn_s_per_rad"])
+    spot = doc.get("params", {}).get("turn_spot_W")
+    if spot is None:
+        raise ValueError("the calibration has neither planner.drive.turn_J_per_rad nor params.turn_spot_W; rerun "
+                         "m4jax calibrate, or pass headings=False")
+    rate = SPIN_RATE_RAD_S
+    for run in doc.get("rollouts", {}).values():
+        r, res = run.get("rollout", {}), run.get("result", {})
+        if (r.get("kind") == "drive" and r.get("v") == 0.0 and r.get("w") == SPIN_COMMAND_RAD_S
+                and r.get("slope_deg", 0.0) == 0.0 and abs(res.get("yaw_rate_rad_s", 0.0)) > 0.05):
+            rate = abs(float(res["yaw_rate_rad_s"]))
+    return (spot["s0"] + spot["s1"] * rate) / rate, 1.0 / rate
+
+
+def calibrated_modes(path: str | Path | None = None, headings: bool = True, **overrides) -> EnergyModel:
     """The M4's energy model fitted by ``m4jax calibrate`` (drive, fly, and the two morphs).
 
-    Drive: the fitted flat-ground power at the cruise speed and the energy per metre climbed; fly: the fitted
-    forward-flight power, the energy per metre climbed and the take-off / landing lines; morphs: the measured
-    energy over the follower's morph time. ``overrides`` go to :class:`EnergyModel` (e.g. ``clearance_m``).
-    Turning and downhill driving are measured in the file but not charged (the graph has no heading).
+    Drive: the fitted flat-ground power at the cruise speed and the energy per metre climbed, and with
+    ``headings`` 8 headings with turns in place priced by :func:`turn_costs`; fly: the fitted forward-flight
+    power, the energy per metre climbed and the take-off / landing lines; morphs: the measured energy over the
+    follower's morph time. ``overrides`` go to :class:`EnergyModel` (e.g. ``clearance_m``). Downhill driving is
+    measured in the file but not charged.
     """
-    pl = calibration(path)["planner"]
+    doc = calibration(path)
+    pl = doc["planner"]
     d, f = pl["drive"], pl["fly"]
+    turn = dict(zip(("turn_J_per_rad", "turn_s_per_rad"), turn_costs(doc))) if headings else {}
     modes = (
         Mode("drive", d["power_W"], d["speed_mps"], traversability="drive", ground=True,
-             climb_J_per_m=d["climb_J_per_m"]),
+             climb_J_per_m=d["climb_J_per_m"], headings=headings, **turn),
         Mode("fly", f["power_W"], f["speed_mps"], traversability=None, ground=False, climb_J_per_m=f["climb_J_per_m"],
              takeoff_J=f["takeoff_J"], takeoff_J_per_m=f["takeoff_J_per_m"], land_J=f["land_J"],
              land_J_per_m=f["land_J_per_m"]),

@@ -43,7 +43,17 @@ class Segment:
     length_m: float
     """3-D length of the graph edges (cell centre to cell centre, on the mode's path height), m."""
     path_energy_J: float = float("nan")
-    """Energy of the pruned polyline ``waypoints`` under the straight-segment model (see the module docstring)."""
+    """Energy of the pruned polyline ``waypoints`` under the straight-segment model (see the module docstring),
+    plus, for a mode with headings, ``turn_J_per_rad`` x the heading changes between its straight pieces."""
+    headings: np.ndarray | None = None
+    """``(k,)`` world yaw (rad, x forward, counter-clockwise) the robot holds leaving each waypoint toward the next
+    (the last: its arrival yaw); NaN for an aerial mode."""
+    turn_J: float = 0.0
+    """Graph energy of the segment's turns in place (included in ``energy_J``), J."""
+    turns_rad: float = 0.0
+    """Radians turned in place along the graph path (45 deg per turn edge)."""
+    turn_s: float = 0.0
+    """Time of those turns (included in ``time_s``), s."""
 
 
 def _descend(value, move, switch, start, goal_states):
@@ -148,75 +158,179 @@ class _ModeGeometry:
         return energy, length / self.mode.speed_mps, length, ok
 
 
-def _prune(points: np.ndarray, geo: _ModeGeometry) -> np.ndarray:
-    """Keep a waypoint only where the straight shot from the last kept one stops being clear or cheaper."""
-    if len(points) <= 2:
-        return points
-    step_e = np.array([geo.segment(points[i], points[i + 1])[0] for i in range(len(points) - 1)])
-    cum = np.concatenate([[0.0], np.cumsum(step_e)])
+def _wrap(a):
+    """Angle(s) wrapped to [-pi, pi)."""
+    return (np.asarray(a, np.float64) + np.pi) % (2 * np.pi) - np.pi
+
+
+def _turn_rad(a: float, b: float) -> float:
+    """Magnitude of the turn from yaw ``a`` to yaw ``b`` (0 where either is NaN), rad."""
+    return 0.0 if not (np.isfinite(a) and np.isfinite(b)) else float(abs(_wrap(b - a)))
+
+
+def _yaw(p0, p1, backward: bool) -> float:
+    """Heading of a robot going straight from p0 to p1 (facing back if ``backward``), world yaw rad."""
+    yaw = float(np.arctan2(p1[1] - p0[1], p1[0] - p0[0]))
+    return float(_wrap(yaw + np.pi)) if backward else yaw
+
+
+@dataclasses.dataclass
+class _Run:
+    """One same-mode run of extracted states, cells deduplicated (a turn in place keeps the cell)."""
+
+    rc: np.ndarray
+    """``(k, 2)`` cells."""
+    h_in: np.ndarray
+    """``(k,)`` yaw of the layer on arriving at each cell (NaN: heading-free)."""
+    h_out: np.ndarray
+    """``(k,)`` yaw of the layer on leaving each cell (after its turns in place)."""
+    turn_rad: np.ndarray
+    """``(k,)`` radians turned in place at each cell."""
+    back: np.ndarray
+    """``(k,)`` bool: the move leaving each cell goes against the heading (last: False)."""
+    move_J: float
+    turn_J: float
+    length_m: float
+    turns: int
+
+
+def _split_run(run, move, switch, z, resolution, layer_heading) -> _Run:
+    rc, h_in, h_out, turn, back = [run[0][1:]], [], [], [0.0], []
+    k0 = layer_heading[run[0][0]]
+    h_in.append(np.nan if k0 < 0 else k0 * np.pi / 4)
+    move_J = turn_J = length = 0.0
+    turns = 0
+    for (a, r0, c0), (b, r1, c1) in zip(run[:-1], run[1:]):
+        if (r0, c0) == (r1, c1):  # a turn in place
+            turn_J += float(switch[a, b, r0, c0])
+            turn[-1] += np.pi / 4
+            turns += 1
+            continue
+        dr, dc = r1 - r0, c1 - c0
+        d = DIRS.index((dr, dc))
+        move_J += float(move[a, d, r0, c0]) if move is not None else 0.0
+        dz = float(z[a, r1, c1]) - float(z[a, r0, c0])
+        length += float(np.sqrt((resolution * np.hypot(dr, dc)) ** 2 + dz**2))
+        k = layer_heading[a]
+        h_out.append(np.nan if k < 0 else k * np.pi / 4)
+        back.append(k >= 0 and d != k)
+        rc.append((r1, c1))
+        h_in.append(np.nan if k < 0 else k * np.pi / 4)
+        turn.append(0.0)
+    k1 = layer_heading[run[-1][0]]
+    h_out.append(np.nan if k1 < 0 else k1 * np.pi / 4)
+    back.append(False)
+    return _Run(np.array(rc), np.array(h_in), np.array(h_out), np.array(turn), np.array(back, bool), move_J,
+                turn_J, length, turns)
+
+
+def _prune(points: np.ndarray, geo: _ModeGeometry, info: _Run | None = None) -> np.ndarray:
+    """Indices of the waypoints kept: a waypoint goes where the straight shot from the last kept one stays clear and
+    costs no more than the grid path it replaces, both priced by the straight-segment model plus, for a mode with
+    headings, ``turn_J_per_rad`` x the heading changes (a shortcut is charged the turns into and out of it,
+    the grid path its turns in place). A shortcut never merges forward and backward moves."""
+    n = len(points)
+    if n <= 2:
+        return np.arange(n)
+    per_rad = geo.mode.turn_J_per_rad if info is not None else 0.0
+    step_e = np.array([geo.segment(points[i], points[i + 1])[0] for i in range(n - 1)])
+    turn_e = np.zeros(n) if info is None else per_rad * info.turn_rad
+    cum = np.concatenate([[0.0], np.cumsum(step_e)]) + np.cumsum(turn_e)  # cost up to leaving each point
+    back = np.zeros(n, bool) if info is None else info.back
+    h_out = np.full(n, np.nan) if info is None else info.h_out
+    h_cur = np.nan if info is None else info.h_in[0]
     kept = [0]
     i = 0
-    while i < len(points) - 1:
+    while i < n - 1:
         j = i + 1
-        while j + 1 < len(points):
+        while j + 1 < n:
+            if back[j] != back[i]:
+                break
             e, _, _, ok = geo.segment(points[i], points[j + 1])
-            if not ok or e > cum[j + 1] - cum[i] + 1e-6:
+            if per_rad > 0:
+                yaw = _yaw(points[i], points[j + 1], bool(back[i]))
+                e += per_rad * (_turn_rad(h_cur, yaw) + _turn_rad(yaw, h_out[j + 1]))
+                grid = per_rad * _turn_rad(h_cur, h_out[i]) + cum[j + 1] - cum[i]
+            else:
+                grid = cum[j + 1] - cum[i]
+            if not ok or e > grid + 1e-6:
                 break
             j += 1
+        if per_rad > 0:
+            h_cur = _yaw(points[i], points[j], bool(back[i]))
         kept.append(j)
         i = j
-    return points[kept]
+    return np.array(kept)
 
 
-def _graph_run(run, move: np.ndarray, z: np.ndarray, resolution: float):
-    """(energy, length) of a same-mode run of states along the graph's move edges."""
-    e = length = 0.0
-    for (m, r0, c0), (_, r1, c1) in zip(run[:-1], run[1:]):
-        dr, dc = r1 - r0, c1 - c0
-        e += float(move[m, DIRS.index((dr, dc)), r0, c0])
-        dz = float(z[m, r1, c1]) - float(z[m, r0, c0])
-        length += float(np.sqrt((resolution * np.hypot(dr, dc)) ** 2 + dz**2))
-    return e, length
+def _headings(pts: np.ndarray, back: np.ndarray, h_last: float, ground: bool) -> np.ndarray:
+    """Yaw the robot holds leaving each waypoint toward the next (the last: its arrival yaw, or ``h_last`` for a
+    single waypoint); NaN off the ground."""
+    n = len(pts)
+    if not ground:
+        return np.full(n, np.nan)
+    if n == 1:
+        return np.array([h_last])
+    out = np.array([_yaw(pts[i], pts[i + 1], bool(back[i])) for i in range(n - 1)])
+    return np.append(out, out[-1])
 
 
 def build_segments(states, grid: GridSpec, energy: EnergyModel, z: np.ndarray, allowed: np.ndarray,
-                   switch: np.ndarray, prune: bool = True, move: np.ndarray | None = None):
+                   switch: np.ndarray, prune: bool = True, move: np.ndarray | None = None,
+                   layer_mode=None, layer_heading=None):
     """Split extracted states into per-mode segments (pruned), and the switch costs between them.
 
+    States are ``(layer, row, col)``; ``layer_mode`` / ``layer_heading`` (``Graph``'s, default: layer = mode, no
+    headings) name each layer's mode and heading. A segment is a run of one *mode*: a turn in place (a change of
+    heading layer) stays inside it and is counted in its ``turn_J`` / ``turns_rad`` / ``turn_s``.
     With ``move`` (the graph's move array) a segment's energy, time and length are the graph's (the module
     docstring); without it, the pruned polyline's under the straight-segment model (``path_energy_J``).
     Returns ``(segments, switch_events)``; a switch event is ``(src, dst, energy_J, time_s, vertical_m)``.
     """
+    n_layers = z.shape[0]
+    layer_mode = np.arange(n_layers) if layer_mode is None else np.asarray(layer_mode)
+    layer_heading = np.full(n_layers, -1) if layer_heading is None else np.asarray(layer_heading)
     segments, events = [], []
     run = [states[0]]
 
     def close(run):
-        mode_i = run[0][0]
-        mode = energy.modes[mode_i]
-        rc = np.array([[r, c] for _, r, c in run])
+        layer0 = run[0][0]
+        mode = energy.modes[int(layer_mode[layer0])]
+        info = _split_run(run, move, switch, z, grid.resolution, layer_heading)
+        rc = info.rc
         xy = grid.cell_to_world(rc)
-        pts = np.column_stack([xy, z[mode_i, rc[:, 0], rc[:, 1]]])
-        geo = _ModeGeometry(grid, mode, z[mode_i], allowed[mode_i])
-        if prune:
-            pts = _prune(pts, geo)
+        pts = np.column_stack([xy, z[layer0, rc[:, 0], rc[:, 1]]])
+        geo = _ModeGeometry(grid, mode, z[layer0], allowed[layer0])
+        heads = mode.ground and mode.headings
+        keep = _prune(pts, geo, info if heads else None) if prune else np.arange(len(pts))
+        pts, back = pts[keep], info.back[keep]
+        headings = _headings(pts, back, info.h_out[-1] if heads else np.nan, mode.ground)
         pe = pt = pl = 0.0
         for a, b in zip(pts[:-1], pts[1:]):
             de, dt, dl, _ = geo.segment(a, b)
             pe, pt, pl = pe + de, pt + dt, pl + dl
+        if heads:  # the turns the follower makes between the pruned segments (and from the run's first heading)
+            turned = _turn_rad(info.h_in[0], headings[0]) + sum(
+                _turn_rad(a, b) for a, b in zip(headings[:-2], headings[1:-1]))
+            pe += mode.turn_J_per_rad * turned
+            pt += mode.turn_s_per_rad * turned
+        turns_rad = info.turns * np.pi / 4
+        turn_s = turns_rad * mode.turn_s_per_rad
         if move is None:
-            segments.append(Segment(mode.name, pts, pe, pt, pl, pe))
+            segments.append(Segment(mode.name, pts, pe, pt, pl, pe, headings))
         else:
-            e, length = _graph_run(run, move, z, grid.resolution)
-            segments.append(Segment(mode.name, pts, e, length / mode.speed_mps, length, pe))
+            segments.append(Segment(mode.name, pts, info.move_J + info.turn_J, info.length_m / mode.speed_mps + turn_s,
+                                    info.length_m, pe, headings, info.turn_J, turns_rad, turn_s))
 
     for prev, cur in zip(states[:-1], states[1:]):
-        if cur[0] != prev[0]:
+        if layer_mode[cur[0]] != layer_mode[prev[0]]:
             close(run)
             a, b, r, c = prev[0], cur[0], cur[1], cur[2]
-            sw = next(s for s in energy.switches if s.src == energy.modes[a].name and s.dst == energy.modes[b].name)
+            ma, mb = energy.modes[int(layer_mode[a])], energy.modes[int(layer_mode[b])]
+            sw = next(s for s in energy.switches if s.src == ma.name and s.dst == mb.name)
             vertical = abs(float(z[b, r, c] - z[a, r, c]))
-            air = energy.modes[b] if not energy.modes[b].ground else energy.modes[a]
-            vt = vertical / air.speed_mps if energy.modes[a].ground != energy.modes[b].ground else 0.0
+            air = mb if not mb.ground else ma
+            vt = vertical / air.speed_mps if ma.ground != mb.ground else 0.0
             events.append((sw.src, sw.dst, float(switch[a, b, r, c]), sw.time_s + vt, vertical))
             run = [cur]
         else:

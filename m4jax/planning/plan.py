@@ -11,6 +11,7 @@ import numpy as np
 from m4jax.grid import GridSpec
 from m4jax.planning.calibrated import calibrated_modes
 from m4jax.planning.costmap import Graph, build_graph
+from m4jax.planning.lattice import Lattice, lattice, nearest_heading
 from m4jax.planning.modes import EnergyModel
 from m4jax.planning.path import Segment, build_segments, extract_states
 from m4jax.planning.solve import default_method, goal_values, solve_value
@@ -36,7 +37,7 @@ class Plan:
     graph_cost_J: float
     """Value of the start state: the exact optimum of the (unpruned) grid graph."""
     value: np.ndarray
-    """``(M, H, W)`` cost-to-go."""
+    """``(M, H, W)`` cost-to-go per mode (a mode with headings: at its best heading)."""
     graph: Graph
     mode_names: tuple[str, ...]
     start_rc: tuple[int, int]
@@ -51,23 +52,37 @@ class Plan:
     """Energy of the pruned polyline ``waypoints`` under the straight-segment model (bilinear ground heights),
     plus the switches: what following the pruned geometry would cost by that model; for information."""
     states: tuple = ()
-    """The extracted ``(mode, row, col)`` states, start to goal."""
+    """The extracted ``(layer, row, col)`` states, start to goal (``graph.layer_mode`` / ``layer_heading`` name
+    each layer's mode and heading; without heading modes, layer = mode)."""
+    headings: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    """``(N,)`` world yaw (rad, x forward, counter-clockwise) the robot holds leaving each waypoint toward the next
+    (the last: its arrival yaw); NaN where the waypoint is in an aerial mode. Turns happen in place at waypoints."""
+    layer_value: np.ndarray | None = None
+    """``(L, H, W)`` cost-to-go per layer of ``graph`` (equal to ``value`` without heading modes)."""
+    turn_J: float = 0.0
+    """Graph energy of all turns in place (included in ``energy_J``), J."""
+    turns_rad: float = 0.0
+    """Radians turned in place along the graph path."""
 
     def summary(self) -> dict:
         """JSON-ready numbers of the plan: reachable, energy J, time s, length m, mode switches and per-segment
-        rows (mode, energy, time, length, the ``(N, 3)`` waypoints' count); ``None`` numbers when unreachable."""
+        rows (mode, energy, time, length, turns in place, the ``(N, 3)`` waypoints' count); ``None`` numbers when
+        unreachable."""
         return {
             "reachable": self.reachable,
             "energy_J": round(self.energy_J, 3) if self.reachable else None,
             "time_s": round(self.time_s, 3) if self.reachable else None,
             "length_m": round(self.length_m, 3) if self.reachable else None,
             "mode_switches": self.mode_switches,
+            "turn_J": round(self.turn_J, 3) if self.reachable else None,
+            "turns_rad": round(self.turns_rad, 4) if self.reachable else None,
             "modes": sorted({s.mode for s in self.segments}),
             "graph_cost_J": round(self.graph_cost_J, 3) if self.reachable else None,
             "path_energy_J": round(self.path_energy_J, 3) if self.reachable else None,
             "segments": [
                 {"mode": s.mode, "energy_J": round(s.energy_J, 3), "time_s": round(s.time_s, 3),
-                 "length_m": round(s.length_m, 3), "waypoints": len(s.waypoints)}
+                 "length_m": round(s.length_m, 3), "turn_J": round(s.turn_J, 3), "turns_rad": round(s.turns_rad, 4),
+                 "waypoints": len(s.waypoints)}
                 for s in self.segments
             ],
             "snapped_m": self.snapped,
@@ -114,11 +129,11 @@ def _traversability(height, grid, energy, traversability):
     return default_traversability(height, grid, [m.traversability for m in energy.modes if m.ground])
 
 
-def _solve(graph: Graph, goal_rc, goal_mask, method):
+def _solve(graph: Graph, goal_rc, goal_mask, method, lat: Lattice | None = None):
     m, _, h, w = graph.move.shape
     gv = goal_values((m, h, w), jnp.asarray(goal_rc), jnp.asarray(goal_mask))
     t0 = time.perf_counter()
-    v, rounds = solve_value(graph.move, graph.switch, gv, method=method or default_method((h, w)))
+    v, rounds = solve_value(graph.move, graph.switch, gv, method=method or default_method((h, w)), lattice=lat)
     v = np.asarray(v)
     return v, int(rounds), time.perf_counter() - t0
 
@@ -126,26 +141,38 @@ def _solve(graph: Graph, goal_rc, goal_mask, method):
 def _assemble(value, graph, energy, grid, states, graph_cost, prune, **meta) -> Plan:
     z, allowed = np.asarray(graph.z), np.asarray(graph.allowed)
     segments, events = build_segments(states, grid, energy, z, allowed, np.asarray(graph.switch), prune=prune,
-                                      move=np.asarray(graph.move))
+                                      move=np.asarray(graph.move), layer_mode=np.asarray(graph.layer_mode),
+                                      layer_heading=np.asarray(graph.layer_heading))
     energy_J = sum(s.energy_J for s in segments) + sum(e[2] for e in events)
     path_energy = sum(s.path_energy_J for s in segments) + sum(e[2] for e in events)
     time_s = sum(s.time_s for s in segments) + sum(e[3] for e in events)
     length = sum(s.length_m for s in segments) + sum(e[4] for e in events)
     wps = np.concatenate([s.waypoints for s in segments])
     modes = tuple(s.mode for s in segments for _ in range(len(s.waypoints)))
+    headings = np.concatenate([s.headings for s in segments])
     return Plan(True, float(energy_J), float(time_s), float(length), len(events), wps, modes, tuple(segments),
-                float(graph_cost), value, graph, energy.names, events=tuple(events), path_energy_J=float(path_energy),
-                states=tuple(states), **meta)
+                float(graph_cost), _per_mode(value, graph, energy), graph, energy.names, events=tuple(events),
+                path_energy_J=float(path_energy), states=tuple(states), headings=headings, layer_value=value,
+                turn_J=float(sum(s.turn_J for s in segments)), turns_rad=float(sum(s.turns_rad for s in segments)),
+                **meta)
+
+
+def _per_mode(value, graph, energy) -> np.ndarray:
+    """``(L, H, W)`` layer values -> ``(M, H, W)``: each mode's least value over its layers."""
+    lm = np.asarray(graph.layer_mode)
+    if len(lm) == len(energy.modes):
+        return value
+    return np.stack([value[lm == g].min(axis=0) for g in range(len(energy.modes))])
 
 
 def _unreachable(value, graph, energy, **meta) -> Plan:
-    return Plan(False, float("inf"), float("inf"), float("inf"), 0, np.zeros((0, 3)), (), (), float("inf"), value,
-                graph, energy.names, **meta)
+    return Plan(False, float("inf"), float("inf"), float("inf"), 0, np.zeros((0, 3)), (), (), float("inf"),
+                _per_mode(value, graph, energy), graph, energy.names, layer_value=value, **meta)
 
 
 def plan(height, grid: GridSpec, start_xy, goal_xy, *, energy: EnergyModel | None = None, traversability=None,
          costmap: str = "energy", snap_tolerance_m: float = 0.0, prune: bool = True,
-         method: str | None = None) -> Plan:
+         method: str | None = None, start_heading_rad: float | None = None) -> Plan:
     """Plan the least-energy drive-and-fly path from ``start_xy`` to ``goal_xy`` (world metres).
 
     Args:
@@ -159,16 +186,22 @@ def plan(height, grid: GridSpec, start_xy, goal_xy, *, energy: EnergyModel | Non
             this distance (reported in ``Plan.snapped``); 0 = raise instead.
         method: solver schedule, ``"lines"``, ``"scan"`` or ``"tiles"`` (default: ``solve.default_method``,
             by backend and map size).
+        start_heading_rad: the robot's world yaw at the start (x forward, counter-clockwise): a mode with headings
+            starts in the nearest of its 8 headings. ``None``: any heading (the first turn is free).
     The robot starts on the ground (best ground mode at the start) and, with ``energy.ground_goal``, ends on
-    the ground.
+    the ground, at any heading.
     """
     energy = energy or calibrated_modes()
     height = grid.check_layer(height, "height")
     s_rc, g_rc = _cell(grid, start_xy, "start"), _cell(grid, goal_xy, "goal")
+    if start_heading_rad is not None and not np.isfinite(float(start_heading_rad)):
+        raise ValueError(f"start_heading_rad must be a finite yaw in radians or None, got {start_heading_rad!r}")
     trav = _traversability(height, grid, energy, traversability)
     graph = build_graph(height, grid, energy, trav, preset=costmap)
+    lat = lattice(energy)
     allowed = np.asarray(graph.allowed)
-    ground = np.array([m.ground for m in energy.modes])
+    lm, lh = np.asarray(lat.layer_mode), np.asarray(lat.layer_heading)
+    ground = np.array([m.ground for m in energy.modes])[lm]  # per layer
     ground_ok = allowed[ground].any(axis=0)
     if not ground_ok.any():
         side = min(grid.size)
@@ -180,14 +213,17 @@ def plan(height, grid: GridSpec, start_xy, goal_xy, *, energy: EnergyModel | Non
     s_rc, d = _snap(ground_ok, s_rc, grid, snap_tolerance_m, "start")
     if d:
         snapped["start"] = d
-    goal_mask = ground if energy.ground_goal else np.ones(len(energy.modes), bool)
+    goal_mask = ground if energy.ground_goal else np.ones(len(lm), bool)
     goal_ok = allowed[goal_mask].any(axis=0)
     g_rc, d = _snap(goal_ok, g_rc, grid, snap_tolerance_m, "goal")
     if d:
         snapped["goal"] = d
-    value, rounds, solve_s = _solve(graph, g_rc, goal_mask, method)
+    value, rounds, solve_s = _solve(graph, g_rc, goal_mask, method, lat)
     meta = dict(start_rc=s_rc, goal_rc=g_rc, rounds=rounds, solve_s=solve_s, snapped=snapped)
-    start_vals = np.where(ground & allowed[:, s_rc[0], s_rc[1]], value[:, s_rc[0], s_rc[1]], np.inf)
+    start_layers = ground & allowed[:, s_rc[0], s_rc[1]]
+    if start_heading_rad is not None:
+        start_layers &= (lh < 0) | (lh == nearest_heading(start_heading_rad))
+    start_vals = np.where(start_layers, value[:, s_rc[0], s_rc[1]], np.inf)
     m0 = int(np.argmin(start_vals))
     if not np.isfinite(start_vals[m0]):
         return _unreachable(value, graph, energy, **meta)
@@ -229,9 +265,9 @@ def drone_plan(height, grid: GridSpec, start_xy, goal_xy, *, energy: EnergyModel
     e_extra = mode.takeoff_energy_J(up) + mode.land_energy_J(down)
     wps = np.concatenate([[[*p.waypoints[0, :2], height[s_rc]]], p.waypoints, [[*p.waypoints[-1, :2], height[g_rc]]]])
     seg = Segment(mode.name, wps, p.energy_J + e_extra, p.time_s + (up + down) / mode.speed_mps,
-                  p.length_m + up + down, p.path_energy_J + e_extra)
+                  p.length_m + up + down, p.path_energy_J + e_extra, np.full(len(wps), np.nan))
     return dataclasses.replace(
-        p, energy_J=seg.energy_J, time_s=seg.time_s, length_m=seg.length_m, waypoints=wps,
+        p, energy_J=seg.energy_J, time_s=seg.time_s, length_m=seg.length_m, waypoints=wps, headings=seg.headings,
         path_energy_J=seg.path_energy_J,
         modes=(mode.name,) * len(wps), segments=(seg,), graph_cost_J=p.graph_cost_J + e_extra,
     )
