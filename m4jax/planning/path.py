@@ -224,11 +224,12 @@ def _split_run(run, move, switch, z, resolution, layer_heading) -> _Run:
                 turn_J, length, turns)
 
 
-def _prune(points: np.ndarray, geo: _ModeGeometry, info: _Run | None = None) -> np.ndarray:
+def _prune(points: np.ndarray, geo: _ModeGeometry, info: _Run | None = None, h0: float = np.nan) -> np.ndarray:
     """Indices of the waypoints kept: a waypoint goes where the straight shot from the last kept one stays clear and
     costs no more than the grid path it replaces, both priced by the straight-segment model plus, for a mode with
     headings, ``turn_J_per_rad`` x the heading changes (a shortcut is charged the turns into and out of it,
-    the grid path its turns in place). A shortcut never merges forward and backward moves."""
+    the grid path its turns in place; ``h0``: the yaw at the first point, NaN = free). A shortcut never merges
+    forward and backward moves."""
     n = len(points)
     if n <= 2:
         return np.arange(n)
@@ -238,7 +239,7 @@ def _prune(points: np.ndarray, geo: _ModeGeometry, info: _Run | None = None) -> 
     cum = np.concatenate([[0.0], np.cumsum(step_e)]) + np.cumsum(turn_e)  # cost up to leaving each point
     back = np.zeros(n, bool) if info is None else info.back
     h_out = np.full(n, np.nan) if info is None else info.h_out
-    h_cur = np.nan if info is None else info.h_in[0]
+    h_cur = h0
     kept = [0]
     i = 0
     while i < n - 1:
@@ -277,7 +278,7 @@ def _headings(pts: np.ndarray, back: np.ndarray, h_last: float, ground: bool) ->
 
 def build_segments(states, grid: GridSpec, energy: EnergyModel, z: np.ndarray, allowed: np.ndarray,
                    switch: np.ndarray, prune: bool = True, move: np.ndarray | None = None,
-                   layer_mode=None, layer_heading=None):
+                   layer_mode=None, layer_heading=None, start_yaw: float | None = None):
     """Split extracted states into per-mode segments (pruned), and the switch costs between them.
 
     States are ``(layer, row, col)``; ``layer_mode`` / ``layer_heading`` (``Graph``'s, default: layer = mode, no
@@ -292,8 +293,9 @@ def build_segments(states, grid: GridSpec, energy: EnergyModel, z: np.ndarray, a
     layer_heading = np.full(n_layers, -1) if layer_heading is None else np.asarray(layer_heading)
     segments, events = [], []
     run = [states[0]]
+    h_first = np.nan if start_yaw is None else float(start_yaw)
 
-    def close(run):
+    def close(run, h0):
         layer0 = run[0][0]
         mode = energy.modes[int(layer_mode[layer0])]
         info = _split_run(run, move, switch, z, grid.resolution, layer_heading)
@@ -302,7 +304,7 @@ def build_segments(states, grid: GridSpec, energy: EnergyModel, z: np.ndarray, a
         pts = np.column_stack([xy, z[layer0, rc[:, 0], rc[:, 1]]])
         geo = _ModeGeometry(grid, mode, z[layer0], allowed[layer0])
         heads = mode.ground and mode.headings
-        keep = _prune(pts, geo, info if heads else None) if prune else np.arange(len(pts))
+        keep = _prune(pts, geo, info if heads else None, h0) if prune else np.arange(len(pts))
         pts, back = pts[keep], info.back[keep]
         headings = _headings(pts, back, info.h_out[-1] if heads else np.nan, mode.ground)
         pe = pt = pl = 0.0
@@ -310,7 +312,7 @@ def build_segments(states, grid: GridSpec, energy: EnergyModel, z: np.ndarray, a
             de, dt, dl, _ = geo.segment(a, b)
             pe, pt, pl = pe + de, pt + dt, pl + dl
         if heads:  # the turns the follower makes between the pruned segments (and from the run's first heading)
-            turned = _turn_rad(info.h_in[0], headings[0]) + sum(
+            turned = _turn_rad(h0, headings[0]) + sum(
                 _turn_rad(a, b) for a, b in zip(headings[:-2], headings[1:-1]))
             pe += mode.turn_J_per_rad * turned
             pt += mode.turn_s_per_rad * turned
@@ -324,7 +326,8 @@ def build_segments(states, grid: GridSpec, energy: EnergyModel, z: np.ndarray, a
 
     for prev, cur in zip(states[:-1], states[1:]):
         if layer_mode[cur[0]] != layer_mode[prev[0]]:
-            close(run)
+            close(run, h_first)
+            h_first = np.nan
             a, b, r, c = prev[0], cur[0], cur[1], cur[2]
             ma, mb = energy.modes[int(layer_mode[a])], energy.modes[int(layer_mode[b])]
             sw = next(s for s in energy.switches if s.src == ma.name and s.dst == mb.name)
@@ -335,5 +338,5 @@ def build_segments(states, grid: GridSpec, energy: EnergyModel, z: np.ndarray, a
             run = [cur]
         else:
             run.append(cur)
-    close(run)
+    close(run, h_first)
     return segments, events

@@ -138,11 +138,11 @@ def _solve(graph: Graph, goal_rc, goal_mask, method, lat: Lattice | None = None)
     return v, int(rounds), time.perf_counter() - t0
 
 
-def _assemble(value, graph, energy, grid, states, graph_cost, prune, **meta) -> Plan:
+def _assemble(value, graph, energy, grid, states, graph_cost, prune, start_yaw=None, **meta) -> Plan:
     z, allowed = np.asarray(graph.z), np.asarray(graph.allowed)
     segments, events = build_segments(states, grid, energy, z, allowed, np.asarray(graph.switch), prune=prune,
                                       move=np.asarray(graph.move), layer_mode=np.asarray(graph.layer_mode),
-                                      layer_heading=np.asarray(graph.layer_heading))
+                                      layer_heading=np.asarray(graph.layer_heading), start_yaw=start_yaw)
     energy_J = sum(s.energy_J for s in segments) + sum(e[2] for e in events)
     path_energy = sum(s.path_energy_J for s in segments) + sum(e[2] for e in events)
     time_s = sum(s.time_s for s in segments) + sum(e[3] for e in events)
@@ -229,7 +229,9 @@ def plan(height, grid: GridSpec, start_xy, goal_xy, *, energy: EnergyModel | Non
         return _unreachable(value, graph, energy, **meta)
     goals = {(int(m), *g_rc) for m in np.flatnonzero(goal_mask)}
     states, cost = extract_states(value, np.asarray(graph.move), np.asarray(graph.switch), (m0, *s_rc), goals)
-    return _assemble(value, graph, energy, grid, states, cost, prune, **meta)
+    k0 = int(lh[m0])
+    start_yaw = None if start_heading_rad is None or k0 < 0 else k0 * np.pi / 4
+    return _assemble(value, graph, energy, grid, states, cost, prune, start_yaw=start_yaw, **meta)
 
 
 def drone_plan(height, grid: GridSpec, start_xy, goal_xy, *, energy: EnergyModel | None = None,

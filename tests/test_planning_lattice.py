@@ -1,0 +1,172 @@
+"""The heading lattice: its exposed graph is what the mode rows say, every schedule solves it as scipy's Dijkstra
+does, turns are charged (a closed-form oracle on open ground), plans keep their one metric with headings on."""
+
+import dataclasses
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from _graphs import mixed_terrain
+
+from m4jax.grid import GridSpec
+from m4jax.planning import build_graph, goal_values, plan, solve_value, thesis_modes
+from m4jax.planning.lattice import dense, lattice
+from m4jax.planning.reference import dijkstra_value
+from m4jax.traversability import classical_traversability
+
+TURN_J_PER_RAD = 2.0
+
+
+def _heading_modes(reverse=False, **kw):
+    base = thesis_modes(**kw)
+    drive = dataclasses.replace(base.modes[0], headings=True, turn_J_per_rad=TURN_J_PER_RAD, turn_s_per_rad=1.5,
+                                reverse=reverse, reverse_factor=1.5 if reverse else 1.0)
+    return base.replace(modes=(drive, base.modes[1]))
+
+
+def _graphs(seed, shape=(20, 24), reverse=False):
+    h, trav = mixed_terrain(seed, shape)
+    trav = {"drive": np.minimum(trav, classical_traversability(h, 0.1))}
+    grid = GridSpec(0.1, shape)
+    energy = _heading_modes(reverse, robot_radius_m=0.1)
+    flat = build_graph(h, grid, energy.replace(modes=(thesis_modes().modes[0], energy.modes[1])), trav)
+    return build_graph(h, grid, energy, trav), flat, energy
+
+
+@pytest.mark.parametrize("reverse", [False, True])
+def test_layers_are_what_the_mode_rows_say(reverse):
+    """Layer (drive, k) moves only along DIRS[k] (and back, priced x1.5), turns +-45 deg cost turn_J at allowed
+    cells, morphs join every heading to flight; checked against the heading-free graph of the same map."""
+    g, flat, energy = _graphs(0, reverse=reverse)
+    mv, sw, fm, fs = (np.asarray(a) for a in (g.move, g.switch, flat.move, flat.switch))
+    assert mv.shape == (9, 8, 20, 24) and sw.shape == (9, 9, 20, 24)
+    np.testing.assert_array_equal(np.asarray(g.layer_mode), [0] * 8 + [1])
+    np.testing.assert_array_equal(np.asarray(g.layer_heading), list(range(8)) + [-1])
+    allowed = np.asarray(flat.allowed)[0]
+    turn = TURN_J_PER_RAD * math.pi / 4
+    for k in range(8):
+        for d in range(8):
+            if d == k:
+                _same(mv[k, d], fm[0, d])
+            elif reverse and d == (k + 4) % 8:
+                _same(mv[k, d], fm[0, d] * 1.5)
+            else:
+                assert np.isinf(mv[k, d]).all()
+        for j in range(8):
+            expect = 0.0 if j == k else np.where(allowed, np.float32(turn), np.inf) if (j - k) % 8 in (1, 7) else np.inf
+            _same(sw[k, j], np.broadcast_to(expect, allowed.shape).astype(np.float32))
+        _same(sw[k, 8], fs[0, 1])  # take off from any heading
+        _same(sw[8, k], fs[1, 0])  # land into any heading
+    _same(mv[8], fm[1])
+    # The static lattice covers every finite entry (the solvers skip the rest).
+    lat = lattice(energy)
+    for a in range(9):
+        for d in range(8):
+            assert d in lat.move_dirs[a] or np.isinf(mv[a, d]).all()
+        for b in range(9):
+            assert a == b or (a, b) in lat.switch_pairs or np.isinf(sw[a, b]).all()
+
+
+def _same(a, b):
+    """Equal up to float32 rounding of a differently fused kernel, with the same infinities."""
+    a, b = np.broadcast_arrays(np.asarray(a), np.asarray(b))
+    np.testing.assert_array_equal(np.isinf(a), np.isinf(b))
+    np.testing.assert_allclose(a[np.isfinite(a)], b[np.isfinite(b)], rtol=1e-6)
+
+
+def _check(graph, goal, goal_layers, method, lat, **kw):
+    m, _, h, w = graph.move.shape
+    mask = np.zeros(m, bool)
+    mask[goal_layers] = True
+    v, _ = solve_value(graph.move, graph.switch, goal_values((m, h, w), jnp.array(goal), jnp.array(mask)),
+                       method=method, lattice=lat, **kw)
+    v = np.asarray(v)
+    ref = dijkstra_value(graph.move, graph.switch, goal, goal_layers)
+    fin = np.isfinite(ref)
+    assert (np.isfinite(v) == fin).all(), "reachability differs from Dijkstra"
+    assert fin[:8].sum() > 200, "the heading layers carry a real field"
+    rel = np.abs(v[fin] - ref[fin]) / np.maximum(ref[fin], 1e-6)
+    assert rel.max() <= 1e-5, f"max relative error {rel.max():.2e}"
+    return v
+
+
+@pytest.mark.parametrize("method,seed,reverse", [("lines", 0, False), ("scan", 2, True), ("tiles", 1, True),
+                                                 ("tiles", 2, False)])
+def test_heading_graph_matches_dijkstra(method, seed, reverse):
+    """Every schedule with the lattice's skipping, on random heading maps (ground goal, as plans use): Dijkstra's
+    values; ``lines`` also without the lattice (the generic path on the same graph). One jit per schedule and
+    lattice, shared with the plan tests (same shapes)."""
+    g, _, energy = _graphs(seed, reverse=reverse)
+    rng = np.random.default_rng(200 + seed)
+    goal = (int(rng.integers(20)), int(rng.integers(24)))
+    kw = dict(tile=8, batch=3) if method == "tiles" else {}
+    a = _check(g, goal, list(range(9)), method, lattice(energy), **kw)
+    if method == "lines" and not reverse:
+        np.testing.assert_allclose(a, _check(g, goal, list(range(9)), method, None), rtol=1e-6)
+
+
+def test_dense_lattice_is_no_lattice():
+    g, _, _ = _graphs(3)
+    gv = goal_values((9, 20, 24), jnp.array([10, 12]), jnp.ones(9, bool))
+    a, _ = solve_value(g.move, g.switch, gv, lattice=dense(9))
+    b, _ = solve_value(g.move, g.switch, gv)
+    assert np.array_equal(np.asarray(a), np.asarray(b))
+
+
+def _open_map(shape=(12, 24)):
+    return np.zeros(shape, np.float32), GridSpec(0.1, shape), {"drive": np.ones(shape, np.float32)}
+
+
+@pytest.mark.parametrize("start_heading,turns", [(None, 1), (math.pi, 4), (math.pi / 4, 1)])
+def test_turns_are_charged(start_heading, turns):
+    """Flat open ground, goal 12 cells east and 4 north of the start: every path needs a turn (not on a lattice
+    line), the shortest 8-connected length is 4 sqrt 2 + 8 cells, and one 45 deg turn suffices; facing west it takes
+    4 (3 to NE, then 1 to E). Closed form: length x J/m + turns x turn_J, against the heading-free optimum
+    (no turns charged: the zig-zag and the straight-ish path cost the same there)."""
+    height, grid, trav = _open_map()
+    energy = _heading_modes(robot_radius_m=0.05).restrict(("drive",))
+    start, goal = grid.cell_to_world(np.array([4, 4])), grid.cell_to_world(np.array([8, 16]))
+    p = plan(height, grid, start, goal, energy=energy, traversability=trav, start_heading_rad=start_heading)
+    free = plan(height, grid, start, goal, energy=thesis_modes(robot_radius_m=0.05).restrict(("drive",)),
+                traversability=trav)
+    per_m = energy.modes[0].power_W / energy.modes[0].speed_mps
+    length = (4 * math.sqrt(2) + 8) * 0.1
+    assert free.graph_cost_J == pytest.approx(length * per_m, rel=1e-5)
+    turn = TURN_J_PER_RAD * math.pi / 4
+    assert p.graph_cost_J == pytest.approx(length * per_m + turns * turn, rel=1e-5)
+    assert p.energy_J == pytest.approx(p.graph_cost_J, rel=1e-9)
+    assert p.turns_rad == pytest.approx(turns * math.pi / 4) and p.turn_J == pytest.approx(turns * turn, rel=1e-5)
+    assert p.time_s == pytest.approx(length / energy.modes[0].speed_mps + turns * math.pi / 4 * 1.5, rel=1e-5)
+    assert p.summary()["segments"][0]["turn_J"] == pytest.approx(turns * turn, abs=1e-3)
+    # The waypoints carry the yaw the robot holds leaving each one; the pruned path's energy charges its bends.
+    assert p.headings.shape == (len(p.waypoints),) and np.isfinite(p.headings).all()
+    xy = p.waypoints[:, :2]
+    yaw = np.arctan2(np.diff(xy[:, 1]), np.diff(xy[:, 0]))
+    np.testing.assert_allclose(p.headings[:-1], yaw, atol=1e-9)
+    bends = np.abs((np.diff(yaw) + np.pi) % (2 * np.pi) - np.pi).sum()
+    # The first turn is free without a start heading; else from the start's heading layer.
+    first = 0.0 if start_heading is None else abs((yaw[0] - p.states[0][0] * math.pi / 4 + np.pi) % (2 * np.pi) - np.pi)
+    straight = np.hypot(np.diff(xy[:, 0]), np.diff(xy[:, 1])).sum() * per_m
+    assert p.path_energy_J == pytest.approx(straight + TURN_J_PER_RAD * (bends + first), rel=1e-6)
+    if start_heading is not None:
+        assert p.states[0][0] == round(start_heading / (math.pi / 4)) % 8
+
+
+def test_plan_energy_is_graph_cost_with_headings_on_rough_ground():
+    h, trav = mixed_terrain(4, (20, 24))  # the shapes of the graph tests: their compiled solver serves
+    grid = GridSpec(0.1, (20, 24))
+    energy = _heading_modes(robot_radius_m=0.1)
+    trav = {"drive": np.minimum(trav, classical_traversability(h, 0.1))}
+    p = plan(h, grid, (0.25, 0.25), (2.15, 1.75), energy=energy, traversability=trav, snap_tolerance_m=1.0,
+             method="lines")
+    assert p.reachable
+    assert p.energy_J == pytest.approx(p.graph_cost_J, rel=1e-6)
+    assert p.graph_cost_J == pytest.approx(float(p.layer_value[p.states[0]]), rel=1e-6)
+    assert p.value.shape == (2, 20, 24) and p.layer_value.shape == (9, 20, 24)
+    parts = sum(s.energy_J for s in p.segments) + sum(e[2] for e in p.events)
+    assert p.energy_J == pytest.approx(parts)
+    fly = np.array([m == "fly" for m in p.modes])
+    assert np.isnan(p.headings[fly]).all() and np.isfinite(p.headings[~fly]).all()
+    # A segment is a run of one mode: a turn in place never opens a new one.
+    assert all(a.mode != b.mode for a, b in zip(p.segments[:-1], p.segments[1:]))
