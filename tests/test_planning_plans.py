@@ -35,7 +35,9 @@ def test_maze_stays_on_the_ground_and_ignores_the_pad(plans):
     assert set(m4.modes) == {"drive"} and m4.mode_switches == 0
     assert np.all(m4.waypoints[:, 2] < 0.05)  # never on the 1 m pad
     drive = calibrated_modes().modes[0]  # the default energy model (models/energy_m4.json)
-    assert m4.energy_J == pytest.approx(m4.length_m * drive.power_W / drive.speed_mps, rel=1e-6)  # flat ground
+    # flat ground: driving J/m x length plus the turns in place (8 headings, turn_J_per_rad x radians turned)
+    assert m4.turns_rad > 0 and m4.turn_J == pytest.approx(m4.turns_rad * drive.turn_J_per_rad, rel=1e-6)
+    assert m4.energy_J == pytest.approx(m4.length_m * drive.power_W / drive.speed_mps + m4.turn_J, rel=1e-6)
 
 
 def test_enclosure_flies_over_the_wall(plans):
@@ -122,7 +124,8 @@ def test_cli_json_and_exit_codes(capsys, tmp_path):
                      "--png", str(tmp_path / "p.png"), "--save", str(tmp_path / "p.npz"), "--json"])
     assert code == 0
     saved = np.load(tmp_path / "p.npz", allow_pickle=False)
-    assert saved["move"].shape == (2, 8, 30, 40) and saved["value"].shape == (2, 30, 40)
+    # the default (calibrated) model drives with 8 headings: 8 drive layers + fly; the value is per mode
+    assert saved["move"].shape == (9, 8, 30, 40) and saved["value"].shape == (2, 30, 40)
     assert (tmp_path / "p.png").stat().st_size > 10_000
     assert plan_cli(["--heightmap", str(tmp_path / "m.npz"), "--start", "9,9", "--goal", "1,1"]) == 64  # a start off the map is a usage error (docs/exit-codes.md)
     assert "off the map" in capsys.readouterr().err

@@ -75,6 +75,9 @@ class Config:
     fill_s: float = 0.5
     """Fast solves repeat until about this long is timed (at most 50 repeats): a few solves right after the compile
     are too few for a millisecond GPU solve."""
+    heading_sizes: tuple[int, ...] = (256, 512, 1024, 2048)
+    """Side lengths of the generated maps timed again with 8 drive headings (the calibrated model: drive with
+    turns in place, fly), solver and scipy only; empty: none."""
     seed: int = 0
     """Generator seed of the size-N map is ``seed + N``."""
     resolution: float = 0.1
@@ -103,30 +106,35 @@ class Case:
     start_modes: list[int]
     ground: int
     plan_cost: float
+    lattice: object = None
+    """The graph's static :class:`~m4jax.planning.lattice.Lattice` (heading rows), handed to the solver."""
 
 
-def _case_from_plan(name, height, grid, start, goal, snap, method=None):
+def _case_from_plan(name, height, grid, start, goal, snap, method=None, headings=False):
     import jax.numpy as jnp
 
-    from m4jax.planning import goal_values, plan, thesis_modes
+    from m4jax.planning import calibrated_modes, goal_values, plan, thesis_modes
+    from m4jax.planning.lattice import lattice
     from m4jax.traversability import classical_traversability
 
-    energy = thesis_modes()
+    energy = calibrated_modes(headings=True) if headings else thesis_modes()
     trav = classical_traversability(height, grid.resolution)
     p = plan(height, grid, start, goal, energy=energy, traversability=trav, snap_tolerance_m=snap, method=method)
     move, switch = np.asarray(p.graph.move), np.asarray(p.graph.switch)
     m, _, h, w = move.shape
-    ground = np.array([md.ground for md in energy.modes])
+    ground = np.array([md.ground for md in energy.modes])[np.asarray(p.graph.layer_mode)]
     mask = ground if energy.ground_goal else np.ones(m, bool)
     gv = np.asarray(goal_values((m, h, w), jnp.asarray(p.goal_rc), jnp.asarray(mask)))
     allowed = np.asarray(p.graph.allowed)[:, p.start_rc[0], p.start_rc[1]]
     starts = [int(i) for i in np.flatnonzero(ground & allowed)]
-    return Case(name, move, switch, gv, p.start_rc, starts, int(np.flatnonzero(ground)[0]), p.graph_cost_J)
+    return Case(name, move, switch, gv, p.start_rc, starts, int(np.flatnonzero(ground)[0]), p.graph_cost_J,
+                lattice(energy) if headings else None)
 
 
-def generated_case(n: int, cfg: Config, method: str | None = None) -> Case:
+def generated_case(n: int, cfg: Config, method: str | None = None, headings: bool = False) -> Case:
     """The graph of a generated ``(n, n)`` map at ``cfg.resolution``; ``method``: the solver ``plan`` uses to
-    build it (default: the default)."""
+    build it (default: the default); ``headings``: the calibrated model with 8 drive headings instead of the
+    thesis's two heading-free modes."""
     from m4jax.grid import GridSpec
     from m4jax.terrain.generate import generate
 
@@ -134,8 +142,9 @@ def generated_case(n: int, cfg: Config, method: str | None = None) -> Case:
     height = generate(cfg.seed + n, (n, n), cfg.resolution)
     side = n * cfg.resolution
     # Start and goal near opposite corners, snapped to the nearest drivable cell.
-    return _case_from_plan(f"generated {n}²", height, grid, (0.05 * side, 0.05 * side), (0.95 * side, 0.95 * side),
-                           snap=0.2 * side, method=method)
+    return _case_from_plan(f"generated {n}²" + (" (8 headings)" if headings else ""), height, grid,
+                           (0.05 * side, 0.05 * side), (0.95 * side, 0.95 * side), snap=0.2 * side, method=method,
+                           headings=headings)
 
 
 def scenario_case(name: str) -> Case:
@@ -197,7 +206,7 @@ def measure(case: Case, cfg: Config, methods, python_est: dict) -> dict:
         key = f"solver_{method}"
 
         def solve(method=method):
-            return jax.block_until_ready(solve_value(move_j, switch_j, gv_j, method=method))
+            return jax.block_until_ready(solve_value(move_j, switch_j, gv_j, method=method, lattice=case.lattice))
 
         (v, rounds), compile_and_run = _timed_once(solve)
         # The compile run says nothing of a solve's length; one more run does (and warms the clocks). A run that
@@ -338,6 +347,8 @@ def report(results: list[dict], methods, cfg: Config, backend: str, meta: dict |
     head += ["scipy build ms", "scipy solve ms"]
     rows = []
     for r in results:
+        if r.get("headings"):
+            continue
         row = [r["map"], f"{r['modes']}×{r['shape'][0]}×{r['shape'][1]}"]
         for m in methods:
             k = f"solver_{m}"
@@ -352,6 +363,8 @@ def report(results: list[dict], methods, cfg: Config, backend: str, meta: dict |
             "Python A* s", "A* expanded", "A* err", "pyastar2d ms", "pyastar2d path J / optimum J"]
     rows = []
     for r in results:
+        if r.get("headings"):
+            continue
         pa = r.get("pyastar2d_path_J")
         rows.append([
             r["map"],
@@ -372,7 +385,7 @@ def report(results: list[dict], methods, cfg: Config, backend: str, meta: dict |
               markdown_table(head, rows), ""]
 
     # The published figures of ANCHORS, beside the nearest row of this run.
-    by_n = {r["shape"][0]: r for r in results if r["map"].startswith("generated")}
+    by_n = {r["shape"][0]: r for r in results if r["map"].startswith("generated") and not r.get("headings")}
     arows = []
     cal = meta.get("calibration")
     if cal and backend == "cpu":
@@ -407,6 +420,26 @@ def report(results: list[dict], methods, cfg: Config, backend: str, meta: dict |
             for label, anchor in pairs:
                 arows.append([f"{label} vs solver `{m}` ({backend}, 1024², 2 modes)", _ms(anchor), _ms(ours),
                               f"{ours / anchor:.2f}×" if ours else "–"])
+    heads = [r for r in results if r.get("headings")]
+    if heads:
+        head = ["map", "states"]
+        for m in methods:
+            head += [f"`{m}` first call s", f"`{m}` warm ms", "rounds", "ratio vs scipy", "max rel err"]
+        head += ["scipy build ms", "scipy solve ms"]
+        rows = []
+        for r in heads:
+            row = [r["map"], f"{r['modes']}×{r['shape'][0]}×{r['shape'][1]}"]
+            for m in methods:
+                k = f"solver_{m}"
+                s, sc = r.get(k + "_s"), r.get("scipy_solve_s")
+                row += [_sec(r.get(k + "_first_s")), _ms(s), r.get(k + "_rounds", "–"),
+                        f"{s / sc:.2f}×" if s and sc else "–", _err(r.get(k + "_err"), r.get(k + "_reach_diff"))]
+            row += [_ms(r.get("scipy_build_s")), _ms(r.get("scipy_solve_s"))]
+            rows.append(row)
+        lines += ["**Heading lattice** (the calibrated model: drive with 8 headings and turns in place, fly heading-free: "
+                  "9 layers; the solver skips what the static lattice rules out; the same graph for scipy). 'first "
+                  "call' is compile + first solve on the new shape; 'warm' the median of the repeats.", "",
+                  markdown_table(head, rows), ""]
     if arows:
         lines += ["**Anchors** (published figures; ratio = ours / anchor)", "",
                   markdown_table(["anchor", "anchor ms", "ours ms", "ratio"], arows), ""]
@@ -446,12 +479,13 @@ def main(argv: list[str] | None = None) -> int:
 
     if cfg.quick:
         cfg = dataclasses.replace(cfg, sizes=tuple(s for s in cfg.sizes if s <= 512) or (256,),
+                                  heading_sizes=tuple(s for s in cfg.heading_sizes if s <= 256),
                                   wavefront_limit_s=min(cfg.wavefront_limit_s, 10.0),
                                   python_limit_s=min(cfg.python_limit_s, 10.0), repeat=1, fill_s=0.0)
     methods = tuple(cfg.methods) or (("lines", "tiles") if default_method() == "lines" else (default_method(),))
     known = ("scipy", "wavefront", "python", "astar", "pyastar2d")
     bad = [m for m in methods if m not in ("lines", "scan", "tiles")] + [b for b in cfg.baselines if b not in known]
-    if bad or not cfg.sizes and not cfg.scenarios or any(n < 2 for n in cfg.sizes):
+    if bad or not cfg.sizes and not cfg.scenarios or any(n < 2 for n in cfg.sizes + tuple(cfg.heading_sizes)):
         print(f"m4jax bench planner: bad option(s) {bad or cfg.sizes}: methods are lines/scan/tiles, baselines "
               f"{'/'.join(known)}, sizes >= 2", file=sys.stderr)
         return 2
@@ -461,6 +495,7 @@ def main(argv: list[str] | None = None) -> int:
         from m4jax.terrain.scenarios import SCENARIOS
 
         cases += [("scenario", s) for s in SCENARIOS]
+    cases += [("headings", n) for n in sorted(cfg.heading_sizes)]
     if "scipy" in cfg.baselines:  # pay scipy.sparse's import and first-call costs outside the timings
         from m4jax.planning import reference
 
@@ -471,8 +506,14 @@ def main(argv: list[str] | None = None) -> int:
     results, python_est = [], {}
     for kind, arg in cases:
         t0 = time.perf_counter()
-        case = generated_case(arg, cfg) if kind == "size" else scenario_case(arg)
-        r = measure(case, cfg, methods, python_est if kind == "size" else {})
+        if kind == "headings":
+            case = generated_case(arg, cfg, headings=True)
+            r = measure(case, dataclasses.replace(cfg, baselines=tuple(b for b in cfg.baselines if b == "scipy")),
+                        methods, {})
+            r["headings"] = True
+        else:
+            case = generated_case(arg, cfg) if kind == "size" else scenario_case(arg)
+            r = measure(case, cfg, methods, python_est if kind == "size" else {})
         r["case_wall_s"] = time.perf_counter() - t0
         results.append(r)
         print(f"[bench planner] {r['map']}: done in {r['case_wall_s']:.1f} s", flush=True)

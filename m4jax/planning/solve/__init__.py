@@ -8,7 +8,7 @@ reached from V = inf by monotone relaxation; since all costs are >= 0 the fixed 
 distance (what Dijkstra computes). Three schedules reach the same fixed point, each in its own module:
 
 * ``"lines"`` (:mod:`.lines`; default on the CPU below ``TILES_MIN_CELLS``): rounds of four Gauss-Seidel sweeps
-  over whole map lines.
+  over whole map lines (:mod:`.lines_lattice` with a heading lattice: each sweep over the layers that move in it).
 * ``"scan"`` (:mod:`.scan`; default on accelerators other than GPUs below ``GPU_TILES_MIN_CELLS``): every sweep
   fully parallel, by associative (min, +) scans.
 * ``"tiles"`` (:mod:`.tiles`; default on GPUs, and from ``TILES_MIN_CELLS`` on the CPU): the map cut into tiles
@@ -28,6 +28,7 @@ import jax.numpy as jnp
 
 from m4jax.planning.lattice import Lattice
 from m4jax.planning.solve.lines import solve_lines
+from m4jax.planning.solve.lines_lattice import solve_lines_lattice
 from m4jax.planning.solve.relax import INF, KEY_ORDER, relax_switches
 from m4jax.planning.solve.scan import solve_scan
 from m4jax.planning.solve.tiles import KERNEL_DEFAULT, KernelOptions, solve_tiles
@@ -72,7 +73,11 @@ def solve_value(move, switch, goal_value, *, method: str = "lines", max_rounds: 
         raise ValueError(f"unknown method {method!r}; use 'lines', 'scan' or 'tiles'")
     v0 = jnp.asarray(goal_value, jnp.float32)
     v0 = relax_switches(v0, switch, pairs=None if lattice is None else lattice.switch_pairs)
-    return (solve_lines if method == "lines" else solve_scan)(move, switch, v0, max_rounds, lattice)
+    if method == "scan":
+        return solve_scan(move, switch, v0, max_rounds, lattice)
+    if lattice is not None:
+        return solve_lines_lattice(move, switch, v0, max_rounds, lattice)
+    return solve_lines(move, switch, v0, max_rounds)
 
 
 TILES_MIN_CELLS = 384 * 384

@@ -40,25 +40,10 @@ def _swap_lines(x, m: int):
     return jnp.concatenate([x[:, i * k : (i + 1) * k].T for i in range(m)], axis=1)
 
 
-_SWEEP_DIRS = (((1, -1), (1, 0), (1, 1)), ((-1, -1), (-1, 0), (-1, 1)), ((-1, 1), (0, 1), (1, 1)),
-               ((-1, -1), (0, -1), (1, -1)))
-"""The three moves each of the four sweeps relaxes (rows down, rows up, columns right, columns left)."""
-
-
-def _offsets(lattice) -> tuple[tuple[tuple[int, ...], ...], ...] | None:
-    """Per sweep, per layer, which of its three moves (0, 1, 2 = lo, mid, hi) can be finite; ``None``: all."""
-    if lattice is None:
-        return None
-    idx = {d: i for i, d in enumerate(DIRS)}
-    return tuple(tuple(tuple(o for o, d in enumerate(dirs) if idx[d] in lattice.move_dirs[a])
-                       for a in range(lattice.n_layers)) for dirs in _SWEEP_DIRS)
-
-
-def _line_weights(move, switch, lattice=None):
+def _line_weights(move, switch):
     """Costs of the four line sweeps, arranged once per solve as contiguous ``(n_lines, M*K)`` arrays: per sweep
     the weights to the neighbour at k-1, k, k+1 on the line just updated, and for the first sweep of each pair
-    the switch costs a -> a+delta (delta = 1..M-1), or with a ``lattice`` those of its ``sweep_order`` pairs,
-    ``(n_lines, K)`` each."""
+    the switch costs a -> a+delta (delta = 1..M-1)."""
     m, _, h, w = move.shape
     idx = {d: i for i, d in enumerate(DIRS)}
     # Line reads roll around the line ends; moves that leave the map must weigh inf for that to be harmless.
@@ -72,21 +57,14 @@ def _line_weights(move, switch, lattice=None):
         nb = tuple(_to_lines(move[:, idx[d]], axis) for d in dirs)
         sweeps.append((nb, ()))
     for i, axis in ((0, 1), (2, 2)):  # one morph pass per sweep pair (see _sweep_pair): its layout's switches
-        if lattice is None:
-            sw = tuple(
-                _to_lines(jnp.stack([switch[a, (a + delta) % m] for a in range(m)]), axis) for delta in range(1, m)
-            )
-        else:
-            cache = {}
-            for a, b in lattice.sweep_order():
-                if (a, b) not in cache:
-                    cache[(a, b)] = _to_lines(switch[a, b][None], axis)
-            sw = tuple(cache[p] for p in lattice.sweep_order())
+        sw = tuple(
+            _to_lines(jnp.stack([switch[a, (a + delta) % m] for a in range(m)]), axis) for delta in range(1, m)
+        )
         sweeps[i] = (sweeps[i][0], sw)
     return sweeps
 
 
-def _sweep_pair(v, w_dn, w_up, k: int, plan=None):
+def _sweep_pair(v, w_dn, w_up, k: int):
     """Two Gauss-Seidel sweeps over lines, descending and ascending, interleaved in one loop (step i relaxes
     line n-1-i from the line after it and line i from the line before, each by its three moves), then one
     relaxation across modes over the whole array.
@@ -101,41 +79,23 @@ def _sweep_pair(v, w_dn, w_up, k: int, plan=None):
     (u_lo, u_mid, u_hi), _ = w_up
     n = v.shape[0]
     inf1 = jnp.full((1,), INF, v.dtype)
-    plan_dn, plan_up, pairs = (None, None, None) if plan is None else plan
 
-    def relax(out, r, r_from, first, lo, mid, hi, offsets):
-        x = jax.lax.dynamic_index_in_dim(out, r, keepdims=False)
+    def relax(out, r, r_from, first, lo, mid, hi):
+        x, lo, mid, hi = (jax.lax.dynamic_index_in_dim(a, r, keepdims=False) for a in (out, lo, mid, hi))
         nxt = jnp.where(first, INF, jax.lax.dynamic_index_in_dim(out, r_from, keepdims=False))  # none before line 0
         left, right = jnp.concatenate([inf1, nxt[:-1]]), jnp.concatenate([nxt[1:], inf1])
-        if offsets is None:
-            lo, mid, hi = (jax.lax.dynamic_index_in_dim(a, r, keepdims=False) for a in (lo, mid, hi))
-            y = jnp.minimum(x, jnp.minimum(jnp.minimum(lo + left, mid + nxt), hi + right))
-        else:  # per layer only the moves its lattice allows (a heading layer has at most one per sweep)
-            blocks = []
-            for a, offs in enumerate(offsets):
-                sl = slice(a * k, (a + 1) * k)
-                y_a = x[sl]
-                for o in offs:
-                    w_o = jax.lax.dynamic_index_in_dim((lo, mid, hi)[o], r, keepdims=False)[sl]
-                    y_a = jnp.minimum(y_a, w_o + (left, nxt, right)[o][sl])
-                blocks.append(y_a)
-            y = jnp.concatenate(blocks)
+        y = jnp.minimum(x, jnp.minimum(jnp.minimum(lo + left, mid + nxt), hi + right))
         return jax.lax.dynamic_update_index_in_dim(out, y, r, 0)
 
     def body(i, out):
         first = i == 0
-        out = relax(out, n - 1 - i, jnp.minimum(n - i, n - 1), first, d_lo, d_mid, d_hi, plan_dn)
-        return relax(out, i, jnp.maximum(i - 1, 0), first, u_lo, u_mid, u_hi, plan_up)
+        out = relax(out, n - 1 - i, jnp.minimum(n - i, n - 1), first, d_lo, d_mid, d_hi)
+        return relax(out, i, jnp.maximum(i - 1, 0), first, u_lo, u_mid, u_hi)
 
     out = jax.lax.fori_loop(0, n, body, v)
-    if pairs is None:
-        for delta, s_d in enumerate(sw, start=1):
-            out = jnp.minimum(out, s_d + jnp.roll(out, -delta * k, axis=1))
-        return out
-    blocks = [out[:, a * k : (a + 1) * k] for a in range(out.shape[1] // k)]
-    for (a, b), s_ab in zip(pairs, sw):  # Gauss-Seidel over the lattice's pairs, in its sweep order
-        blocks[a] = jnp.minimum(blocks[a], s_ab + blocks[b])
-    return jnp.concatenate(blocks, axis=1)
+    for delta, s_d in enumerate(sw, start=1):
+        out = jnp.minimum(out, s_d + jnp.roll(out, -delta * k, axis=1))
+    return out
 
 
 def _isolated_swap(x, m: int, one):
@@ -148,31 +108,26 @@ def _isolated_swap(x, m: int, one):
     return flat.reshape(k, m * n)
 
 
-def _round_lines(x, pre, m: int, one, lattice=None):
+def _round_lines(x, pre, m: int, one):
     """One round of four sweeps, from row lines ``(H, M*W)`` to row lines."""
     down, up, right, left = pre
     h, w = x.shape[0], x.shape[1] // m
-    offs = _offsets(lattice)
-    pairs = None if lattice is None else lattice.sweep_order()
-    x = _sweep_pair(x, down, up, k=w, plan=None if offs is None else (offs[0], offs[1], pairs))
+    x = _sweep_pair(x, down, up, k=w)
     x = _isolated_swap(x, m, one)
-    x = _sweep_pair(x, right, left, k=h, plan=None if offs is None else (offs[2], offs[3], pairs))
+    x = _sweep_pair(x, right, left, k=h)
     return _isolated_swap(x, m, one)
 
 
-def solve_lines(move, switch, v0, max_rounds: int, lattice=None):
+def solve_lines(move, switch, v0, max_rounds: int):
     """Rounds of four sweeps from ``v0`` until one changes nothing (or ``max_rounds`` ran).
 
     Args:
         move: ``(M, 8, H, W)`` move costs; switch: ``(M, M, H, W)`` switch costs (inf = forbidden).
         v0: ``(M, H, W)`` float32 initial values (morphs already relaxed once).
-        lattice: optional static :class:`~m4jax.planning.lattice.Lattice`: moves and switches it rules out are
-            not read.
     Returns:
         ``(value (M, H, W), rounds)``.
     """
     m = move.shape[0]
-    pre = _line_weights(move, switch, lattice)
-    v, rounds = iterate(lambda x, k: _round_lines(x, pre, m, jnp.minimum(k, 0) + 1, lattice), _to_lines(v0, 1),
-                        max_rounds)
+    pre = _line_weights(move, switch)
+    v, rounds = iterate(lambda x, k: _round_lines(x, pre, m, jnp.minimum(k, 0) + 1), _to_lines(v0, 1), max_rounds)
     return _from_lines(v, m, 1), rounds

@@ -105,9 +105,10 @@ def _best_step(x, w8, sw):
     return best, xi
 
 
-def _prepare(move, switch, tile: int):
+def _prepare(move, switch, tile: int, lattice=None):
     """Weights of every tile's window (one-cell halo, inf at halo positions), tile-major (nT, S, M, S) with
-    lines on axis 1, so a batch of tiles is one gather of whole blocks."""
+    lines on axis 1, so a batch of tiles is one gather of whole blocks. With a ``lattice`` the switch weights are
+    its pairs' (:func:`.tiles_lattice.prepare`) and the dense per-offset ones are not built."""
     m, _, h, w = move.shape
     t, s = tile, tile + 2
     ny, nx = -(-h // t), -(-w // t)
@@ -132,7 +133,7 @@ def _prepare(move, switch, tile: int):
 
     def windows(a, win=None):  # -> (nT, S lines, M, S), halo positions inf: slices and reshapes, no gather
         win = jnp.where(interior[:, None, :], halos(a) if win is None else win, INF)
-        return jnp.transpose(win, (1, 3, 2, 0, 4)).reshape(ny * nx, s, m, s)
+        return jnp.transpose(win, (1, 3, 2, 0, 4)).reshape(ny * nx, s, -1, s)
 
     def transposed(win):  # column sweeps: the same window with rows and columns swapped
         return jnp.swapaxes(win, 1, 3)
@@ -150,6 +151,11 @@ def _prepare(move, switch, tile: int):
                 line = win[..., 0 if side == "left" else s - 1]  # (M, ny, S, nx)
                 ring.append(jnp.transpose(line, (1, 3, 0, 2)).reshape(ny * nx, m, s))
     wc = tuple(tuple(transposed(w8[_IDX[d]]) for d in _COL_DIRS[k]) for k in (1, -1))
+    if lattice is not None:
+        from m4jax.planning.solve.tiles_lattice import prepare
+
+        lat = prepare(mv, switch, pad, lattice, windows, transposed)
+        return w8, (), lat, (), jnp.stack(ring, axis=1), ny, nx
     sw = [windows(jnp.pad(jnp.stack([switch[a, (a + d) % m] for a in range(m)]), ((0, 0),) + pad,
                           constant_values=INF)) for d in range(1, m)]  # (M, Hp, Wp) each
     return w8, wc, tuple(sw), tuple(transposed(a) for a in sw), jnp.stack(ring, axis=1), ny, nx
@@ -324,7 +330,8 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
                  lattice=None):
     m, _, h, w = move.shape
     t = tile
-    w8, wc, swr, swc, ring, ny, nx = _prepare(move, switch, t)
+    lattice = None if kernel else lattice  # the kernel reads the dense arrays
+    w8, wc, swr, swc, ring, ny, nx = _prepare(move, switch, t, lattice)
     nt = ny * nx
     p = min(batch, nt)
     nb = {k: jnp.asarray(v) for k, v in _neighbours(ny, nx).items()}
@@ -355,9 +362,16 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
         w8_b, wc_b, swr_b, swc_b, ring_b = take((w8, wc, swr, swc, ring), idx)
         wr_b = tuple(tuple(w8_b[_IDX[d]] for d in _ROW_DIRS[k]) for k in (1, -1))  # the row sweeps' six
         x = x0
-        for _ in range(local_rounds):
-            x = _local_round(x, wr_b, wc_b, swr_b, swc_b, unroll)
-        best, xi = _best_step(x, w8_b, swr_b)
+        if lattice is not None:
+            from m4jax.planning.solve import tiles_lattice as tl
+
+            for _ in range(local_rounds):
+                x = tl.local_round(x, swr_b, lattice, unroll)
+            best, xi = tl.best_step(x, w8_b, swr_b, lattice)
+        else:
+            for _ in range(local_rounds):
+                x = _local_round(x, wr_b, wc_b, swr_b, swc_b, unroll)
+            best, xi = _best_step(x, w8_b, swr_b)
         left = jnp.min(jnp.where(best < xi, best, INF), axis=(1, 2, 3))  # (P,) inf = at its fixed point
         nbk = _neighbour_keys(_ring_gain(x0, x, ring_b), x.shape[1])
         keys = jnp.stack([left] + [nbk[d] for d in KEY_ORDER], axis=1)  # (P, 9): own key, then KEY_ORDER
