@@ -170,3 +170,22 @@ def test_plan_energy_is_graph_cost_with_headings_on_rough_ground():
     assert np.isnan(p.headings[fly]).all() and np.isfinite(p.headings[~fly]).all()
     # A segment is a run of one mode: a turn in place never opens a new one.
     assert all(a.mode != b.mode for a, b in zip(p.segments[:-1], p.segments[1:]))
+
+
+def test_padding_to_a_bucket_is_exact():
+    """GPU solves pad maps to a few shapes with forbidden cells (one compiled kernel per bucket): the values on
+    the map are the unpadded graph's, the padding unreachable."""
+    from m4jax.planning.solve import bucket_shape, pad_graph
+
+    assert bucket_shape((120, 240)) == (128, 256) and bucket_shape((1024, 1000)) == (1024, 1024)
+    rng = np.random.default_rng(7)
+    m, h, w = 2, 12, 9
+    move = rng.uniform(0.1, 1.0, (m, 8, h, w)).astype(np.float32)  # finite moves off the map's edge too
+    switch = rng.uniform(0.5, 2.0, (m, m, h, w)).astype(np.float32)
+    switch[[0, 1], [0, 1]] = 0.0
+    gv = goal_values((m, h, w), jnp.array([3, 4]), jnp.array([True, False]))
+    padded = pad_graph(jnp.asarray(move), jnp.asarray(switch), gv, (16, 12))
+    v, _ = solve_value(*padded, method="lines")
+    v = np.asarray(v)
+    np.testing.assert_allclose(v[:, :h, :w], dijkstra_value(move, switch, (3, 4), [0]), rtol=1e-5)
+    assert np.isinf(v[:, h:]).all() and np.isinf(v[:, :, w:]).all()

@@ -208,6 +208,7 @@ def measure(case: Case, cfg: Config, methods, python_est: dict) -> dict:
         def solve(method=method):
             return jax.block_until_ready(solve_value(move_j, switch_j, gv_j, method=method, lattice=case.lattice))
 
+        jax.clear_caches()  # building the case planned with the default method: compile afresh for 'first call'
         (v, rounds), compile_and_run = _timed_once(solve)
         # The compile run says nothing of a solve's length; one more run does (and warms the clocks). A run that
         # long gets one timed run, and this one is it.

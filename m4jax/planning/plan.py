@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import time
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -14,7 +15,7 @@ from m4jax.planning.costmap import Graph, build_graph
 from m4jax.planning.lattice import Lattice, lattice, nearest_heading
 from m4jax.planning.modes import EnergyModel
 from m4jax.planning.path import Segment, build_segments, extract_states
-from m4jax.planning.solve import default_method, goal_values, solve_value
+from m4jax.planning.solve import bucket_shape, default_method, goal_values, pad_graph, solve_value
 
 
 @dataclasses.dataclass(frozen=True)
@@ -132,9 +133,13 @@ def _traversability(height, grid, energy, traversability):
 def _solve(graph: Graph, goal_rc, goal_mask, method, lat: Lattice | None = None):
     m, _, h, w = graph.move.shape
     gv = goal_values((m, h, w), jnp.asarray(goal_rc), jnp.asarray(goal_mask))
+    method = method or default_method((h, w))
     t0 = time.perf_counter()
-    v, rounds = solve_value(graph.move, graph.switch, gv, method=method or default_method((h, w)), lattice=lat)
-    v = np.asarray(v)
+    move, switch = graph.move, graph.switch
+    if method == "tiles" and jax.default_backend() == "gpu":  # one compiled kernel per bucket of map shapes
+        move, switch, gv = pad_graph(move, switch, gv, bucket_shape((h, w)))
+    v, rounds = solve_value(move, switch, gv, method=method, lattice=lat)
+    v = np.asarray(v)[:, :h, :w]
     return v, int(rounds), time.perf_counter() - t0
 
 

@@ -34,8 +34,8 @@ from m4jax.planning.solve.scan import solve_scan
 from m4jax.planning.solve.tiles import KERNEL_DEFAULT, KernelOptions, solve_tiles
 
 __all__ = [
-    "GPU_TILES_MIN_CELLS", "INF", "KERNEL_DEFAULT", "KEY_ORDER", "KernelOptions", "TILES_MIN_CELLS",
-    "default_method", "goal_values", "relax_switches", "solve_tiles", "solve_value",
+    "GPU_BUCKETS", "GPU_TILES_MIN_CELLS", "INF", "KERNEL_DEFAULT", "KEY_ORDER", "KernelOptions", "TILES_MIN_CELLS",
+    "bucket_shape", "default_method", "goal_values", "pad_graph", "relax_switches", "solve_tiles", "solve_value",
 ]
 
 
@@ -101,6 +101,33 @@ def default_method(shape_hw: tuple[int, int] | None = None) -> str:
     if jax.default_backend() != "cpu":
         return "tiles" if cells >= GPU_TILES_MIN_CELLS else "scan"
     return "tiles" if cells >= TILES_MIN_CELLS else "lines"
+
+
+GPU_BUCKETS = (128, 192, 256, 384, 512, 768, 1024, 1536, 2048, 3072, 4096)
+"""Map sides (cells) that :func:`bucket_shape` rounds up to on GPUs: every map within one bucket shares one compiled
+tile kernel (a kernel compiles for a minute or more per shape). Consecutive sizes differ by 1.33-1.5x."""
+
+
+def bucket_shape(shape_hw: tuple[int, int]) -> tuple[int, int]:
+    """The padded ``(H, W)`` a GPU solve of a ``shape_hw`` map runs on: each side rounded up to the next of
+    ``GPU_BUCKETS`` (beyond the last, to a multiple of it). Padding cells are forbidden (inf costs, inf values),
+    so the values on the map are exactly those of the unpadded graph."""
+    def up(n: int) -> int:
+        for b in GPU_BUCKETS:
+            if n <= b:
+                return b
+        return -(-n // GPU_BUCKETS[-1]) * GPU_BUCKETS[-1]
+
+    return up(int(shape_hw[0])), up(int(shape_hw[1]))
+
+
+def pad_graph(move, switch, goal_value, shape_hw: tuple[int, int]):
+    """``move``, ``switch``, ``goal_value`` padded on the bottom and right to ``shape_hw`` with inf (forbidden)
+    cells: an exact embedding of the graph (no finite edge touches a padding cell)."""
+    h, w = move.shape[-2:]
+    pad = ((0, shape_hw[0] - h), (0, shape_hw[1] - w))
+    lead = lambda x: ((0, 0),) * (x.ndim - 2)  # noqa: E731
+    return tuple(jnp.pad(x, lead(x) + pad, constant_values=INF) for x in (move, switch, goal_value))
 
 
 def goal_values(shape_mhw, goal_rc, goal_modes_mask):

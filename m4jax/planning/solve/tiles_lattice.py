@@ -11,7 +11,7 @@ import jax.numpy as jnp
 
 from m4jax.planning.costmap import DIRS
 from m4jax.planning.solve.relax import INF
-from m4jax.planning.solve.tiles import _COL_DIRS, _IDX, _ROW_DIRS, _sweep
+from m4jax.planning.solve.window_sweep import _COL_DIRS, _IDX, _ROW_DIRS, _sweep
 
 SWEEPS = ((_ROW_DIRS[1], True), (_ROW_DIRS[-1], False), (_COL_DIRS[1], True), (_COL_DIRS[-1], False))
 """The window sweeps in order: their three moves and whether a line reads the one after it."""
