@@ -48,6 +48,9 @@ ANCHORS = {
     # The sweep prototype on an H100, 1024^2 terrain (17 rounds), and the 5 ms target at 1024^2.
     "gpu_prototype_1024_ms": 9.7,
     "gpu_target_1024_ms": 5.0,
+    # Target with 8 drive headings (9 layers) at 1024^2 on an H100, and for a first call on a new shape.
+    "gpu_heading_target_1024_ms": 20.0,
+    "gpu_first_call_target_s": 10.0,
 }
 
 
@@ -441,6 +444,16 @@ def report(results: list[dict], methods, cfg: Config, backend: str, meta: dict |
                   "9 layers; the solver skips what the static lattice rules out; the same graph for scipy). 'first "
                   "call' is compile + first solve on the new shape; 'warm' the median of the repeats.", "",
                   markdown_table(head, rows), ""]
+    h1k = next((r for r in heads if r["shape"][0] == 1024), None)
+    if h1k and backend != "cpu":
+        for m in methods:
+            ours, first = h1k.get(f"solver_{m}_s"), h1k.get(f"solver_{m}_first_s")
+            arows.append([f"target: H100 ≤ 20 ms at 1024², 2 modes with 8 ground headings vs solver `{m}`",
+                          _ms(ANCHORS["gpu_heading_target_1024_ms"] / 1e3), _ms(ours),
+                          f"{ours / (ANCHORS['gpu_heading_target_1024_ms'] / 1e3):.2f}×" if ours else "–"])
+            arows.append([f"target: first call ≤ 10 s on a new shape vs solver `{m}` (1024², 8 headings)",
+                          _ms(ANCHORS["gpu_first_call_target_s"]), _ms(first),
+                          f"{first / ANCHORS['gpu_first_call_target_s']:.2f}×" if first else "–"])
     if arows:
         lines += ["**Anchors** (published figures; ratio = ours / anchor)", "",
                   markdown_table(["anchor", "anchor ms", "ours ms", "ratio"], arows), ""]

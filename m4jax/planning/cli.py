@@ -42,6 +42,9 @@ class EnergyArgs:
     """Thesis model only: fraction of m g dz the motors turn into height (default 0.5); 0 makes climbing free."""
     clearance_m: float = 0.5
     robot_radius_m: float = 0.35
+    headings: bool = True
+    """Calibrated model only: drive over 8 headings with turns in place priced (``--energy.no-headings``: the
+    heading-free graph)."""
 
     def model(self):
         geo = dict(clearance_m=self.clearance_m, robot_radius_m=self.robot_radius_m)
@@ -54,7 +57,7 @@ class EnergyArgs:
         if self.climb_efficiency is not None:
             raise ValueError("--energy.climb-efficiency applies to --energy.name thesis only (the calibrated model "
                              "has measured climb costs)")
-        e = calibrated_modes(**geo)
+        e = calibrated_modes(headings=self.headings, **geo)
         power = {"drive": self.drive_power_W, "fly": self.fly_power_W}
         modes = tuple(dataclasses.replace(
             m, **({"power_W": power[m.name]} if power.get(m.name) is not None else {}),

@@ -271,10 +271,11 @@ def drone_plan(height, grid: GridSpec, start_xy, goal_xy, *, energy: EnergyModel
     down = max(float(z[g_rc] - height[g_rc]), 0.0)
     e_extra = mode.takeoff_energy_J(up) + mode.land_energy_J(down)
     wps = np.concatenate([[[*p.waypoints[0, :2], height[s_rc]]], p.waypoints, [[*p.waypoints[-1, :2], height[g_rc]]]])
+    no_heading = np.full(len(wps), np.nan)  # flight is heading-free
     seg = Segment(mode.name, wps, p.energy_J + e_extra, p.time_s + (up + down) / mode.speed_mps,
-                  p.length_m + up + down, p.path_energy_J + e_extra, np.full(len(wps), np.nan))
+                  p.length_m + up + down, p.path_energy_J + e_extra, no_heading)
     return dataclasses.replace(
-        p, energy_J=seg.energy_J, time_s=seg.time_s, length_m=seg.length_m, waypoints=wps, headings=seg.headings,
+        p, energy_J=seg.energy_J, time_s=seg.time_s, length_m=seg.length_m, waypoints=wps, headings=no_heading,
         path_energy_J=seg.path_energy_J,
         modes=(mode.name,) * len(wps), segments=(seg,), graph_cost_J=p.graph_cost_J + e_extra,
     )

@@ -47,11 +47,12 @@ def prepare(mv, switch, pad, lattice, windows, transposed) -> dict:
 
 
 def _morph(x, sw, lattice):
-    """The lattice's switch pairs in its sweep order (Gauss-Seidel); x: (P, S, L, S), sw: one (P, S, 1, S) per
-    unique pair."""
-    at = {p: i for i, p in enumerate(_unique_pairs(lattice))}
+    """The lattice's switch pairs, each once, in its sweep order (Gauss-Seidel; the four sweeps of a round pass
+    turns on); x: (P, S, L, S), sw: one (P, S, 1, S) per unique pair."""
+    pairs = _unique_pairs(lattice)
+    at = {p: i for i, p in enumerate(pairs)}
     blocks = [x[:, :, a] for a in range(x.shape[2])]
-    for a, b in lattice.sweep_order():
+    for a, b in pairs:
         blocks[a] = jnp.minimum(blocks[a], sw[at[(a, b)]][:, :, 0] + blocks[b])
     return jnp.stack(blocks, axis=2)
 
