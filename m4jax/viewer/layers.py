@@ -60,6 +60,10 @@ def plan_layers(plan, mode_names, grid: GridSpec) -> dict[str, np.ndarray]:
     graph = getattr(plan, "graph", None)
     if graph is not None:
         cost = cost_per_metre(move_costs(graph), grid.resolution)
+        layer_mode = getattr(graph, "layer_mode", None)
+        if layer_mode is not None and len(np.asarray(layer_mode)) != len(mode_names):  # heading layers: per mode
+            lm = np.asarray(layer_mode)
+            cost = np.stack([cost[lm == i].min(axis=0) for i in range(len(mode_names))])
         for i, m in enumerate(mode_names):
             out[f"cost/{m}"] = cost[i].astype(np.float32)
     value = getattr(plan, "value", None)
