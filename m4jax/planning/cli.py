@@ -200,6 +200,8 @@ def _write_bag(path: Path, m4: Plan, height, grid, frame_id: str, valid) -> None
     from m4jax.planning.costmap import DIRS
 
     cost = cost_per_m(np.asarray(m4.graph.move), grid.resolution, DIRS)
+    lm = np.asarray(m4.graph.layer_mode)  # heading layers: a mode's cost is the least over its layers
+    cost = np.stack([cost[lm == i].min(axis=0) for i in range(len(m4.mode_names))])
     write_plan_bag(path, m4, height, grid, {n: cost[i] for i, n in enumerate(m4.mode_names)}, frame_id, valid)
 
 
