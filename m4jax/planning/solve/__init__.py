@@ -122,8 +122,9 @@ def bucket_shape(shape_hw: tuple[int, int]) -> tuple[int, int]:
 
 
 def pad_graph(move, switch, goal_value, shape_hw: tuple[int, int]):
-    """``move``, ``switch``, ``goal_value`` padded on the bottom and right to ``shape_hw`` with inf (forbidden)
-    cells: an exact embedding of the graph (no finite edge touches a padding cell)."""
+    """``move (L, 8, H, W)``, ``switch (L, L, H, W)``, ``goal_value (L, H, W)`` padded on the bottom and right to
+    ``shape_hw`` = ``(H', W')`` with inf (forbidden) cells: an exact embedding of the graph (no finite edge touches
+    a padding cell)."""
     h, w = move.shape[-2:]
     pad = ((0, shape_hw[0] - h), (0, shape_hw[1] - w))
     lead = lambda x: ((0, 0),) * (x.ndim - 2)  # noqa: E731
