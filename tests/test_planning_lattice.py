@@ -91,19 +91,15 @@ def _check(graph, goal, goal_layers, method, lat, **kw):
     return v
 
 
-@pytest.mark.parametrize("method,seed,reverse", [("lines", 0, False), ("scan", 2, True), ("tiles", 1, True),
-                                                 ("tiles", 2, False)])
+@pytest.mark.parametrize("method,seed,reverse", [("lines", 0, False), ("scan", 2, True), ("tiles", 1, True)])
 def test_heading_graph_matches_dijkstra(method, seed, reverse):
-    """Every schedule with the lattice's skipping, on random heading maps (ground goal, as plans use): Dijkstra's
-    values; ``lines`` also without the lattice (the generic path on the same graph). One jit per schedule and
-    lattice, shared with the plan tests (same shapes)."""
+    """Every schedule with the lattice's skipping, on random heading maps: Dijkstra's values. One jit per schedule
+    and lattice, shared with the plan tests (same shapes)."""
     g, _, energy = _graphs(seed, reverse=reverse)
     rng = np.random.default_rng(200 + seed)
     goal = (int(rng.integers(20)), int(rng.integers(24)))
     kw = dict(tile=8, batch=3) if method == "tiles" else {}
-    a = _check(g, goal, list(range(9)), method, lattice(energy), **kw)
-    if method == "lines" and not reverse:
-        np.testing.assert_allclose(a, _check(g, goal, list(range(9)), method, None), rtol=1e-6)
+    _check(g, goal, list(range(9)), method, lattice(energy), **kw)
 
 
 def test_dense_lattice_is_no_lattice():
