@@ -102,12 +102,13 @@ def test_heading_graph_matches_dijkstra(method, seed, reverse):
     _check(g, goal, list(range(9)), method, lattice(energy), **kw)
 
 
-def test_dense_lattice_is_no_lattice():
-    g, _, _ = _graphs(3)
-    gv = goal_values((9, 20, 24), jnp.array([10, 12]), jnp.ones(9, bool))
-    a, _ = solve_value(g.move, g.switch, gv, lattice=dense(9))
-    b, _ = solve_value(g.move, g.switch, gv)
-    assert np.array_equal(np.asarray(a), np.asarray(b))
+def test_heading_free_models_take_the_dense_paths():
+    """A model without headings whose switches join every pair (the thesis's) rules nothing out: the solvers take
+    their original code paths (its plans are unchanged); a heading model's lattice is sparse."""
+    assert lattice(thesis_modes()).is_dense() and dense(9).is_dense()
+    lat = lattice(_heading_modes())
+    assert not lat.is_dense() and lat.n_layers == 9 and len(lat.switch_pairs) == 8 * 2 + 8 + 8
+    assert lat.layers_of(1) == (8,) and lat.into(8) == tuple(range(8))
 
 
 def _open_map(shape=(12, 24)):
