@@ -44,6 +44,9 @@ class EnergyArgs:
     """Thesis model only: fraction of m g dz the motors turn into height (default 0.5); 0 makes climbing free."""
     clearance_m: float = 0.5
     robot_radius_m: float = 0.35
+    headings: bool = True
+    """Calibrated model only: drive over 8 headings with turns in place priced (``--energy.no-headings``: the
+    heading-free graph)."""
 
     def model(self):
         geo = dict(clearance_m=self.clearance_m, robot_radius_m=self.robot_radius_m)
@@ -56,7 +59,8 @@ class EnergyArgs:
         if self.climb_efficiency is not None:
             raise ValueError("--energy.climb-efficiency applies to --energy.name thesis only (the calibrated model "
                              "has measured climb costs)")
-        e = m4_modes(calibrated_modes(), **geo) if self.name == "m4_modes" else calibrated_modes(**geo)
+        base = calibrated_modes(headings=self.headings, **({} if self.name == "m4_modes" else geo))
+        e = m4_modes(base, **geo) if self.name == "m4_modes" else base
         power = {"drive": self.drive_power_W, "fly": self.fly_power_W}
         modes = tuple(dataclasses.replace(
             m, **({"power_W": power[m.name]} if power.get(m.name) is not None else {}),
@@ -242,6 +246,8 @@ def _write_bag(path: Path, m4: Plan, height, grid, frame_id: str, valid) -> None
     from m4jax.planning.costmap import DIRS
 
     cost = cost_per_m(np.asarray(m4.graph.move), grid.resolution, DIRS)
+    lm = np.asarray(m4.graph.layer_mode)  # heading layers: a mode's cost is the least over its layers
+    cost = np.stack([cost[lm == i].min(axis=0) for i in range(len(m4.mode_names))])
     write_plan_bag(path, m4, height, grid, {n: cost[i] for i, n in enumerate(m4.mode_names)}, frame_id, valid)
 
 

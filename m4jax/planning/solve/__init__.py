@@ -8,7 +8,7 @@ reached from V = inf by monotone relaxation; since all costs are >= 0 the fixed 
 distance (what Dijkstra computes). Three schedules reach the same fixed point, each in its own module:
 
 * ``"lines"`` (:mod:`.lines`; default on the CPU below ``TILES_MIN_CELLS``): rounds of four Gauss-Seidel sweeps
-  over whole map lines.
+  over whole map lines (:mod:`.lines_lattice` with a heading lattice: each sweep over the layers that move in it).
 * ``"scan"`` (:mod:`.scan`; default on accelerators other than GPUs below ``GPU_TILES_MIN_CELLS``): every sweep
   fully parallel, by associative (min, +) scans.
 * ``"tiles"`` (:mod:`.tiles`; default on GPUs, and from ``TILES_MIN_CELLS`` on the CPU): the map cut into tiles
@@ -26,20 +26,23 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
+from m4jax.planning.lattice import Lattice
 from m4jax.planning.solve.lines import solve_lines
+from m4jax.planning.solve.lines_lattice import solve_lines_lattice
 from m4jax.planning.solve.relax import INF, KEY_ORDER, relax_switches
 from m4jax.planning.solve.scan import solve_scan
 from m4jax.planning.solve.tiles import KERNEL_DEFAULT, KernelOptions, solve_tiles
 
 __all__ = [
-    "GPU_TILES_MIN_CELLS", "INF", "KERNEL_DEFAULT", "KEY_ORDER", "KernelOptions", "TILES_MIN_CELLS",
-    "default_method", "goal_values", "relax_switches", "solve_tiles", "solve_value",
+    "GPU_BUCKETS", "GPU_TILES_MIN_CELLS", "INF", "KERNEL_DEFAULT", "KEY_ORDER", "KernelOptions", "TILES_MIN_CELLS",
+    "bucket_shape", "default_method", "goal_values", "pad_graph", "relax_switches", "solve_tiles", "solve_value",
 ]
 
 
-@partial(jax.jit, static_argnames=("method", "max_rounds", "tile", "batch", "options"))
+@partial(jax.jit, static_argnames=("method", "max_rounds", "tile", "batch", "options", "lattice"))
 def solve_value(move, switch, goal_value, *, method: str = "lines", max_rounds: int = 100_000,
-                tile: int | None = None, batch: int | None = None, options: KernelOptions = KERNEL_DEFAULT):
+                tile: int | None = None, batch: int | None = None, options: KernelOptions = KERNEL_DEFAULT,
+                lattice: Lattice | None = None):
     """Cost-to-go from an initial value array (0 at goal states, inf elsewhere).
 
     Args:
@@ -52,17 +55,29 @@ def solve_value(move, switch, goal_value, *, method: str = "lines", max_rounds: 
         tile, batch: ``"tiles"`` only: tile side in cells (default 32, ``tiles.GPU_TILE`` with the GPU kernel) and
             tiles relaxed at once (default :func:`.tiles.auto_batch`).
         options: ``"tiles"`` only: the loop and kernel options (:class:`KernelOptions`, static).
+        lattice: which moves and switches can be finite (:class:`~m4jax.planning.lattice.Lattice`, static;
+            ``Graph`` layers: ``lattice(energy)``); the solvers skip the rest, which must be inf. ``None``: all may be.
     Returns:
         ``(value (M, H, W) float32, rounds)``; rounds == max_rounds means it stopped before converging. For
         ``"tiles"``, rounds counts tile batches.
     """
+    if lattice is not None:
+        if lattice.n_layers != move.shape[0]:
+            raise ValueError(f"lattice has {lattice.n_layers} layers, the graph {move.shape[0]}")
+        if lattice.is_dense():
+            lattice = None
     if method == "tiles":
-        return solve_tiles(move, switch, goal_value, tile=tile, batch=batch, max_iters=max_rounds, options=options)
+        return solve_tiles(move, switch, goal_value, tile=tile, batch=batch, max_iters=max_rounds, options=options,
+                           lattice=lattice)
     if method not in ("lines", "scan"):
         raise ValueError(f"unknown method {method!r}; use 'lines', 'scan' or 'tiles'")
     v0 = jnp.asarray(goal_value, jnp.float32)
-    v0 = relax_switches(v0, switch)
-    return (solve_lines if method == "lines" else solve_scan)(move, switch, v0, max_rounds)
+    v0 = relax_switches(v0, switch, pairs=None if lattice is None else lattice.switch_pairs)
+    if method == "scan":
+        return solve_scan(move, switch, v0, max_rounds, lattice)
+    if lattice is not None:
+        return solve_lines_lattice(move, switch, v0, max_rounds, lattice)
+    return solve_lines(move, switch, v0, max_rounds)
 
 
 TILES_MIN_CELLS = 384 * 384
@@ -86,6 +101,34 @@ def default_method(shape_hw: tuple[int, int] | None = None) -> str:
     if jax.default_backend() != "cpu":
         return "tiles" if cells >= GPU_TILES_MIN_CELLS else "scan"
     return "tiles" if cells >= TILES_MIN_CELLS else "lines"
+
+
+GPU_BUCKETS = (128, 192, 256, 384, 512, 768, 1024, 1536, 2048, 3072, 4096)
+"""Map sides (cells) that :func:`bucket_shape` rounds up to on GPUs: every map within one bucket shares one compiled
+tile kernel (a kernel compiles for a minute or more per shape). Consecutive sizes differ by 1.33-1.5x."""
+
+
+def bucket_shape(shape_hw: tuple[int, int]) -> tuple[int, int]:
+    """The padded ``(H, W)`` a GPU solve of a ``shape_hw`` map runs on: each side rounded up to the next of
+    ``GPU_BUCKETS`` (beyond the last, to a multiple of it). Padding cells are forbidden (inf costs, inf values),
+    so the values on the map are exactly those of the unpadded graph."""
+    def up(n: int) -> int:
+        for b in GPU_BUCKETS:
+            if n <= b:
+                return b
+        return -(-n // GPU_BUCKETS[-1]) * GPU_BUCKETS[-1]
+
+    return up(int(shape_hw[0])), up(int(shape_hw[1]))
+
+
+def pad_graph(move, switch, goal_value, shape_hw: tuple[int, int]):
+    """``move (L, 8, H, W)``, ``switch (L, L, H, W)``, ``goal_value (L, H, W)`` padded on the bottom and right to
+    ``shape_hw`` = ``(H', W')`` with inf (forbidden) cells: an exact embedding of the graph (no finite edge touches
+    a padding cell)."""
+    h, w = move.shape[-2:]
+    pad = ((0, shape_hw[0] - h), (0, shape_hw[1] - w))
+    lead = lambda x: ((0, 0),) * (x.ndim - 2)  # noqa: E731
+    return tuple(jnp.pad(x, lead(x) + pad, constant_values=INF) for x in (move, switch, goal_value))
 
 
 def goal_values(shape_mhw, goal_rc, goal_modes_mask):

@@ -31,44 +31,7 @@ import numpy as np
 
 from m4jax.planning.costmap import DIRS
 from m4jax.planning.solve.relax import INF, KEY_ORDER, relax_switches
-
-_IDX = {d: i for i, d in enumerate(DIRS)}
-# Row sweeps read the line just updated at column offsets -1, 0, +1 (directions (dr, -1), (dr, 0), (dr, 1));
-# column sweeps work on transposed windows, where the same offsets are rows -1, 0, +1.
-_ROW_DIRS = {1: ((1, -1), (1, 0), (1, 1)), -1: ((-1, -1), (-1, 0), (-1, 1))}
-_COL_DIRS = {1: ((-1, 1), (0, 1), (1, 1)), -1: ((-1, -1), (0, -1), (1, -1))}
-
-
-def _along(a, k: int):
-    """``a[..., j + k]`` along the last axis, inf beyond the ends."""
-    if k == 0:
-        return a
-    fill = jnp.full(a.shape[:-1] + (abs(k),), INF, a.dtype)
-    return jnp.concatenate([a[..., k:], fill], -1) if k > 0 else jnp.concatenate([fill, a[..., :k]], -1)
-
-
-def _sweep(x, w3, reverse: bool, unroll: bool = False):
-    """One Gauss-Seidel sweep over the lines (axis 1) of a batch of windows ``x`` (P, S, M, S); line r reads
-    line r+1 (reverse) or r-1, at positions -1, 0, +1 with weights ``w3`` = three (P, S, M, S) arrays.
-
-    A step takes line r of every window (and mode) as one flat vector. Its reads at +-1 cross into the next
-    window or mode only from halo positions, whose weights are inf, so they never count; halo lines (0 and
-    S-1) are never written, and the first line read is the halo itself."""
-    p, s = x.shape[:2]
-    w_lo, w_mid, w_hi = w3
-
-    def line(a, r):
-        return jax.lax.dynamic_index_in_dim(a, r, axis=1, keepdims=False).reshape(-1)
-
-    def body(i, c):
-        out, prev = c
-        r = s - 2 - i if reverse else 1 + i
-        y = jnp.minimum(line(x, r), jnp.minimum(jnp.minimum(line(w_lo, r) + _along(prev, -1), line(w_mid, r) + prev),
-                                                line(w_hi, r) + _along(prev, 1)))
-        return jax.lax.dynamic_update_index_in_dim(out, y.reshape(p, *x.shape[2:]), r, 1), y
-
-    first = (x[:, s - 1] if reverse else x[:, 0]).reshape(-1)
-    return jax.lax.fori_loop(0, s - 2, body, (x, first), unroll=unroll)[0]
+from m4jax.planning.solve.window_sweep import _COL_DIRS, _IDX, _ROW_DIRS, _along, _sweep
 
 
 def _morph(x, sw):
@@ -105,9 +68,10 @@ def _best_step(x, w8, sw):
     return best, xi
 
 
-def _prepare(move, switch, tile: int):
+def _prepare(move, switch, tile: int, lattice=None):
     """Weights of every tile's window (one-cell halo, inf at halo positions), tile-major (nT, S, M, S) with
-    lines on axis 1, so a batch of tiles is one gather of whole blocks."""
+    lines on axis 1, so a batch of tiles is one gather of whole blocks. With a ``lattice`` the switch weights are
+    its pairs' (:func:`.tiles_lattice.prepare`) and the dense per-offset ones are not built."""
     m, _, h, w = move.shape
     t, s = tile, tile + 2
     ny, nx = -(-h // t), -(-w // t)
@@ -132,7 +96,7 @@ def _prepare(move, switch, tile: int):
 
     def windows(a, win=None):  # -> (nT, S lines, M, S), halo positions inf: slices and reshapes, no gather
         win = jnp.where(interior[:, None, :], halos(a) if win is None else win, INF)
-        return jnp.transpose(win, (1, 3, 2, 0, 4)).reshape(ny * nx, s, m, s)
+        return jnp.transpose(win, (1, 3, 2, 0, 4)).reshape(ny * nx, s, -1, s)
 
     def transposed(win):  # column sweeps: the same window with rows and columns swapped
         return jnp.swapaxes(win, 1, 3)
@@ -150,6 +114,11 @@ def _prepare(move, switch, tile: int):
                 line = win[..., 0 if side == "left" else s - 1]  # (M, ny, S, nx)
                 ring.append(jnp.transpose(line, (1, 3, 0, 2)).reshape(ny * nx, m, s))
     wc = tuple(tuple(transposed(w8[_IDX[d]]) for d in _COL_DIRS[k]) for k in (1, -1))
+    if lattice is not None:
+        from m4jax.planning.solve.tiles_lattice import prepare
+
+        lat = prepare(mv, switch, pad, lattice, windows, transposed)
+        return w8, (), lat, (), jnp.stack(ring, axis=1), ny, nx
     sw = [windows(jnp.pad(jnp.stack([switch[a, (a + d) % m] for a in range(m)]), ((0, 0),) + pad,
                           constant_values=INF)) for d in range(1, m)]  # (M, Hp, Wp) each
     return w8, wc, tuple(sw), tuple(transposed(a) for a in sw), jnp.stack(ring, axis=1), ny, nx
@@ -280,7 +249,7 @@ def auto_batch(n_tiles: int, backend: str = "cpu") -> int:
 
 def solve_tiles(move, switch, goal_value, *, tile: int | None = None, batch: int | None = None,
                 local_rounds: int | None = None, max_iters: int = 1_000_000, unroll: bool | None = None,
-                kernel: bool | None = None, options: KernelOptions = KERNEL_DEFAULT):
+                kernel: bool | None = None, options: KernelOptions = KERNEL_DEFAULT, lattice=None):
     """Cost-to-go by tile-ordered relaxation (see module docstring).
 
     Args:
@@ -296,6 +265,8 @@ def solve_tiles(move, switch, goal_value, *, tile: int | None = None, batch: int
             runs in Pallas' interpreter, for tests only (slow). It handles maps of at most
             ``tile_kernel.MAX_SELECT_TILES`` tiles (ValueError beyond).
         options: :class:`KernelOptions` (static).
+        lattice: optional static :class:`~m4jax.planning.lattice.Lattice`: the XLA path skips the switches it rules
+            out (the kernel reads the dense arrays; the same values).
     Returns:
         ``(value (M, H, W) float32, batches)``: the number of tile batches that relaxed a tile.
     """
@@ -312,19 +283,23 @@ def solve_tiles(move, switch, goal_value, *, tile: int | None = None, batch: int
                         batch=batch or auto_batch(-(-h // tile) * -(-w // tile), jax.default_backend()),
                         local_rounds=local_rounds,
                         unroll=jax.default_backend() != "cpu" if unroll is None else bool(unroll),
-                        kernel=kernel, options=options, max_iters=max_iters)
+                        kernel=kernel, options=options, max_iters=max_iters,
+                        lattice=None if lattice is None or lattice.is_dense() else lattice)
 
 
-@partial(jax.jit, static_argnames=("tile", "batch", "local_rounds", "max_iters", "unroll", "kernel", "options"))
-def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_iters, unroll, kernel, options):
+@partial(jax.jit, static_argnames=("tile", "batch", "local_rounds", "max_iters", "unroll", "kernel", "options",
+                                   "lattice"))
+def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_iters, unroll, kernel, options,
+                 lattice=None):
     m, _, h, w = move.shape
     t = tile
-    w8, wc, swr, swc, ring, ny, nx = _prepare(move, switch, t)
+    lattice = None if kernel else lattice  # the kernel reads the dense arrays
+    w8, wc, swr, swc, ring, ny, nx = _prepare(move, switch, t, lattice)
     nt = ny * nx
     p = min(batch, nt)
     nb = {k: jnp.asarray(v) for k, v in _neighbours(ny, nx).items()}
     v0 = jnp.asarray(goal_value, jnp.float32)
-    v0 = relax_switches(v0, switch)
+    v0 = relax_switches(v0, switch, pairs=None if lattice is None else lattice.sweep_order())
     vp = jnp.pad(v0, ((0, 0), (0, ny * t - h), (0, nx * t - w)), constant_values=INF)  # (M, Hp, Wp)
     vt = jnp.transpose(vp.reshape(m, ny, t, nx, t), (1, 3, 2, 0, 4)).reshape(nt, t, m, t)
     vt = jnp.concatenate([vt, jnp.full((1, t, m, t), INF, jnp.float32)])  # + the dummy tile
@@ -350,9 +325,16 @@ def _solve_tiles(move, switch, goal_value, *, tile, batch, local_rounds, max_ite
         w8_b, wc_b, swr_b, swc_b, ring_b = take((w8, wc, swr, swc, ring), idx)
         wr_b = tuple(tuple(w8_b[_IDX[d]] for d in _ROW_DIRS[k]) for k in (1, -1))  # the row sweeps' six
         x = x0
-        for _ in range(local_rounds):
-            x = _local_round(x, wr_b, wc_b, swr_b, swc_b, unroll)
-        best, xi = _best_step(x, w8_b, swr_b)
+        if lattice is not None:
+            from m4jax.planning.solve import tiles_lattice as tl
+
+            for _ in range(local_rounds):
+                x = tl.local_round(x, swr_b, lattice, unroll)
+            best, xi = tl.best_step(x, w8_b, swr_b, lattice)
+        else:
+            for _ in range(local_rounds):
+                x = _local_round(x, wr_b, wc_b, swr_b, swc_b, unroll)
+            best, xi = _best_step(x, w8_b, swr_b)
         left = jnp.min(jnp.where(best < xi, best, INF), axis=(1, 2, 3))  # (P,) inf = at its fixed point
         nbk = _neighbour_keys(_ring_gain(x0, x, ring_b), x.shape[1])
         keys = jnp.stack([left] + [nbk[d] for d in KEY_ORDER], axis=1)  # (P, 9): own key, then KEY_ORDER
