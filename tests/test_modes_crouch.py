@@ -103,11 +103,12 @@ def test_sideslope_plan_crouches_where_the_two_mode_m4_flies(sideslope_plans):
 def test_three_mode_graph_is_solved_exactly(sideslope_plans, energy):
     """The planner's value over (mode, cell) with drive, crouch and fly equals scipy's Dijkstra on the same graph."""
     _, p3, _ = sideslope_plans
-    ground = [energy.index("drive"), energy.index("crouch")]
+    layer_mode = np.asarray(p3.graph.layer_mode)  # drive has 8 heading layers, crouch and fly one each
+    ground = [i for i, m in enumerate(layer_mode) if m in (energy.index("drive"), energy.index("crouch"))]
     ref = dijkstra_value(p3.graph.move, p3.graph.switch, p3.goal_rc, ground)
     fin = np.isfinite(ref)
-    assert (np.isfinite(p3.value) == fin).all() and fin[energy.index("crouch")].any()
-    assert np.max(np.abs(p3.value[fin] - ref[fin]) / np.maximum(ref[fin], 1e-6)) <= 1e-5
+    assert (np.isfinite(p3.layer_value) == fin).all() and fin[layer_mode == energy.index("crouch")].any()
+    assert np.max(np.abs(p3.layer_value[fin] - ref[fin]) / np.maximum(ref[fin], 1e-6)) <= 1e-5
     assert p3.graph_cost_J == pytest.approx(min(ref[m][p3.start_rc] for m in ground), rel=1e-5)
 
 
