@@ -77,7 +77,7 @@ def _name(job) -> str:
 
 
 def _one(job) -> dict:
-    kind, i, robot, map_ = job
+    kind, i, robot, map_, headings = job
     import tempfile
     from pathlib import Path
 
@@ -89,9 +89,12 @@ def _one(job) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "run.npz"
         try:
-            s = run(t, LoopConfig(robot=robot, map=map_), log_path=log)
+            from m4jax.planning.calibrated import calibrated_modes
+
+            s = run(t, LoopConfig(robot=robot, map=map_), energy=calibrated_modes(headings=headings), log_path=log)
         except (ValueError, RuntimeError, FloatingPointError) as err:
-            return {"world": t.name, "robot": robot, "map": map_, "error": f"{type(err).__name__}: {err}"[:200]}
+            return {"world": t.name, "robot": robot, "map": map_, "headings": headings,
+                    "error": f"{type(err).__name__}: {err}"[:200]}
         with np.load(log, allow_pickle=False) as d:
             q, modes = d["poses"][:, 3:7], d["modes"]
     yaw = np.arctan2(2 * (q[:, 0] * q[:, 3] + q[:, 1] * q[:, 2]), 1 - 2 * (q[:, 2] ** 2 + q[:, 3] ** 2))
@@ -103,7 +106,8 @@ def _one(job) -> dict:
     pred = truth_pred if map_ == "truth" else s["first_loop_plan_energy_J"]
     if pred is None:
         pred = float("nan")
-    return {"world": t.name, "robot": robot, "map": map_, "success": s["success"], "predicted_J": pred,
+    return {"world": t.name, "robot": robot, "map": map_, "headings": headings, "success": s["success"],
+            "predicted_J": pred,
             "truth_plan_J": truth_pred, "measured_J": meas, "plans": s["plans"],
             "error_pct": round(100.0 * (pred / meas - 1.0), 2) if meas else None,
             "predicted_by_mode_J": (s["predicted_by_mode_J"] if map_ == "truth" else s["first_loop_plan_by_mode_J"]) or {},
@@ -189,11 +193,52 @@ def report(rows: list[dict], command: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def compare_headings(aware: list[dict], free: list[dict], source: str) -> str:
+    """The M4's true-map runs planned with heading states (``aware``) beside the same tasks planned without
+    (``free``, the rows of a ``--no-headings`` run): measured ground (drive) energy and the plan's ground error."""
+    from m4jax._table import markdown_table
+
+    def key(r):
+        return (r["world"], r["robot"], r.get("map", "truth"))
+
+    other = {key(r): r for r in free if r.get("success")}
+    rows, pairs = [], []
+    for r in aware:
+        f = other.get(key(r))
+        if r["robot"] != "m4" or r.get("map", "truth") != "truth" or not r.get("success") or f is None:
+            continue
+        ma, mf = r["measured_by_mode_J"].get("drive", 0.0), f["measured_by_mode_J"].get("drive", 0.0)
+        pa, pf = r["predicted_by_mode_J"].get("drive", 0.0), f["predicted_by_mode_J"].get("drive", 0.0)
+        ea = 100.0 * (pa / ma - 1.0) if ma else float("nan")
+        ef = 100.0 * (pf / mf - 1.0) if mf else float("nan")
+        pairs.append((ma, mf, abs(ea), abs(ef)))
+        rows.append((r["world"], f"{mf:.0f}", f"{ma:.0f}", f"{100.0 * (ma / mf - 1.0):+.1f}%" if mf else "-",
+                     f"{ef:+.1f}%", f"{ea:+.1f}%", f"{r['measured_J']:.0f} / {f['measured_J']:.0f}"))
+    if not pairs:
+        return ""
+    p = np.array(pairs)
+    lower = int(np.sum(p[:, 0] < p[:, 1]))
+    head = ["world", "ground J, heading-free plan", "ground J, heading-aware plan", "change",
+            "ground error, heading-free", "ground error, heading-aware", "total J (aware / free)"]
+    return "\n".join([
+        f"Heading-aware vs heading-free plans (M4, true map; heading-free rows from `{source}`, the same command with "
+        "`--no-headings`). Ground J: the meter's drive energy; ground error: the plan's drive energy / measured - 1.",
+        "", markdown_table(head, rows), "",
+        f"* {len(pairs)} tasks both reached: ground energy lower with heading-aware plans on {lower}; summed "
+        f"{p[:, 0].sum():.0f} J vs {p[:, 1].sum():.0f} J ({100.0 * (p[:, 0].sum() / p[:, 1].sum() - 1.0):+.1f} %); "
+        f"median |ground error| {np.nanmedian(p[:, 2]):.1f} % (aware) vs {np.nanmedian(p[:, 3]):.1f} % (free).", ""])
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="m4jax bench energy", description=__doc__.splitlines()[0])
     ap.add_argument("--worlds", type=int, default=20, help="generated worlds in the suite (>= 20 for the issue)")
     ap.add_argument("--no-scenarios", action="store_true", help="skip the 4 thesis scenarios")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--m4-only", action="store_true", help="run the M4 alone (no drone runs)")
+    ap.add_argument("--compare", type=str, default=None,
+                    help="rows of a --no-headings run (its --json file): add the heading-aware vs heading-free table")
+    ap.add_argument("--no-headings", action="store_true",
+                    help="plan with the heading-free calibrated model (drive without heading states, turns not charged)")
     ap.add_argument("--map", choices=("truth", "sensed", "both"), default="both",
                     help="the loop's map: the true terrain, what the cameras mapped, or both (the sensed-map split)")
     ap.add_argument("--json", type=str, default=None, help="also write the rows to this JSON file")
@@ -202,8 +247,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="render the report from rows a run wrote with --json (no runs); the command line names it")
     a = ap.parse_args(argv)
     maps = ("truth", "sensed") if a.map == "both" else (a.map,)
-    jobs = [] if a.no_scenarios else [("scenario", n, r, m) for m in maps for n in SCENARIOS for r in ("m4", "drone")]
-    jobs += [("world", i, r, m) for m in maps for i in range(a.worlds) for r in ("m4", "drone")]
+    hd = not a.no_headings
+    robots = ("m4",) if a.m4_only else ("m4", "drone")
+    jobs = [] if a.no_scenarios else [("scenario", n, r, m, hd) for m in maps for n in SCENARIOS for r in robots]
+    jobs += [("world", i, r, m, hd) for m in maps for i in range(a.worlds) for r in robots]
     rows: list[dict] = []
     stored = None
     if a.json and not a.from_json and Path(a.json).exists():  # resume: keep the rows already run
@@ -235,14 +282,16 @@ def main(argv: list[str] | None = None) -> int:
         for j in jobs:
             keep(_one(j))
     order = {(_name(j), j[2], j[3]): k for k, j in enumerate(
-        ([] if a.no_scenarios else [("scenario", n, r, m) for m in maps for n in SCENARIOS for r in ("m4", "drone")])
-        + [("world", i, r, m) for m in maps for i in range(a.worlds) for r in ("m4", "drone")])}
+        ([] if a.no_scenarios else [("scenario", n, r, m, hd) for m in maps for n in SCENARIOS for r in robots])
+        + [("world", i, r, m, hd) for m in maps for i in range(a.worlds) for r in robots])}
     rows.sort(key=lambda r: order.get((r["world"], r["robot"], r.get("map", "truth")), len(order)))
     command_md = f"`{command}`"
     if a.from_json:
         command_md = (f"`{stored or 'm4jax bench energy'}` (its rows, rendered by "
                       f"`m4jax bench energy --from-json {a.from_json}`)")
     body = report(rows, command_md)
+    if a.compare:
+        body += "\n" + compare_headings(rows, json.loads(Path(a.compare).read_text())["rows"], a.compare)
     print(body)
     if not a.no_write:
         from m4jax.bench._report import write_section
