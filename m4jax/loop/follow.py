@@ -223,6 +223,13 @@ class Follower:
         """Kind of the current task, or ``idle``."""
         return self.task.kind if self.task else "idle"
 
+    @property
+    def turning_in_place(self) -> bool:
+        """Whether a drive task is turning on the spot now (a planned turn, or one that realigns after a drift)."""
+        if self.kind != "drive":
+            return False
+        return self._hturn[0] in ("turn", "align") if self.task.headings is not None else self._turn[0] == "spin"
+
     # -- control -----------------------------------------------------------------------------------------------
     def step(self, dt: float) -> None:
         w, d = self.w, self.w.data

@@ -311,12 +311,16 @@ def _sense(r: _Run, s: LoopState) -> LoopState:
 
 
 def _replan_due(r: _Run, s: LoopState) -> bool:
-    """Whether to plan now: one is due (flagged, or the period passed while driving) and the robot is where a plan
-    may start (on the ground; the drone only before its one plan), and the last plan is not finished."""
+    """Whether to plan now: one is due (flagged, or the period passed while driving, and not while the robot turns
+    on the spot) and the robot is where a plan may start (on the ground; the drone only before its one plan), and
+    the last plan is not finished.
+
+    A periodic replan waits for a turn on the spot to end: planned from a yaw between two of the lattice's headings,
+    the next plan may turn the robot back, and a replan every period then holds it turning to and fro."""
     f = r.follower
     can_replan = (f.kind in ("drive", "idle") and (f.posture == "fly") == r.drone
                   and not (r.drone and s.plans > 0))
-    due = s.need_plan or (not r.drone and s.t >= s.next_plan)
+    due = s.need_plan or (not r.drone and s.t >= s.next_plan and not f.turning_in_place)
     return bool(can_replan and due and not (f.done and s.plans and not s.need_plan))
 
 
