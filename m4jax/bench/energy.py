@@ -52,15 +52,16 @@ def world(i: int, seed0: int = 0) -> Terrain:
 
 WHERE = """Where it misses (predicted below measured):
 
-* **Turning** is not in the planner's graph (it has no heading): the M4 turns on the spot at every corner of its
-  path (the calibration measures 20 + 26.9 |w| W on the spot, ~63 J/rad at the 0.55 rad/s it reaches) and slows
-  to 0.3 m/s before each corner, so worlds whose path bends (steps, walls, the maze) cost more than a straight
-  drive of the same length; on straight paths (smooth and open worlds) the M4 is within a few percent. The
-  column (measured - predicted) / turned is the unexplained energy per radian turned while driving: mostly
-  above the on-the-spot 63 J/rad, so turning on the spot alone does not explain it all; the corner slow-downs,
-  turning while driving on slopes (the follower's fallback, 11.6 W even at almost no yaw rate) and step edges
-  (which the cell-centre graph sees as a smooth slope) are the other candidates, not separated here. Charging
-  turns is the next issue's job (the calibration's `turn_spot_W` and `turn_moving_extra_W` are its numbers).
+* **Turning** is in the graph: the calibrated drive mode has 8 heading states and prices each 45 deg turn in
+  place at the follower's measured corner cost (`turn_J_per_rad`, from corner rollouts on flat ground), and the
+  follower turns in place where the plan turns. Worlds whose paths run straight (smooth and open mixes) are
+  within 3 %. What the column (measured - predicted) / turned still shows is turning the flat-ground corner
+  rollouts do not see: turning in place on slopes (hilly: the skid-steer wheels slip sideways downhill and the
+  turn stalls into the turn-while-driving fallback) and re-alignments the plan did not ask for (a drift above the
+  follower's threshold stops the robot for an extra turn).
+* **Step edges and rails** (steps and all mixes): the graph prices a step as the slope between two cell centres,
+  while the wheels climb a vertical edge (wheel slip, stalls, the blocked-while-driving back-off and replans);
+  these worlds miss by 15-55 %.
 * **Flight near obstacles**: the follower keeps its altitude for 2 m past terrain it has just cleared (look-ahead,
   raise-only), lags on steep climbs and lands from there, which the planner's flight-altitude layer does not
   model; flights that cross walls (enclosure, some generated steps worlds) cost 5-20 % more than planned.
@@ -217,14 +218,16 @@ def compare_headings(aware: list[dict], free: list[dict], source: str) -> str:
     if not pairs:
         return ""
     p = np.array(pairs)
-    lower = int(np.sum(p[:, 0] < p[:, 1]))
+    rel = p[:, 0] / p[:, 1] - 1.0
+    lower, higher = int(np.sum(rel < -0.01)), int(np.sum(rel > 0.01))
     head = ["world", "ground J, heading-free plan", "ground J, heading-aware plan", "change",
             "ground error, heading-free", "ground error, heading-aware", "total J (aware / free)"]
     return "\n".join([
         f"Heading-aware vs heading-free plans (M4, true map; heading-free rows from `{source}`, the same command with "
         "`--no-headings`). Ground J: the meter's drive energy; ground error: the plan's drive energy / measured - 1.",
         "", markdown_table(head, rows), "",
-        f"* {len(pairs)} tasks both reached: ground energy lower with heading-aware plans on {lower}; summed "
+        f"* {len(pairs)} tasks both reached: ground energy with heading-aware plans lower (by more than 1 %) on "
+        f"{lower}, higher on {higher}, within 1 % on {len(pairs) - lower - higher}; summed "
         f"{p[:, 0].sum():.0f} J vs {p[:, 1].sum():.0f} J ({100.0 * (p[:, 0].sum() / p[:, 1].sum() - 1.0):+.1f} %); "
         f"median |ground error| {np.nanmedian(p[:, 2]):.1f} % (aware) vs {np.nanmedian(p[:, 3]):.1f} % (free).", ""])
 
