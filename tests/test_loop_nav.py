@@ -259,7 +259,10 @@ def test_follower_executes_headings_in_mujoco():
     wps = np.array([[1.5, 1.5, 0.0], [3.5, 1.5, 0.0], [3.5, 3.5, 0.0]])
     seg = SimpleNamespace(mode="drive", waypoints=wps, headings=np.array([0.0, np.pi / 2, np.pi / 2]))
     plan = SimpleNamespace(reachable=True, segments=(seg,))
-    tasks = tasks_from_plan(plan, thesis_modes())
+    from m4jax.planning.calibrated import calibrated_modes
+
+    assert tasks_from_plan(plan, thesis_modes())[0].headings is None  # a heading-free mode: the follower's own turns
+    tasks = tasks_from_plan(plan, calibrated_modes())  # drive with heading states: the plan's turns
     assert len(tasks) == 1 and tasks[0].headings is not None
     f = Follower(world, flight_posture=False)
     f.set_tasks(tasks)

@@ -35,13 +35,16 @@ def test_hilly_map_is_accurate_on_observed_cells(hilly_map):
 
 @pytest.mark.slow
 def test_plan_on_the_map_matches_plan_on_the_truth(hilly_map):
-    from m4jax.planning import plan
+    from m4jax.planning import calibrated_modes, plan
 
     terrain, state, _ = hilly_map
     height, known, grid = for_planning(state)
     assert grid == terrain.grid and np.isfinite(height).all()
-    truth = plan(terrain.height, terrain.grid, terrain.start, terrain.goal)
-    mapped = plan(height, grid, terrain.start, terrain.goal)
+    # The map's quality alone: heading-free drive, so a pair of 45 deg turns around a bump the map shows a little
+    # differently does not count as a map error (the heading lattice has its own tests).
+    energy = calibrated_modes(headings=False)
+    truth = plan(terrain.height, terrain.grid, terrain.start, terrain.goal, energy=energy)
+    mapped = plan(height, grid, terrain.start, terrain.goal, energy=energy)
     assert truth.reachable and mapped.reachable
     assert {s.mode for s in mapped.segments} == {s.mode for s in truth.segments}
     assert abs(mapped.energy_J - truth.energy_J) <= 0.15 * truth.energy_J

@@ -29,10 +29,10 @@ def _plan_facts(p):
             "last": p.waypoints[-1].tolist(), "start_rc": list(p.start_rc), "goal_rc": list(p.goal_rc)}
 
 # Independent check of the M4 plan: scipy's Dijkstra on the very graph the planner solved.
-_ref = _dijkstra(np.asarray(m4.graph.move), np.asarray(m4.graph.switch), m4.goal_rc,
-                 [i for i, md in enumerate(energy.modes) if md.ground])
+_ground = np.array([energy.modes[g].ground for g in np.asarray(m4.graph.layer_mode)])  # per layer (headings)
+_ref = _dijkstra(np.asarray(m4.graph.move), np.asarray(m4.graph.switch), m4.goal_rc, list(np.flatnonzero(_ground)))
 _r, _c = m4.start_rc
-_allowed = np.asarray(m4.graph.allowed)[:, _r, _c] & np.array([md.ground for md in energy.modes])
+_allowed = np.asarray(m4.graph.allowed)[:, _r, _c] & _ground
 _ref_start = float(np.min(np.where(_allowed, _ref[:, _r, _c], np.inf)))
 print("PROBE" + _json.dumps({
     "m4": _plan_facts(m4), "drone": _plan_facts(drone), "m4_truth": _plan_facts(m4_truth),

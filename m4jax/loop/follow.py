@@ -65,7 +65,9 @@ def tasks_from_plan(plan, energy: EnergyModel, drone: bool = False) -> list[Task
     for i, seg in enumerate(segs):
         w = np.asarray(seg.waypoints, float)
         ground = names[seg.mode].ground
-        h = getattr(seg, "headings", None)  # plans with headings (per waypoint, NaN in flight)
+        # Headings are followed only where the mode plans with heading states; a heading-free mode's plan carries
+        # the geometry's headings too, but its turns were never priced, so the follower picks its own.
+        h = getattr(seg, "headings", None) if getattr(names[seg.mode], "headings", False) else None
         h = np.asarray(h, float) if h is not None and len(h) == len(w) and np.isfinite(h).all() else None
         tasks.append(Task("drive", w, to_mode=seg.mode, headings=h) if ground else Task("fly", w))
         if i + 1 < len(segs):
