@@ -112,11 +112,13 @@ def write(path: str | os.PathLike, *, height, grid: GridSpec, start, goal, waypo
     return Path(path)
 
 
-def _load(path: Path) -> dict:
+def read_npz(path: Path, what: str = "plan file") -> dict:
+    """Every array of the ``.npz`` at ``path`` (no pickle), or ``FileNotFoundError`` / ``ValueError`` naming the
+    file and ``what`` it should have been."""
     if not path.is_file():
-        raise FileNotFoundError(f"plan file {path} does not exist (or is not a file)")
+        raise FileNotFoundError(f"{what} {path} does not exist (or is not a file)")
     if not zipfile.is_zipfile(path):
-        raise ValueError(f"{path}: not a plan file (not an .npz archive)")
+        raise ValueError(f"{path}: not a {what} (not an .npz archive)")
     try:
         with np.load(path, allow_pickle=False) as z:
             return {k: z[k] for k in z.files}
@@ -141,7 +143,7 @@ def _str(d: dict, key: str, default: str) -> str:
 def read(path: str | os.PathLike) -> PlanFile:
     """Read a plan file; a ValueError names the file and what is wrong (missing key, shapes that disagree, NaN)."""
     path = Path(path)
-    d = _load(path)
+    d = read_npz(path)
     try:
         return _parse(d, path)
     except (TypeError, OverflowError) as err:

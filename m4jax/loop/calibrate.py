@@ -43,15 +43,14 @@ import mujoco
 import numpy as np
 
 from m4jax import robot
-from m4jax.grid import GridSpec
 from m4jax.loop import control as C
 from m4jax.loop.corners import FIT_ANGLES_DEG, HELD_OUT_ANGLES_DEG, corner_rollout, fit_corners
 from m4jax.loop.corners import MeteredSim as _Sim
+from m4jax.loop.corners import plane as _plane
 from m4jax.loop.follow import Follower, FollowerConfig, Task
 from m4jax.loop.queries import footprint_max_fn, landing_spot_fn
 from m4jax.loop.sensing import TruthMap
 from m4jax.robot import FLIGHT_HIP, HIP_SIGN
-from m4jax.terrain import Terrain
 
 MODEL_XML = Path(robot.__file__).resolve().parent.parent / "models" / "m4.xml"
 SHIPPED = MODEL_XML.parent / "energy_m4.json"
@@ -136,15 +135,6 @@ ROLLOUTS: tuple[Rollout, ...] = (
     _r("events", True, h=0.6, L=3.0, h_end=1.2),
 )
 """The calibration's rollouts; ``held_out`` ones test the fit."""
-
-
-def _plane(slope_deg: float, length_m: float, width_m: float = 4.0, res: float = 0.1) -> Terrain:
-    """A plane rising along +x at ``slope_deg`` (start at x = 1 m, heading +x)."""
-    w, h = int(round(length_m / res)), int(round(width_m / res))
-    grid = GridSpec(res, (h, w), (0.0, -width_m / 2))
-    x = (np.arange(w) + 0.5) * res
-    height = np.broadcast_to(np.tan(np.radians(slope_deg)) * x, (h, w)).astype(np.float32)
-    return Terrain(f"plane{slope_deg:g}", np.ascontiguousarray(height), grid, (1.0, 0.0), (length_m - 1.0, 0.0))
 
 
 def _drive(r: Rollout, warm_s: float, measure_s: float) -> dict:

@@ -52,6 +52,15 @@ class MeteredSim:
         self.t += self.dt
 
 
+def plane(slope_deg: float, length_m: float, width_m: float = 4.0, res: float = 0.1) -> Terrain:
+    """A plane rising along +x at ``slope_deg`` (start at x = 1 m, heading +x)."""
+    w, h = int(round(length_m / res)), int(round(width_m / res))
+    grid = GridSpec(res, (h, w), (0.0, -width_m / 2))
+    x = (np.arange(w) + 0.5) * res
+    height = np.broadcast_to(np.tan(np.radians(slope_deg)) * x, (h, w)).astype(np.float32)
+    return Terrain(f"plane{slope_deg:g}", np.ascontiguousarray(height), grid, (1.0, 0.0), (length_m - 1.0, 0.0))
+
+
 def _flat(side_m: float, res: float = 0.1) -> Terrain:
     n = int(round(side_m / res))
     grid = GridSpec(res, (n, n), (-side_m / 2, -side_m / 2))

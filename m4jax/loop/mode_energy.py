@@ -21,11 +21,10 @@ import mujoco
 import numpy as np
 
 from m4jax._atomic import write_text
-from m4jax.grid import GridSpec
 from m4jax.loop import control as C
+from m4jax.loop.corners import MeteredSim
+from m4jax.loop.corners import plane as _plane
 from m4jax.loop.follow import Follower, FollowerConfig, Task
-from m4jax.loop.metrics import EnergyMeter
-from m4jax.loop.world import WorldConfig, build_world, reset
 from m4jax.robot import HIP_SIGN, POSTURE_HIP, wheel_spin_scale
 from m4jax.terrain import Terrain
 
@@ -34,18 +33,9 @@ SHIPPED = Path(__file__).resolve().parent.parent.parent / "models" / "energy_mod
 """The shipped measurement, read by :func:`m4jax.planning.m4_modes.m4_modes`."""
 
 
-def _plane(slope_deg: float, length_m: float, width_m: float = 4.0, res: float = 0.1) -> Terrain:
-    w, h = int(round(length_m / res)), int(round(width_m / res))
-    grid = GridSpec(res, (h, w), (0.0, -width_m / 2))
-    x = (np.arange(w) + 0.5) * res
-    height = np.broadcast_to(np.tan(np.radians(slope_deg)) * x, (h, w)).astype(np.float32)
-    return Terrain(f"plane{slope_deg:g}", np.ascontiguousarray(height), grid, (1.0, 0.0), (length_m - 1.0, 0.0))
-
-
-def _world(terrain: Terrain, timestep_s: float = 0.005):
-    w = build_world(terrain, WorldConfig(timestep_s=timestep_s))
-    reset(w, yaw=0.0)
-    return w, EnergyMeter(w, "physical"), float(w.model.opt.timestep)
+def _world(terrain: Terrain):
+    sim = MeteredSim(terrain)  # the calibration's world and meter
+    return sim.w, sim.meter, sim.dt
 
 
 def ground_power(mode: str, v_mps: float, slope_deg: float = 0.0, warm_s: float = 3.0, measure_s: float = 4.0) -> dict:

@@ -123,19 +123,9 @@ PER_FRAME_KEYS = ("tasks", "energy_model_J", "energy_actuator_J")
 
 
 def _open_npz(path: Path, what: str):
-    if not path.is_file():
-        raise FileNotFoundError(f"{what} {path} does not exist (or is not a file)")
-    if not zipfile.is_zipfile(path):
-        raise ValueError(f"{path}: not a readable .npz file (not a zip archive)")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            return {k: data[k] for k in data.files}
-    except ValueError as err:
-        if "allow_pickle" in str(err):
-            raise ValueError(f"{path}: holds Python objects (pickle); only plain arrays are loaded") from None
-        raise ValueError(f"{path}: not a readable .npz file ({err})") from None
-    except (zipfile.BadZipFile, OSError, EOFError) as err:
-        raise ValueError(f"{path}: not a readable .npz file ({err})") from None
+    from m4jax.interop.planfile import read_npz
+
+    return read_npz(path, what)
 
 
 def _xy(value, path, name, grid: GridSpec) -> tuple[float, float]:
