@@ -76,9 +76,9 @@ class _PlanView:
 def write_run_bag(log_path: str | os.PathLike, path: str | os.PathLike, frame_id: str = "map",
                   child_frame_id: str = "base_link", storage: str = "mcap") -> Path:
     """Replay a closed-loop run log (``.npz``, :mod:`m4jax.loop.log`'s layout) into a bag (topics above)."""
-    from m4jax.interop.planfile import _load
+    from m4jax.interop.planfile import read_npz
 
-    d = _load(Path(log_path))
+    d = read_npz(Path(log_path), "run log")
     for key in ("times", "poses", "modes"):
         if key not in d:
             raise ValueError(f"{log_path}: not a run log (no {key!r}); it holds {sorted(d)}")
