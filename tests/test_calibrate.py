@@ -138,14 +138,16 @@ def test_scenarios_keep_a_thesis_model_column(capsys):
     from m4jax.planning.cli import scenarios_main
     from m4jax.terrain import scenario
 
-    assert scenarios_main(["--json"]) == 0
+    assert scenarios_main(["--json", "--only", "maze", "--no-more-modes"]) == 0
     out = json.loads(capsys.readouterr().out)
+    assert sorted(out) == ["maze"]
     t = scenario("maze")
     th = plan(t.height, t.grid, t.start, t.goal, energy=thesis_modes())
     cal_ = plan(t.height, t.grid, t.start, t.goal)
     assert out["maze"]["thesis_model"]["m4"]["energy_J"] == pytest.approx(th.energy_J, abs=1e-3)
     assert out["maze"]["m4"]["energy_J"] == pytest.approx(cal_.energy_J, abs=1e-3)
-    assert out["step"]["thesis"]["m4"][0] == 994
+    assert out["maze"]["thesis"]["m4"][0] == 60  # table 4.1's M4 energy, J
+    assert scenarios_main(["--only", "nowhere"]) == 64  # usage error
 
 
 def test_fresh_corner_is_predicted_by_the_turn_line():

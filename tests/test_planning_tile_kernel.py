@@ -41,21 +41,11 @@ def _compare(move, switch, goal, goal_modes, options=KERNEL_DEFAULT, **kw):
     return b
 
 
-def test_kernel_two_modes_ragged_tiles():
-    """8 x 8 tiles over 24 x 30 (ragged last column of tiles), batches of 3: halos, padding, pending logic."""
-    g = _graph(0, (24, 30))
-    _compare(g.move, g.switch, (3, 20), [0, 1], tile=8, batch=3)
-
-
-def test_kernel_odd_tiles_depth_3_two_local_rounds():
-    """The sweeps run ``depth`` line steps per loop trip and the test six rows: 7 steps at depth 3 leave one for
-    after each loop. Two rounds of sweeps per batch before the local test."""
-    g = _graph(2, (21, 21))
-    _compare(g.move, g.switch, (10, 3), [0, 1], options=KernelOptions(depth=3), tile=7, batch=3, local_rounds=2)
-
-
-def test_kernel_three_modes():
-    """A third mode: the kernel's morph loop runs over two mode offsets."""
+def test_kernel_three_modes_ragged_tiles_depth_3_two_local_rounds():
+    """One compile for what the kernel's loops branch on: a third mode (the morph loop runs over two mode offsets),
+    8 x 8 tiles over 20 x 18 (ragged last row and column of tiles: halos, padding, pending logic), batches of 3,
+    ``depth`` 3 (7 line steps per sweep leave one for after each loop trip) and two rounds of sweeps per batch
+    before the local test."""
     base = thesis_modes(robot_radius_m=0.1)
     segway = Mode("segway", power_W=4.0, speed_mps=2.0, traversability="segway", ground=True)
     energy = EnergyModel(
@@ -65,12 +55,13 @@ def test_kernel_three_modes():
     )
     g = _graph(3, (20, 18), energy=energy, extra=True)
     assert g.move.shape[0] == 3
-    v = _compare(g.move, g.switch, (4, 12), [0, 2], tile=8, batch=2)
+    v = _compare(g.move, g.switch, (4, 12), [0, 2], options=KernelOptions(depth=3), tile=8, batch=3, local_rounds=2)
     assert (np.isfinite(v).sum(axis=(1, 2)) > 50).all()  # every mode's field is more than the goal
 
 
 def test_kernel_one_mode_diagonal_corridors():
-    """One mode (no switch weights) and paths that cross every tile boundary through a corner."""
+    """One mode (no switch weights), the default options, and paths that cross every tile boundary through a
+    corner."""
     from _graphs import diagonal_corridors
 
     n = 16

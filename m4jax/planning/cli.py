@@ -355,6 +355,8 @@ class ScenariosArgs:
 
     energy: EnergyArgs = dataclasses.field(default_factory=EnergyArgs)
     json: bool = False
+    only: tuple[str, ...] = ()
+    """Plan just these thesis scenarios (empty: all four)."""
     more_modes: bool = True
     """Also plan the scenarios of modes beyond drive and fly (``sideslope``: crouch) with the ``m4_modes`` model:
     its M4, the same M4 without them, and the drone (JSON key ``more_modes``)."""
@@ -379,8 +381,12 @@ def _scenarios(args: ScenariosArgs) -> int:
     with _exit.usage():
         energy = args.energy.model()
         thesis_model = thesis_modes(clearance_m=args.energy.clearance_m, robot_radius_m=args.energy.robot_radius_m)
+        unknown = sorted(set(args.only) - set(SCENARIOS))
+        if unknown:
+            raise ValueError(f"--only: no scenario {', '.join(unknown)} (the thesis scenarios: {', '.join(SCENARIOS)})")
+    names = [n for n in SCENARIOS if not args.only or n in args.only]
     rows, out = [], {}
-    for name in SCENARIOS:
+    for name in names:
         t = scenario(name)
         m4, drone = run_pair(t.height, t.grid, t.start, t.goal, energy)
         tm4, tdrone = run_pair(t.height, t.grid, t.start, t.goal, thesis_model)
@@ -407,7 +413,7 @@ def _scenarios(args: ScenariosArgs) -> int:
           "thesis model: thesis_modes() (1 W drive, 60 W fly, 30 W x 5 s morph), beside the thesis's table 4.1. "
           "Times and lengths: the first model's plans.")
     print()
-    for name in SCENARIOS:
+    for name in names:
         print(f"{name}: {WHY[name]}")
     if more:
         rows = [(name, r["modes_model"], lbl, f"{r[k]['energy_J']:.0f}", f"{r[k]['time_s']:.1f}", f"{r[k]['length_m']:.1f}",
