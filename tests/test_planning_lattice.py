@@ -150,6 +150,64 @@ def test_turns_are_charged(start_heading, turns):
         assert p.states[0][0] == round(start_heading / (math.pi / 4)) % 8
 
 
+def _plane_fit(z, resolution, radius_m):
+    """Brute force: per cell, numpy's least-squares plane over the disc of ``radius_m`` (edge cells repeated):
+    ``|grad|`` and the largest ``|z - plane|``."""
+    e = max(1, int(np.floor(radius_m / resolution + 1e-9)))
+    zp = np.pad(z.astype(np.float64), e, mode="edge")
+    off = [(dr, dc) for dr in range(-e, e + 1) for dc in range(-e, e + 1) if dr * dr + dc * dc <= e * e]
+    A = np.array([[1.0, dc * resolution, dr * resolution] for dr, dc in off])
+    grade, rough = np.zeros(z.shape), np.zeros(z.shape)
+    for r in range(z.shape[0]):
+        for c in range(z.shape[1]):
+            v = np.array([zp[r + e + dr, c + e + dc] for dr, dc in off])
+            coef = np.linalg.lstsq(A, v, rcond=None)[0]
+            grade[r, c] = np.hypot(coef[1], coef[2])
+            rough[r, c] = np.abs(v - A @ coef).max()
+    return grade, rough
+
+
+def test_turn_price_follows_the_ground_the_robot_turns_on():
+    """Every turn in place costs ``(turn_J_per_rad + turn_J_per_rad_per_grade g + turn_J_per_rad_rough r) pi / 4``
+    in the graph, ``g`` the grade of the plane fitted under the turning robot and ``r`` its relief (largest departure
+    from that plane over ``ROUGH_FULL_M``, at most 1), both against numpy's least squares cell by cell; the plan's
+    turns cost and take what the mode row says where it turns."""
+    from m4jax.planning.lattice import ROUGH_FULL_M, TURN_RADIUS_M, turn_terrain
+
+    height, grid, trav = _open_map()
+    x, y = grid.cell_centers()
+    g, r = (np.asarray(a) for a in turn_terrain(0.08 * x - 0.05 * y, 0.1))
+    inner = (slice(3, -3), slice(3, -3))  # the disc inside the map (at the edge, repeated cells bend the plane)
+    np.testing.assert_allclose(g[inner], math.hypot(0.08, 0.05), rtol=1e-4)  # a plane: its grade, no relief
+    assert np.abs(r[inner]).max() < 1e-3
+    rng = np.random.default_rng(3)
+    height = (0.08 * x - 0.05 * y + 0.0025 * rng.random(x.shape)).astype(np.float32)
+    g_ref, rough_ref = _plane_fit(height, grid.resolution, TURN_RADIUS_M)
+    r_ref = np.minimum(rough_ref / ROUGH_FULL_M, 1.0)
+    g, r = (np.asarray(a) for a in turn_terrain(height, grid.resolution))
+    np.testing.assert_allclose(g, g_ref, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(r, r_ref, atol=2e-3)
+    assert 0.05 < r.mean() < 0.95  # the relief spans the proportional range and the cap
+    base = _heading_modes(robot_radius_m=0.05).restrict(("drive",))
+    drive = dataclasses.replace(base.modes[0], turn_J_per_rad_per_grade=40.0, turn_s_per_rad_per_grade=3.0,
+                                turn_J_per_rad_rough=5.0, turn_s_per_rad_rough=0.5)
+    energy = base.replace(modes=(drive,))
+    price = TURN_J_PER_RAD + 40.0 * g_ref + 5.0 * r_ref
+    sw = np.asarray(build_graph(height, grid, energy, trav).switch)
+    for a in range(8):
+        for b in ((a + 1) % 8, (a - 1) % 8):
+            np.testing.assert_allclose(sw[a, b], price * math.pi / 4, rtol=1e-4)
+    start, goal = grid.cell_to_world(np.array([4, 4])), grid.cell_to_world(np.array([8, 16]))
+    p = plan(height, grid, start, goal, energy=energy, traversability=trav, start_heading_rad=math.pi)
+    assert p.reachable and p.turns_rad == pytest.approx(math.pi)  # facing west: four turns
+    at = [tuple(a[1:]) for a, b in zip(p.states[:-1], p.states[1:]) if tuple(a[1:]) == tuple(b[1:])]
+    assert len(at) == 4  # where it turns is its choice: the price differs from cell to cell
+    assert p.turn_J == pytest.approx(sum(price[c] for c in at) * math.pi / 4, rel=1e-4)
+    assert p.energy_J == pytest.approx(p.graph_cost_J, rel=1e-6)
+    secs = sum(1.5 + 3.0 * g_ref[c] + 0.5 * r_ref[c] for c in at) * math.pi / 4
+    assert sum(s.turn_s for s in p.segments) == pytest.approx(secs, rel=1e-4)
+
+
 def test_plan_energy_is_graph_cost_with_headings_on_rough_ground():
     h, trav = mixed_terrain(4, (20, 24))  # the shapes of the graph tests: their compiled solver serves
     grid = GridSpec(0.1, (20, 24))

@@ -44,7 +44,19 @@ import numpy as np
 
 from m4jax import robot
 from m4jax.loop import control as C
-from m4jax.loop.corners import FIT_ANGLES_DEG, HELD_OUT_ANGLES_DEG, corner_rollout, fit_corners
+from m4jax.loop.corners import (
+    FIT_ANGLES_DEG,
+    HELD_OUT_ANGLES_DEG,
+    RELIEF_M,
+    ROUGH_FIT,
+    ROUGH_HELD_OUT,
+    SLOPE_FIT,
+    SLOPE_HELD_OUT,
+    corner_rollout,
+    fit_corners,
+    fit_rough_corners,
+    fit_slope_corners,
+)
 from m4jax.loop.corners import MeteredSim as _Sim
 from m4jax.loop.corners import plane as _plane
 from m4jax.loop.follow import Follower, FollowerConfig, Task
@@ -87,11 +99,18 @@ class Rollout:
     """Not used in the fit; predicted by it (the test)."""
     angle_deg: float = 0.0
     """``corner``: the turn between the path's two legs (:mod:`m4jax.loop.corners`; 0 = the straight baseline)."""
+    uphill_deg: float = 0.0
+    """``corner`` on a plane of ``slope_deg``: the direction it rises toward, relative to the first leg."""
+    relief_m: float = 0.0
+    """``corner``: noise on the ground (amplitude, m; seed ``seed``)."""
+    seed: int = 0
 
     @property
     def key(self) -> str:
         if self.kind == "corner":
-            return f"corner_a{self.angle_deg:g}"
+            tilt = f"_s{self.slope_deg:g}_u{self.uphill_deg:g}" if self.slope_deg else ""
+            rough = f"_r{self.relief_m:g}_n{self.seed}" if self.relief_m else ""
+            return f"corner_a{self.angle_deg:g}{tilt}{rough}"
         return (f"{self.kind}_v{self.v:g}_w{self.w:g}_s{self.slope_deg:g}_vz{self.vz:g}_h{self.h:g}_L{self.L:g}" + ("" if self.h_end is None else f"_e{self.h_end:g}")
                 .replace("-", "m"))
 
@@ -120,6 +139,17 @@ ROLLOUTS: tuple[Rollout, ...] = (
     # corners of a ground path driven by the follower (and the straight path of the same length)
     *(_r("corner", angle_deg=a) for a in (0.0, *FIT_ANGLES_DEG)),
     *(_r("corner", True, angle_deg=a) for a in HELD_OUT_ANGLES_DEG),
+    # the same corners on tilted planes (and their straight baselines)
+    *(_r("corner", angle_deg=a, slope_deg=s, uphill_deg=u) for s, u in sorted({(s, u) for s, u, _ in SLOPE_FIT})
+      for a in (0.0, *sorted({a for s2, u2, a in SLOPE_FIT if (s2, u2) == (s, u)}))),
+    *(r for s, u, a in SLOPE_HELD_OUT
+      for r in (_r("corner", True, angle_deg=0.0, slope_deg=s, uphill_deg=u),
+                _r("corner", True, angle_deg=a, slope_deg=s, uphill_deg=u))),
+    # and on rough flat ground
+    *(_r("corner", angle_deg=a, relief_m=RELIEF_M, seed=n) for n in sorted({n for n, _ in ROUGH_FIT})
+      for a in (0.0, *FIT_ANGLES_DEG)),
+    *(r for n, a in ROUGH_HELD_OUT for r in (_r("corner", True, angle_deg=0.0, relief_m=RELIEF_M, seed=n),
+                                            _r("corner", True, angle_deg=a, relief_m=RELIEF_M, seed=n))),
     # flight
     _r("hover"),
     *(_r("fly", v=v) for v in (0.5, 1.0, 2.0)),
@@ -261,7 +291,8 @@ def rollout(r: Rollout, warm_s: float = 3.0, measure_s: float = 4.0) -> dict:
     elif r.kind == "events":
         res = _events(r)
     elif r.kind == "corner":
-        res = corner_rollout(r.angle_deg)
+        res = corner_rollout(r.angle_deg, slope_deg=r.slope_deg, uphill_deg=r.uphill_deg, relief_m=r.relief_m,
+                             seed=r.seed)
     else:
         raise ValueError(f"unknown rollout kind {r.kind!r}")
     res["wall_s"] = round(time.perf_counter() - t0, 2)
@@ -448,13 +479,30 @@ def fit(records: dict) -> dict:
         graph = morph_df + to_a + to_b * res["rise_m"] + e_fly - fly_over + ld_a + ld_b * res["drop_m"] + morph_fd
         rows.append(_err(key, trip, graph, "J", r.held_out) | {"fit": "hop_as_planned"})
 
-    # corners: E(a) - E(0) = turn_J_per_rad |a| (and the same line for the time), the follower's own
-    corners = {r.angle_deg: res for _, r, res in g["corner"]}
+    # corners: E(a) - E(0) = turn_J_per_rad |a| (and the same line for the time), the follower's own; on tilted
+    # planes (turn_J_per_rad + turn_J_per_rad_per_grade tan(slope)) |a|
+    corners = {r.angle_deg: res for _, r, res in g["corner"] if not r.slope_deg and not r.relief_m}
     cf = fit_corners({a: res for a, res in corners.items()})
     for row in cf["rows"]:
         key = Rollout("corner", angle_deg=row["angle_deg"]).key
         rows.append(_err(key, row["E_J"], row["E_pred_J"], "J", row["held_out"]) | {"fit": "corner"})
     turn = {k: cf[k] for k in ("turn_J_per_rad", "turn_s_per_rad")}
+    tilted = {(r.slope_deg, r.uphill_deg, r.angle_deg): res for _, r, res in g["corner"]
+              if r.slope_deg and not r.relief_m}
+    if tilted:
+        sf = fit_slope_corners(cf, tilted, k_up)
+        for row in sf["rows"]:
+            key = Rollout("corner", angle_deg=row["angle_deg"], slope_deg=row["slope_deg"],
+                          uphill_deg=row["uphill_deg"]).key
+            rows.append(_err(key, row["E_J"], row["E_pred_J"], "J", row["held_out"]) | {"fit": "corner_slope"})
+        turn |= {k: sf[k] for k in ("turn_J_per_rad_per_grade", "turn_s_per_rad_per_grade")}
+    rough = {(r.seed, r.angle_deg): res for _, r, res in g["corner"] if r.relief_m and not r.slope_deg}
+    if rough:
+        rf = fit_rough_corners(cf, rough)
+        for row in rf["rows"]:
+            key = Rollout("corner", angle_deg=row["angle_deg"], relief_m=RELIEF_M, seed=row["seed"]).key
+            rows.append(_err(key, row["E_J"], row["E_pred_J"], "J", row["held_out"]) | {"fit": "corner_rough"})
+        turn |= {k: rf[k] for k in ("turn_J_per_rad_rough", "turn_s_per_rad_rough")}
 
     params = {
         "drive_flat_W": {"p0": p[0], "p1": p[1], "p2": p[2], "form": "P(v) = p0 + p1 v + p2 v^2, v in m/s"},
@@ -475,8 +523,10 @@ def fit(records: dict) -> dict:
         "morph_drive_fly_J": morph_df,
         "morph_fly_drive_J": morph_fd,
         "morph_s": MORPH_S,
-        "corner": turn | {"form": "E(a) = turn_J_per_rad |a|, T(a) = turn_s_per_rad |a| (a: the corner's turn, rad; "
-                                  "beyond the straight path of the same length; the follower turning in place)"},
+        "corner": turn | {"form": "E(a) = (turn_J_per_rad + turn_J_per_rad_per_grade tan(slope) + turn_J_per_rad_rough "
+                                  "rough) |a|, the same for T(a) (a: the corner's turn, rad; beyond the straight path "
+                                  "of the same length on the same ground; rough: 1 on ground with relief, 0 on an "
+                                  "ideal plane; the follower turning in place)"},
     }
     planner = {
         "drive": {"power_W": P_flat(CRUISE_MPS), "speed_mps": CRUISE_MPS, "climb_J_per_m": k_up, **turn},

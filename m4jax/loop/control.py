@@ -59,11 +59,11 @@ class GroundGains:
     spin_below_mps: float = 0.1
     """A turn on the spot waits (wheels braked) until the robot is slower than this: spinning wheels leave little
     friction to stop a sliding robot, which then drifts on (over a plateau's edge, once)."""
-    stall_rad_s: float = 0.25
+    stall_rad_s: float = 0.1
     """A turn on the spot that turns slower than this (on a slope the skid-steer wheels may not turn the body at
     all) falls back to turning while driving (``v = speed cos e``) until the heading error is below
     ``turn_done_rad``."""
-    stall_s: float = 1.0
+    stall_s: float = 2.0
     corner_mps: float = 0.3
     """Speed when reaching a vertex where the robot will stop to turn (``v <= corner + k_stop (d - switch)``)."""
     heading_switch_m: float = 0.08

@@ -97,6 +97,13 @@ class FollowerConfig:
     """Physics steps per ground control tick (4 x 5 ms = 50 Hz)."""
     accel_mps2: float = 2.0
     """Forward acceleration limit of the ground follower."""
+    wheel_ki: float = 4.0
+    """Integral gain (1/s) of the wheel speed loop around the MJCF's velocity servos (``kv`` 1 N m s/rad): the
+    servo alone leaves a speed error of torque / kv, so on a slope a slow command (braking, the last centimetres
+    of a leg, a turn on the spot) stalls; the integral, added to the command, removes it (0: the servo alone)."""
+    wheel_i_max: float = 2.0
+    """Bound (rad/s) on that integral: the servo's force range (2 N m) over kv, so it cannot wind up beyond what
+    the motor gives."""
     reach_m: float = 0.15
     """A drive or fly task ends within this of its last waypoint (x-y)."""
     fly_speed_mps: float = 1.0
@@ -169,6 +176,8 @@ class Follower:
         self._back_dir = 1.0
         self._blocked: list[tuple[np.ndarray, float]] = []
         self.blocked_events = 0
+        self._wheel_dof = m.jnt_dofadr[m.actuator_trnid[world.wheel, 0]]
+        self._wheel_i = np.zeros(len(world.wheel))
 
     # -- queue -------------------------------------------------------------------------------------------------
     def set_tasks(self, tasks: list[Task]) -> None:
@@ -182,6 +191,7 @@ class Follower:
         self._s = self._sv = self._touch = 0.0
         self._z_ref = None
         self._hturn = ("drive", 0.0, -1)
+        self._wheel_i[:] = 0.0
         if self.task is None:
             self.done = True
             return
@@ -206,6 +216,7 @@ class Follower:
         self.tasks.insert(0, self.task)
         self.task, self.t_task, self._v = Task("back", duration_s=self.cfg.backoff_s), 0.0, 0.0
         self._turn = ("drive", 0.0)
+        self._wheel_i[:] = 0.0
         self.w.data.ctrl[self.w.wheel] = 0.0
 
     def pop_blocked(self) -> list[tuple[np.ndarray, float]]:
@@ -233,6 +244,14 @@ class Follower:
         return self._hturn[0] in ("turn", "align") if self.task.headings is not None else self._turn[0] == "spin"
 
     # -- control -----------------------------------------------------------------------------------------------
+    def _wheels(self, v: float, om: float, dt: float) -> None:
+        """Wheel commands for the unicycle ``(v, om)``: the target speeds plus the speed loop's integral."""
+        w, cfg = self.w, self.cfg
+        target = C.wheel_speeds(v, om, w.wheel_radius_m, cfg.ground) * wheel_spin_scale(self.hip)
+        if cfg.wheel_ki > 0.0:
+            err = target - w.data.qvel[self._wheel_dof]
+            self._wheel_i = np.clip(self._wheel_i + cfg.wheel_ki * dt * err, -cfg.wheel_i_max, cfg.wheel_i_max)
+        w.data.ctrl[w.wheel] = target + self._wheel_i
     def step(self, dt: float) -> None:
         w, d = self.w, self.w.data
         d.ctrl[w.hip] = HIP_SIGN * self.hip
@@ -260,7 +279,7 @@ class Follower:
             v, om, err, end, self._turn = C.ground_command(path, xy, w.yaw(), self._err, dt * cfg.ground_every,
                                                            cfg.ground, self._turn, speed, float(w.data.qvel[5]))
         self._err = err
-        if end < cfg.reach_m:
+        if end < cfg.reach_m or (end < 2 * cfg.reach_m and _short_of_finish(path, xy) < cfg.reach_m / 2):
             w.data.ctrl[w.wheel] = 0.0
             self._v = 0.0
             self._next()
@@ -284,13 +303,13 @@ class Follower:
             self._back_dir = 1.0 if v >= 0 else -1.0
             self.back_off()
             return
-        w.data.ctrl[w.wheel] = C.wheel_speeds(v, om, w.wheel_radius_m, cfg.ground) * wheel_spin_scale(self.hip)
+        self._wheels(v, om, dt * cfg.ground_every)
         w.data.ctrl[w.thrust] = 0.0
 
     def _back(self, task: Task, dt: float) -> None:
         w = self.w
         v = -np.sign(self._back_dir) * self.cfg.backoff_mps if self.t_task < task.duration_s else 0.0
-        w.data.ctrl[w.wheel] = C.wheel_speeds(v, 0.0, w.wheel_radius_m, self.cfg.ground) * wheel_spin_scale(self.hip)
+        self._wheels(v, 0.0, dt)
         w.data.ctrl[w.thrust] = 0.0
         if self.t_task >= task.duration_s + self.cfg.settle_s:
             self._next()
@@ -407,6 +426,18 @@ class Follower:
             way = self.height_map(pos, np.array([*(xy - pos), 0.0]), float(np.linalg.norm(xy - pos)))
             self._z_ref = max(self._z_ref - rate * dt, min(self._z_ref, way + cfg.clearance_m + UNDERSIDE_M))
         self._air(np.array([*xy, self._z_ref]), np.array([0.0, 0.0, -rate if over else 0.0]))
+
+
+def _short_of_finish(path_xy: np.ndarray, xy: np.ndarray) -> float:
+    """How far ``xy`` is short of the finish line of a ground path (the line through its last waypoint, square to
+    its last leg), m; negative past it. A robot that slid sideways (on a slope) may stop beside its last waypoint,
+    aiming at it at right angles and creeping no nearer: within ``2 reach_m`` and on the finish line, it has
+    arrived."""
+    if len(path_xy) < 2:
+        return float("inf")
+    u = path_xy[-1] - path_xy[-2]
+    n = float(np.linalg.norm(u))
+    return float("inf") if n < 1e-9 else float((path_xy[-1] - xy) @ u) / n
 
 
 def _along(pts, seg, s):

@@ -69,7 +69,8 @@ def calibrated_modes(path: str | Path | None = None, headings: bool = True, **ov
     """The M4's energy model fitted by ``m4jax calibrate`` (drive, fly, and the two morphs).
 
     Drive: the fitted flat-ground power at the cruise speed and the energy per metre climbed, and with
-    ``headings`` 8 headings with turns in place priced by :func:`turn_costs`; fly: the fitted forward-flight
+    ``headings`` 8 headings with turns in place priced by :func:`turn_costs` (growing with the grade the robot
+    turns on: ``planner.drive.turn_J_per_rad_per_grade``); fly: the fitted forward-flight
     power, the energy per metre climbed and the take-off / landing lines; morphs: the measured energy over the
     follower's morph time. ``overrides`` go to :class:`EnergyModel` (e.g. ``clearance_m``). Downhill driving is
     measured in the file but not charged.
@@ -78,6 +79,9 @@ def calibrated_modes(path: str | Path | None = None, headings: bool = True, **ov
     pl = doc["planner"]
     d, f = pl["drive"], pl["fly"]
     turn = dict(zip(("turn_J_per_rad", "turn_s_per_rad"), turn_costs(doc))) if headings else {}
+    if headings:  # the corners on tilted planes, where the file has them
+        turn |= {k: float(d[k]) for k in ("turn_J_per_rad_per_grade", "turn_s_per_rad_per_grade",
+                                          "turn_J_per_rad_rough", "turn_s_per_rad_rough") if k in d}
     modes = (
         Mode("drive", d["power_W"], d["speed_mps"], traversability="drive", ground=True,
              climb_J_per_m=d["climb_J_per_m"], headings=headings, **turn),

@@ -41,7 +41,7 @@ import numpy as np
 
 from m4jax._filters import disc_max
 from m4jax.grid import GridSpec
-from m4jax.planning.lattice import Lattice, expand, lattice
+from m4jax.planning.lattice import Lattice, expand, lattice, turn_terrain
 from m4jax.planning.modes import EnergyModel
 
 DIRS: tuple[tuple[int, int], ...] = ((0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1))
@@ -135,6 +135,8 @@ def _numbers(energy: EnergyModel) -> dict:
                            for m in energy.modes], jnp.float32),
         "morph": jnp.asarray(morph),
         "turn_J": jnp.array([m.turn_J for m in energy.modes], jnp.float32),
+        "turn_J_grade": jnp.array([m.turn_J_per_rad_per_grade * np.pi / 4 for m in energy.modes], jnp.float32),
+        "turn_J_rough": jnp.array([m.turn_J_per_rad_rough * np.pi / 4 for m in energy.modes], jnp.float32),
         "reverse_factor": jnp.array([m.reverse_factor for m in energy.modes], jnp.float32),
         "clearance": jnp.float32(energy.clearance_m),
         "threshold": jnp.float32(energy.traversability_threshold),
@@ -204,7 +206,15 @@ def _build(height, trav: dict, num: dict, st: _Structure) -> Graph:
         rows.append(jnp.stack(row))
     switch = jnp.stack(rows)
     lat = st.lattice
-    move, switch = expand(move, switch, allowed, lat, num["turn_J"], num["reverse_factor"])
+    turn = []
+    for g in range(len(st.ground)):  # turns in place: only ground modes have heading layers
+        if st.lattice.layers_of(g) and st.lattice.layer_heading[st.lattice.layers_of(g)[0]] >= 0:
+            grade, rough = turn_terrain(z[g], st.resolution)
+            turn.append(num["turn_J"][g] + num["turn_J_grade"][g] * grade + num["turn_J_rough"][g] * rough)
+        else:
+            turn.append(jnp.broadcast_to(num["turn_J"][g], z.shape[1:]))
+    turn = jnp.stack(turn)
+    move, switch = expand(move, switch, allowed, lat, turn, num["reverse_factor"])
     lm = np.asarray(lat.layer_mode)
     return Graph(move=move, switch=switch, z=z[lm], allowed=allowed[lm], layer_mode=jnp.asarray(lm, jnp.int32),
                  layer_heading=jnp.asarray(lat.layer_heading, jnp.int32))

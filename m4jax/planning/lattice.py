@@ -22,6 +22,7 @@ import dataclasses
 import math
 
 import jax.numpy as jnp
+import numpy as np
 
 from m4jax.planning.modes import EnergyModel
 
@@ -127,6 +128,42 @@ def nearest_heading(yaw_rad: float) -> int:
     return int(round(float(yaw_rad) / (math.pi / 4))) % HEADINGS
 
 
+TURN_RADIUS_M = 0.3
+"""Radius of the ground a turn in place stands on: the circle the M4's wheels sweep (contacts at +-0.26 m, +-0.11 m
+from the centre: 0.28 m)."""
+ROUGH_FULL_M = 0.002
+"""Relief (largest departure from the fitted plane under the turning robot) at which a turn in place pays the whole
+of its rough-ground price: the corner rollouts find that relief of a few millimetres already makes the MJCF's sphere
+wheels scrub on several contact points at once (:mod:`m4jax.loop.corners`)."""
+
+
+def turn_terrain(z, resolution: float):
+    """``(grade, rough)``, ``(H, W)`` each: the ground under a robot turning in place at each cell of the height
+    map ``z``. Over the disc of ``TURN_RADIUS_M`` (at least one cell; cells beyond the map repeat the edge) a plane
+    is fitted by least squares: ``grade`` is ``|grad|`` of that plane (``tan`` of its slope) and ``rough`` the
+    largest ``|z - plane|`` in the disc over ``ROUGH_FULL_M``, at most 1 (the share of the rough-ground price a
+    turn there pays). ``jax.numpy`` (the graph and the path price the same turns); 0 where
+    ``z`` is not finite."""
+    from m4jax._filters import disc_offsets
+
+    e = max(1, int(np.floor(TURN_RADIUS_M / resolution + 1e-9)))
+    offs = disc_offsets(e)
+    z = jnp.asarray(z, jnp.float32)
+    z = jnp.where(jnp.isfinite(z), z, 0.0)
+    h, w = z.shape
+    zp = jnp.pad(z, e, mode="edge")
+    patch = [zp[e + dr : e + dr + h, e + dc : e + dc + w] for dr, dc in offs]
+    mean = sum(patch) / len(offs)
+    sxx = float((offs[:, 1] ** 2).sum()) * resolution**2
+    syy = float((offs[:, 0] ** 2).sum()) * resolution**2
+    gx = sum(p * (dc * resolution) for p, (_, dc) in zip(patch, offs)) / sxx
+    gy = sum(p * (dr * resolution) for p, (dr, _) in zip(patch, offs)) / syy
+    rough = jnp.zeros_like(z)
+    for p, (dr, dc) in zip(patch, offs):
+        rough = jnp.maximum(rough, jnp.abs(p - mean - gx * (dc * resolution) - gy * (dr * resolution)))
+    return jnp.sqrt(gx * gx + gy * gy), jnp.minimum(rough / ROUGH_FULL_M, 1.0)
+
+
 def expand(move_m, switch_m, allowed_m, lat: Lattice, turn_J, reverse_factor):
     """Per-mode graph -> layer graph (inside jit).
 
@@ -134,7 +171,7 @@ def expand(move_m, switch_m, allowed_m, lat: Lattice, turn_J, reverse_factor):
         move_m: ``(M, 8, H, W)`` per-mode move energy; switch_m: ``(M, M, H, W)`` per-mode switch energy.
         allowed_m: ``(M, H, W)`` bool.
         lat: :func:`lattice` of the energy model.
-        turn_J: ``(M,)`` energy of one 45 deg turn per mode; reverse_factor: ``(M,)``.
+        turn_J: ``(M,)`` or ``(M, H, W)`` energy of one 45 deg turn per mode (and cell); reverse_factor: ``(M,)``.
     Returns:
         ``(move (L, 8, H, W), switch (L, L, H, W))``; inf wherever ``lat`` says "never finite".
     """

@@ -63,6 +63,17 @@ class Mode:
     """With ``headings``: energy of turning in place, per radian (a 45 deg turn costs ``pi / 4`` of it); > 0."""
     turn_s_per_rad: float = 0.0
     """With ``headings``: time of turning in place, per radian."""
+    turn_J_per_rad_per_grade: float = 0.0
+    """With ``headings``: extra energy of turning in place per radian and per unit of grade (``tan`` of the slope
+    of the plane the robot stands on, :func:`m4jax.planning.lattice.turn_terrain`): a turn at grade ``g`` on relief
+    ``r`` (0..1) costs ``turn_J_per_rad + turn_J_per_rad_per_grade g + turn_J_per_rad_rough r`` per radian."""
+    turn_s_per_rad_per_grade: float = 0.0
+    """With ``headings``: the same growth of the turn's time."""
+    turn_J_per_rad_rough: float = 0.0
+    """With ``headings``: extra energy of turning in place per radian on rough ground (relief under the wheels of
+    :data:`m4jax.planning.lattice.ROUGH_FULL_M` or more; in proportion below it)."""
+    turn_s_per_rad_rough: float = 0.0
+    """With ``headings``: the same extra time."""
     reverse: bool = False
     """With ``headings``: the mode may also move backward (against its heading), at ``reverse_factor`` x the
     forward energy of the same move."""
@@ -78,6 +89,12 @@ class Mode:
     def turn_s(self) -> float:
         """Time of one 45 deg turn in place, s."""
         return float(self.turn_s_per_rad * math.pi / 4)
+
+    def turn_prices(self, grade, rough):
+        """``(J per rad, s per rad)`` of turning in place at ``grade`` on relief ``rough`` (0..1; numbers or
+        arrays, :func:`m4jax.planning.lattice.turn_terrain`)."""
+        return (self.turn_J_per_rad + self.turn_J_per_rad_per_grade * grade + self.turn_J_per_rad_rough * rough,
+                self.turn_s_per_rad + self.turn_s_per_rad_per_grade * grade + self.turn_s_per_rad_rough * rough)
 
     def takeoff_energy_J(self, rise_m: float) -> float:
         """Energy of a vertical take-off rising ``rise_m`` (>= 0)."""
@@ -138,6 +155,10 @@ class EnergyModel:
                 _check(f"mode {m.name!r}: turn_J_per_rad", m.turn_J_per_rad, low=0.0, strict=True,
                        why="with headings every turn must cost energy (a free turn makes zero-cost cycles)")
                 _check(f"mode {m.name!r}: turn_s_per_rad", m.turn_s_per_rad, low=0.0)
+                _check(f"mode {m.name!r}: turn_J_per_rad_per_grade", m.turn_J_per_rad_per_grade, low=0.0)
+                _check(f"mode {m.name!r}: turn_s_per_rad_per_grade", m.turn_s_per_rad_per_grade, low=0.0)
+                _check(f"mode {m.name!r}: turn_J_per_rad_rough", m.turn_J_per_rad_rough, low=0.0)
+                _check(f"mode {m.name!r}: turn_s_per_rad_rough", m.turn_s_per_rad_rough, low=0.0)
             elif m.reverse:
                 raise ValueError(f"mode {m.name!r}: reverse=True needs headings=True (backward is against a heading)")
             if m.reverse:

@@ -26,6 +26,7 @@ import numpy as np
 
 from m4jax.grid import GridSpec, bilinear
 from m4jax.planning.costmap import DIRS
+from m4jax.planning.lattice import turn_terrain
 from m4jax.planning.modes import EnergyModel
 
 
@@ -224,18 +225,21 @@ def _split_run(run, move, switch, z, resolution, layer_heading) -> _Run:
                 turn_J, length, turns)
 
 
-def _prune(points: np.ndarray, geo: _ModeGeometry, info: _Run | None = None, h0: float = np.nan) -> np.ndarray:
+def _prune(points: np.ndarray, geo: _ModeGeometry, info: _Run | None = None, h0: float = np.nan,
+           price: np.ndarray | None = None) -> np.ndarray:
     """Indices of the waypoints kept: a waypoint goes where the straight shot from the last kept one stays clear and
     costs no more than the grid path it replaces, both priced by the straight-segment model plus, for a mode with
-    headings, ``turn_J_per_rad`` x the heading changes (a shortcut is charged the turns into and out of it,
+    headings, the turn price at each point (``price``, J/rad, :meth:`Mode.turn_prices` at the point's
+    :func:`~m4jax.planning.lattice.turn_terrain`) x the heading changes there (a shortcut is charged the turns into and out of it,
     the grid path its turns in place; ``h0``: the yaw at the first point, NaN = free). A shortcut never merges
     forward and backward moves."""
     n = len(points)
     if n <= 2:
         return np.arange(n)
-    per_rad = geo.mode.turn_J_per_rad if info is not None else 0.0
+    turns = info is not None and price is not None
+    price = np.asarray(price, np.float64) if turns else np.zeros(n)
     step_e = np.array([geo.segment(points[i], points[i + 1])[0] for i in range(n - 1)])
-    turn_e = np.zeros(n) if info is None else per_rad * info.turn_rad
+    turn_e = np.zeros(n) if info is None else price * info.turn_rad
     cum = np.concatenate([[0.0], np.cumsum(step_e)]) + np.cumsum(turn_e)  # cost up to leaving each point
     back = np.zeros(n, bool) if info is None else info.back
     h_out = np.full(n, np.nan) if info is None else info.h_out
@@ -248,16 +252,16 @@ def _prune(points: np.ndarray, geo: _ModeGeometry, info: _Run | None = None, h0:
             if back[j] != back[i]:
                 break
             e, _, _, ok = geo.segment(points[i], points[j + 1])
-            if per_rad > 0:
+            if turns:
                 yaw = _yaw(points[i], points[j + 1], bool(back[i]))
-                e += per_rad * (_turn_rad(h_cur, yaw) + _turn_rad(yaw, h_out[j + 1]))
-                grid = per_rad * _turn_rad(h_cur, h_out[i]) + cum[j + 1] - cum[i]
+                e += price[i] * _turn_rad(h_cur, yaw) + price[j + 1] * _turn_rad(yaw, h_out[j + 1])
+                grid = price[i] * _turn_rad(h_cur, h_out[i]) + cum[j + 1] - cum[i]
             else:
                 grid = cum[j + 1] - cum[i]
             if not ok or e > grid + 1e-6:
                 break
             j += 1
-        if per_rad > 0:
+        if turns:
             h_cur = _yaw(points[i], points[j], bool(back[i]))
         kept.append(j)
         i = j
@@ -292,6 +296,7 @@ def build_segments(states, grid: GridSpec, energy: EnergyModel, z: np.ndarray, a
     layer_mode = np.arange(n_layers) if layer_mode is None else np.asarray(layer_mode)
     layer_heading = np.full(n_layers, -1) if layer_heading is None else np.asarray(layer_heading)
     segments, events = [], []
+    grades: dict = {}  # layer -> turn_terrain of its height map
     run = [states[0]]
     h_first = np.nan if start_yaw is None else float(start_yaw)
 
@@ -304,7 +309,13 @@ def build_segments(states, grid: GridSpec, energy: EnergyModel, z: np.ndarray, a
         pts = np.column_stack([xy, z[layer0, rc[:, 0], rc[:, 1]]])
         geo = _ModeGeometry(grid, mode, z[layer0], allowed[layer0])
         heads = mode.ground and mode.headings
-        keep = _prune(pts, geo, info if heads else None, h0) if prune else np.arange(len(pts))
+        price_J = price_s = None
+        if heads:  # turn prices at the run's cells (the graph's: the same grade of the same height map)
+            if layer0 not in grades:
+                grades[layer0] = tuple(np.asarray(a, np.float64) for a in turn_terrain(z[layer0], grid.resolution))
+            g, r = (a[rc[:, 0], rc[:, 1]] for a in grades[layer0])
+            price_J, price_s = mode.turn_prices(g, r)
+        keep = _prune(pts, geo, info if heads else None, h0, price_J) if prune else np.arange(len(pts))
         pts, back = pts[keep], info.back[keep]
         headings = _headings(pts, back, info.h_out[-1] if heads else np.nan, mode.ground)
         pe = pt = pl = 0.0
@@ -312,12 +323,13 @@ def build_segments(states, grid: GridSpec, energy: EnergyModel, z: np.ndarray, a
             de, dt, dl, _ = geo.segment(a, b)
             pe, pt, pl = pe + de, pt + dt, pl + dl
         if heads:  # the turns the follower makes between the pruned segments (and from the run's first heading)
-            turned = _turn_rad(h0, headings[0]) + sum(
-                _turn_rad(a, b) for a, b in zip(headings[:-2], headings[1:-1]))
-            pe += mode.turn_J_per_rad * turned
-            pt += mode.turn_s_per_rad * turned
+            turned = np.array([_turn_rad(h0, headings[0])] + [
+                _turn_rad(a, b) for a, b in zip(headings[:-2], headings[1:-1])])
+            at = keep[: len(turned)]
+            pe += float(price_J[at] @ turned)
+            pt += float(price_s[at] @ turned)
         turns_rad = info.turns * np.pi / 4
-        turn_s = turns_rad * mode.turn_s_per_rad
+        turn_s = float(price_s @ info.turn_rad) if heads else 0.0
         if move is None:
             segments.append(Segment(mode.name, pts, pe, pt, pl, pe, headings))
         else:
