@@ -160,3 +160,24 @@ def test_fresh_corner_is_predicted_by_the_turn_line():
     assert res["ok"]
     assert (res["E_J"] - base["E_J"]) == pytest.approx(c["turn_J_per_rad"] * a, rel=0.08)
     assert (res["T_s"] - base["T_s"]) == pytest.approx(c["turn_s_per_rad"] * a, rel=0.12)
+
+
+def test_fresh_corners_on_rough_slopes_are_predicted_by_the_ground_terms():
+    """Corners on ground the calibration never drove (tilted and rough at once, other slopes, directions, noise and
+    angle) cost what the turn price of their ground says, beyond their straight paths and the climbing the paths
+    differ by: each within 35 %, on average within 20 % (the fit's own rows scatter by up to 50 % with the slope's
+    direction and the noise: docs/energy.md)."""
+    from m4jax.loop.corners import corner_rollout, path_climb_m
+
+    d = DOC["planner"]["drive"]
+    a = np.radians(112.5)
+    errs = []
+    for slope, uphill, seed in ((7.0, 60.0, 7), (7.0, 200.0, 8), (4.0, 300.0, 9)):
+        base = corner_rollout(0.0, slope_deg=slope, uphill_deg=uphill, relief_m=0.03, seed=seed)
+        corner = corner_rollout(112.5, slope_deg=slope, uphill_deg=uphill, relief_m=0.03, seed=seed)
+        assert base["ok"] and corner["ok"]
+        climb = d["climb_J_per_m"] * (path_climb_m(112.5, slope, uphill) - path_climb_m(0.0, slope, uphill))
+        measured = corner["E_J"] - base["E_J"] - climb
+        price = d["turn_J_per_rad"] + d["turn_J_per_rad_per_grade"] * np.tan(np.radians(slope)) + d["turn_J_per_rad_rough"]
+        errs.append(abs(price * a / measured - 1.0))
+    assert max(errs) < 0.35 and np.mean(errs) < 0.20, errs

@@ -53,15 +53,17 @@ def world(i: int, seed0: int = 0) -> Terrain:
 WHERE = """Where it misses (predicted below measured):
 
 * **Turning** is in the graph: the calibrated drive mode has 8 heading states and prices each 45 deg turn in
-  place at the follower's measured corner cost (`turn_J_per_rad`, from corner rollouts on flat ground), and the
-  follower turns in place where the plan turns. Worlds whose paths run straight (smooth and open mixes) are
-  within 3 %. What the column (measured - predicted) / turned still shows is turning the flat-ground corner
-  rollouts do not see: turning in place on slopes (hilly: the skid-steer wheels slip sideways downhill and the
-  turn stalls into the turn-while-driving fallback) and re-alignments the plan did not ask for (a drift above the
-  follower's threshold stops the robot for an extra turn).
+  place by the ground of its cell (the corner rollouts on an ideal plane, on tilted planes and on rough ground:
+  a turn on a 10 deg slope or on ground with relief costs 2-3x one on an ideal plane), and the follower turns in
+  place where the plan turns. Runs where the robot drove straight (under 0.5 rad turned) are within 4 %. What
+  the column (measured - predicted) / turned still shows is turning the plan did not ask for: re-alignments after
+  a drift above the follower's threshold (on cross slopes and bumps the robot stops for an extra turn: gen04 and
+  gen05 plan a straight line and miss by 22-27 % with 0.7-0.9 rad of such turns), and the direction
+  of a slope, which the isotropic price cannot see (a turn that starts facing up or down the fall line costs
+  1.5-2x one that starts across it).
 * **Step edges and rails** (steps and all mixes): the graph prices a step as the slope between two cell centres,
-  while the wheels climb a vertical edge (wheel slip, stalls, the blocked-while-driving back-off and replans);
-  these worlds miss by 15-55 %.
+  while the wheels climb a vertical edge (wheel slip, stalls, the blocked-while-driving back-off and replans, each
+  new plan starting with a turn); these worlds miss by 5-48 %.
 * **Flight near obstacles**: the follower keeps its altitude for 2 m past terrain it has just cleared (look-ahead,
   raise-only), lags on steep climbs and lands from there, which the planner's flight-altitude layer does not
   model; flights that cross walls (enclosure, some generated steps worlds) cost 5-20 % more than planned.

@@ -156,7 +156,7 @@ def fit_corners(results: dict[float, dict]) -> dict:
     return out | {"rows": rows}
 
 
-def _climb_m(angle_deg: float, slope_deg: float, uphill_deg: float, leg_m: float = LEG_M) -> float:
+def path_climb_m(angle_deg: float, slope_deg: float, uphill_deg: float, leg_m: float = LEG_M) -> float:
     """Height the legs of a corner path (:func:`corner_path`; 0 deg: the straight path) gain on :func:`tilted`
     ground, summed over rising legs only (what the planner's moves charge ``climb_J_per_m`` for), m."""
     p = corner_path(angle_deg, leg_m)[:, :2] if angle_deg else np.array([[0.0, 0.0], [1.5 * leg_m, 0.0]])
@@ -187,7 +187,7 @@ def fit_slope_corners(flat: dict, results: dict[tuple[float, float, float], dict
         if not (res["ok"] and base["ok"]):
             raise ValueError(f"corner {a:g} deg on a {s:g} deg slope uphill {u:g} deg did not end in time")
         r, g = np.radians(a), np.tan(np.radians(s))
-        climb = climb_J_per_m * (_climb_m(a, s, u) - _climb_m(0.0, s, u))
+        climb = climb_J_per_m * (path_climb_m(a, s, u) - path_climb_m(0.0, s, u))
         de = res["E_J"] - base["E_J"] - climb - flat["turn_J_per_rad"] * r
         dt = res["T_s"] - base["T_s"] - flat["turn_s_per_rad"] * r
         rows.append((s, u, a, r, g, de, dt, res, base, climb))
