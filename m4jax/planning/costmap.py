@@ -206,14 +206,14 @@ def _build(height, trav: dict, num: dict, st: _Structure) -> Graph:
         rows.append(jnp.stack(row))
     switch = jnp.stack(rows)
     lat = st.lattice
-    turn = []
+    turns = []
     for g in range(len(st.ground)):  # turns in place: only ground modes have heading layers
         if st.lattice.layers_of(g) and st.lattice.layer_heading[st.lattice.layers_of(g)[0]] >= 0:
             grade, rough = turn_terrain(z[g], st.resolution)
-            turn.append(num["turn_J"][g] + num["turn_J_grade"][g] * grade + num["turn_J_rough"][g] * rough)
+            turns.append(num["turn_J"][g] + num["turn_J_grade"][g] * grade + num["turn_J_rough"][g] * rough)
         else:
-            turn.append(jnp.broadcast_to(num["turn_J"][g], z.shape[1:]))
-    turn = jnp.stack(turn)
+            turns.append(jnp.broadcast_to(num["turn_J"][g], z.shape[1:]))
+    turn = jnp.stack(turns)
     move, switch = expand(move, switch, allowed, lat, turn, num["reverse_factor"])
     lm = np.asarray(lat.layer_mode)
     return Graph(move=move, switch=switch, z=z[lm], allowed=allowed[lm], layer_mode=jnp.asarray(lm, jnp.int32),
