@@ -104,6 +104,10 @@ class FollowerConfig:
     wheel_i_max: float = 2.0
     """Bound (rad/s) on that integral: the servo's force range (2 N m) over kv, so it cannot wind up beyond what
     the motor gives."""
+    wheel_i_below_mps: float = 0.35
+    """The integral acts only while the forward command is at most this (turning on the spot, braking, creeping to
+    a waypoint) and is dropped above it: at cruise the servo's small lag is what the calibration measured, and a
+    robot pressed against a step must stall into the blocked-while-driving back-off, not climb it at full torque."""
     reach_m: float = 0.15
     """A drive or fly task ends within this of its last waypoint (x-y)."""
     fly_speed_mps: float = 1.0
@@ -248,10 +252,13 @@ class Follower:
         """Wheel commands for the unicycle ``(v, om)``: the target speeds plus the speed loop's integral."""
         w, cfg = self.w, self.cfg
         target = C.wheel_speeds(v, om, w.wheel_radius_m, cfg.ground) * wheel_spin_scale(self.hip)
-        if cfg.wheel_ki > 0.0:
+        if cfg.wheel_ki > 0.0 and abs(v) <= cfg.wheel_i_below_mps:
             err = target - w.data.qvel[self._wheel_dof]
             self._wheel_i = np.clip(self._wheel_i + cfg.wheel_ki * dt * err, -cfg.wheel_i_max, cfg.wheel_i_max)
+        else:
+            self._wheel_i[:] = 0.0
         w.data.ctrl[w.wheel] = target + self._wheel_i
+
     def step(self, dt: float) -> None:
         w, d = self.w, self.w.data
         d.ctrl[w.hip] = HIP_SIGN * self.hip
