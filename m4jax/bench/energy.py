@@ -57,13 +57,14 @@ WHERE = """Where it misses (predicted below measured):
   a turn on a 10 deg slope or on ground with relief costs 2-3x one on an ideal plane), and the follower turns in
   place where the plan turns. Runs where the robot drove straight (under 0.5 rad turned) are within 4 %. What
   the column (measured - predicted) / turned still shows is turning the plan did not ask for: re-alignments after
-  a drift above the follower's threshold (on cross slopes and bumps the robot stops for an extra turn: gen04 and
-  gen05 plan a straight line and miss by 22-27 % with 0.7-0.9 rad of such turns), and the direction
+  a drift above the follower's threshold (on cross slopes and bumps the robot stops for an extra turn: gen05 plans
+  a straight line and misses by 19 % with 1 rad of such turns), and the direction
   of a slope, which the isotropic price cannot see (a turn that starts facing up or down the fall line costs
   1.5-2x one that starts across it).
 * **Step edges and rails** (steps and all mixes): the graph prices a step as the slope between two cell centres,
   while the wheels climb a vertical edge (wheel slip, stalls, the blocked-while-driving back-off and replans, each
-  new plan starting with a turn); these worlds miss by 5-48 %.
+  new plan starting with a turn: the worlds that miss most took 7-14 plans on the true map); these worlds miss by
+  5-48 %.
 * **Flight near obstacles**: the follower keeps its altitude for 2 m past terrain it has just cleared (look-ahead,
   raise-only), lags on steep climbs and lands from there, which the planner's flight-altitude layer does not
   model; flights that cross walls (enclosure, some generated steps worlds) cost 5-20 % more than planned.
