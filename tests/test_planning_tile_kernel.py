@@ -41,11 +41,9 @@ def _compare(move, switch, goal, goal_modes, options=KERNEL_DEFAULT, **kw):
     return b
 
 
-def test_kernel_three_modes_ragged_tiles_depth_3_two_local_rounds():
-    """One compile for what the kernel's loops branch on: a third mode (the morph loop runs over two mode offsets),
-    8 x 8 tiles over 20 x 18 (ragged last row and column of tiles: halos, padding, pending logic), batches of 3,
-    ``depth`` 3 (7 line steps per sweep leave one for after each loop trip) and two rounds of sweeps per batch
-    before the local test."""
+def test_kernel_three_modes_ragged_tiles():
+    """A third mode (the morph loop runs over two mode offsets) and 8 x 8 tiles over 20 x 18 (ragged last row and
+    column of tiles: halos, padding, pending logic), batches of 3, the default options."""
     base = thesis_modes(robot_radius_m=0.1)
     segway = Mode("segway", power_W=4.0, speed_mps=2.0, traversability="segway", ground=True)
     energy = EnergyModel(
@@ -55,18 +53,20 @@ def test_kernel_three_modes_ragged_tiles_depth_3_two_local_rounds():
     )
     g = _graph(3, (20, 18), energy=energy, extra=True)
     assert g.move.shape[0] == 3
-    v = _compare(g.move, g.switch, (4, 12), [0, 2], options=KernelOptions(depth=3), tile=8, batch=3, local_rounds=2)
+    v = _compare(g.move, g.switch, (4, 12), [0, 2], tile=8, batch=3)
     assert (np.isfinite(v).sum(axis=(1, 2)) > 50).all()  # every mode's field is more than the goal
 
 
-def test_kernel_one_mode_diagonal_corridors():
-    """One mode (no switch weights), the default options, and paths that cross every tile boundary through a
-    corner."""
+def test_kernel_one_mode_diagonal_corridors_depth_3_two_local_rounds():
+    """One mode (no switch weights), paths that cross every tile boundary through a corner, ``depth`` 3 (the 4 line
+    steps of a 4-cell tile's sweep leave one for after the loop trip) and two rounds of sweeps per batch before the
+    local test."""
     from _graphs import diagonal_corridors
 
     n = 16
     move, switch = diagonal_corridors(n)
-    v = _compare(jnp.asarray(move), jnp.asarray(switch), (0, n - 1), [0], tile=4, batch=2)
+    v = _compare(jnp.asarray(move), jnp.asarray(switch), (0, n - 1), [0], options=KernelOptions(depth=3), tile=4,
+                 batch=2, local_rounds=2)
     assert np.isfinite(v[0, n - 1, 0])
 
 
