@@ -139,15 +139,19 @@ wheels scrub on several contact points at once (:mod:`m4jax.loop.corners`)."""
 
 def turn_terrain(z, resolution: float):
     """``(grade, rough)``, ``(H, W)`` each: the ground under a robot turning in place at each cell of the height
-    map ``z``. Over the disc of ``TURN_RADIUS_M`` (at least one cell; cells beyond the map repeat the edge) a plane
-    is fitted by least squares: ``grade`` is ``|grad|`` of that plane (``tan`` of its slope) and ``rough`` the
-    largest ``|z - plane|`` in the disc over ``ROUGH_FULL_M``, at most 1 (the share of the rough-ground price a
-    turn there pays). ``jax.numpy`` (the graph and the path price the same turns); 0 where
-    ``z`` is not finite."""
+    map ``z``. Over the disc of ``TURN_RADIUS_M`` (at least one cell; cells beyond the map repeat the edge; on maps
+    finer than ``TURN_RADIUS_M / 3`` every ``ceil(e / 3)``-th cell of it along each axis, ``e`` its radius in cells,
+    so that at most 29 cells enter) a
+    plane is fitted by least squares: ``grade`` is ``|grad|`` of that plane (``tan`` of its slope) and ``rough``
+    the largest ``|z - plane|`` over those cells over ``ROUGH_FULL_M``, at most 1 (the share of the rough-ground
+    price a turn there pays). ``jax.numpy`` (the graph and the path price the same turns); a height that is not
+    finite counts as 0 m."""
     from m4jax._filters import disc_offsets
 
     e = max(1, int(np.floor(TURN_RADIUS_M / resolution + 1e-9)))
+    stride = -(-e // 3)
     offs = disc_offsets(e)
+    offs = offs[(offs[:, 0] % stride == 0) & (offs[:, 1] % stride == 0)]
     z = jnp.asarray(z, jnp.float32)
     z = jnp.where(jnp.isfinite(z), z, 0.0)
     h, w = z.shape
