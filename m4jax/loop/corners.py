@@ -130,6 +130,12 @@ def corner_rollout(angle_deg: float, leg_m: float = LEG_M, settle_s: float = 0.5
             "ok": bool(f.done), "upright": float(w.rotation()[2, 2])}
 
 
+def _slope_through_origin(x, y) -> float:
+    """Least-squares ``k`` of ``y = k x`` (a price: clipped at 0)."""
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    return max(float(x @ y / (x @ x)), 0.0)
+
+
 def fit_corners(results: dict[float, dict]) -> dict:
     """Fit the corner line through the origin to ``{angle_deg: corner_rollout(...)}`` (0 deg must be among them:
     the baseline).
@@ -144,7 +150,7 @@ def fit_corners(results: dict[float, dict]) -> dict:
     x = np.radians(fit)
     e = np.array([results[a]["E_J"] - base["E_J"] for a in fit])
     t = np.array([results[a]["T_s"] - base["T_s"] for a in fit])
-    out = {"turn_J_per_rad": max(float(x @ e / (x @ x)), 0.0), "turn_s_per_rad": max(float(x @ t / (x @ x)), 0.0)}
+    out = {"turn_J_per_rad": _slope_through_origin(x, e), "turn_s_per_rad": _slope_through_origin(x, t)}
     rows = []
     for a, res in sorted(results.items()):
         if a == 0.0:
@@ -197,9 +203,7 @@ def fit_slope_corners(flat: dict, results: dict[tuple[float, float, float], dict
             ts.append(dt)
     if not xs:
         raise ValueError(f"fit_slope_corners needs the corners of SLOPE_FIT, got {sorted(results)}")
-    x = np.asarray(xs)
-    k_e = max(float(x @ np.asarray(es) / (x @ x)), 0.0)
-    k_t = max(float(x @ np.asarray(ts) / (x @ x)), 0.0)
+    k_e, k_t = _slope_through_origin(xs, es), _slope_through_origin(xs, ts)
     out = []
     for s, u, a, r, g, _, _, res, base, climb in rows:
         out.append({"slope_deg": s, "uphill_deg": u, "angle_deg": a, "held_out": (s, u, a) not in SLOPE_FIT,
@@ -233,9 +237,7 @@ def fit_rough_corners(flat: dict, results: dict[tuple[int, float], dict]) -> dic
             ts.append(res["T_s"] - base["T_s"] - flat["turn_s_per_rad"] * r)
     if not xs:
         raise ValueError(f"fit_rough_corners needs the corners of ROUGH_FIT, got {sorted(results)}")
-    x = np.asarray(xs)
-    k_e = max(float(x @ np.asarray(es) / (x @ x)), 0.0)
-    k_t = max(float(x @ np.asarray(ts) / (x @ x)), 0.0)
+    k_e, k_t = _slope_through_origin(xs, es), _slope_through_origin(xs, ts)
     out = [{"seed": n, "angle_deg": a, "held_out": (n, a) not in ROUGH_FIT, "E_J": res["E_J"] - base["E_J"],
             "E_pred_J": (flat["turn_J_per_rad"] + k_e) * r, "T_s": res["T_s"] - base["T_s"],
             "T_pred_s": (flat["turn_s_per_rad"] + k_t) * r} for n, a, r, res, base in rows]

@@ -207,8 +207,8 @@ def _build(height, trav: dict, num: dict, st: _Structure) -> Graph:
     switch = jnp.stack(rows)
     lat = st.lattice
     turns = []
-    for g in range(len(st.ground)):  # turns in place: only ground modes have heading layers
-        if st.lattice.layers_of(g) and st.lattice.layer_heading[st.lattice.layers_of(g)[0]] >= 0:
+    for g in range(len(st.ground)):  # turns in place: only modes with heading layers
+        if any(lat.layer_heading[a] >= 0 for a in lat.layers_of(g)):
             grade, rough = turn_terrain(z[g], st.resolution)
             turns.append(num["turn_J"][g] + num["turn_J_grade"][g] * grade + num["turn_J_rough"][g] * rough)
         else:

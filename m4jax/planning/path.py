@@ -296,7 +296,7 @@ def build_segments(states, grid: GridSpec, energy: EnergyModel, z: np.ndarray, a
     layer_mode = np.arange(n_layers) if layer_mode is None else np.asarray(layer_mode)
     layer_heading = np.full(n_layers, -1) if layer_heading is None else np.asarray(layer_heading)
     segments, events = [], []
-    grades: dict = {}  # layer -> turn_terrain of its height map
+    grades: dict = {}  # mode -> turn_terrain of its height map (its heading layers share it)
     run = [states[0]]
     h_first = np.nan if start_yaw is None else float(start_yaw)
 
@@ -311,9 +311,10 @@ def build_segments(states, grid: GridSpec, energy: EnergyModel, z: np.ndarray, a
         heads = mode.ground and mode.headings
         price_J = price_s = None
         if heads:  # turn prices at the run's cells (the graph's: the same grade of the same height map)
-            if layer0 not in grades:
-                grades[layer0] = tuple(np.asarray(a, np.float64) for a in turn_terrain(z[layer0], grid.resolution))
-            g, r = (a[rc[:, 0], rc[:, 1]] for a in grades[layer0])
+            g_mode = int(layer_mode[layer0])
+            if g_mode not in grades:
+                grades[g_mode] = tuple(np.asarray(a, np.float64) for a in turn_terrain(z[layer0], grid.resolution))
+            g, r = (a[rc[:, 0], rc[:, 1]] for a in grades[g_mode])
             price_J, price_s = mode.turn_prices(g, r)
         keep = _prune(pts, geo, info if heads else None, h0, price_J) if prune else np.arange(len(pts))
         pts, back = pts[keep], info.back[keep]
