@@ -36,6 +36,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"m4jax: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
         return 64
     target, _ = COMMANDS[name]
+    if "--help" not in rest and "-h" not in rest:
+        from m4jax import _compile_cache
+
+        _compile_cache.enable()  # compiled solvers and kernels survive the process (M4JAX_COMPILE_CACHE=0: off)
     module_name, func_name = target.split(":")
     try:
         module = importlib.import_module(module_name)

@@ -81,6 +81,10 @@ class Config:
     heading_sizes: tuple[int, ...] = (256, 512, 1024, 2048)
     """Side lengths of the generated maps timed again with 8 drive headings (the calibrated model: drive with
     turns in place, fly), solver and scipy only; empty: none."""
+    first_call: tuple[str, ...] = ("1024x1024", "1000x1040")
+    """Map shapes (``HxW``) of the first-plan rows: each a fresh process timing its first ``plan()`` (8 drive
+    headings, compile included), in order, sharing one new persistent compilation cache (:mod:`.first_call`);
+    empty: none."""
     seed: int = 0
     """Generator seed of the size-N map is ``seed + N``."""
     resolution: float = 0.1
@@ -454,6 +458,30 @@ def report(results: list[dict], methods, cfg: Config, backend: str, meta: dict |
             arows.append([f"target: first call ≤ 10 s on a new shape vs solver `{m}` (1024², 8 headings)",
                           _ms(ANCHORS["gpu_first_call_target_s"]), _ms(first),
                           f"{first / ANCHORS['gpu_first_call_target_s']:.2f}×" if first else "–"])
+    fc = meta.get("first_calls") or []
+    if fc:
+        rows = []
+        for i, r in enumerate(fc):
+            cache = "empty" if i == 0 else "holds the rows above"
+            if "error" in r:
+                rows.append([f"{r['shape'][0]}×{r['shape'][1]}", "–", cache, r["error"], "–", "–", "–"])
+                continue
+            rows.append([f"{r['shape'][0]}×{r['shape'][1]}", f"{r['solver_shape'][0]}×{r['solver_shape'][1]}",
+                         cache, _sec(r["first_s"]), _ms(r["warm_s"]), _sec(r["init_s"]), f"{r['cost_J']:.0f}"])
+        lines += ["**First plan on a new map shape** (`python -m m4jax.bench.first_call`: each row a fresh process "
+                  "that generates the map and calls `plan()` twice: the calibrated M4 with 8 drive headings, the "
+                  "default traversability and solver, 0.1 m cells; 'first' includes every compile, 'warm' is the "
+                  "second call on the same map; rows in order, sharing one new persistent compilation cache, as "
+                  "the `m4jax` command does by default; 'solver shape' is the padded shape the solve compiles for)",
+                  "", markdown_table(["map", "solver shape", "cache at start", "first plan s", "warm plan ms",
+                                      "backend start s", "plan J"], rows), ""]
+        if backend != "cpu":
+            for r in fc[1:]:
+                if "error" not in r:
+                    arows.append([f"target: first call ≤ 10 s on a new shape vs first plan {r['shape'][0]}×"
+                                  f"{r['shape'][1]} (cache holds its bucket: {r['solver_shape'] in [q.get('solver_shape') for q in fc[:fc.index(r)]]})",
+                                  _ms(ANCHORS["gpu_first_call_target_s"]), _ms(r["first_s"]),
+                                  f"{r['first_s'] / ANCHORS['gpu_first_call_target_s']:.2f}×"])
     if arows:
         lines += ["**Anchors** (published figures; ratio = ours / anchor)", "",
                   markdown_table(["anchor", "anchor ms", "ours ms", "ratio"], arows), ""]
@@ -503,6 +531,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"m4jax bench planner: bad option(s) {bad or cfg.sizes}: methods are lines/scan/tiles, baselines "
               f"{'/'.join(known)}, sizes >= 2", file=sys.stderr)
         return 2
+    try:
+        shapes = [tuple(int(x) for x in s.lower().split("x")) for s in cfg.first_call]
+        if any(len(hw) != 2 or min(hw) < 8 for hw in shapes):
+            raise ValueError
+    except ValueError:
+        print(f"m4jax bench planner: --first-call takes shapes HxW of at least 8x8 cells, got {cfg.first_call}",
+              file=sys.stderr)
+        return 2
+    # 'first call' columns time the compile: JAX's persistent cache (which the m4jax command turns on) would turn
+    # them into cache reads. The first-plan rows measure the cache apart, in fresh processes.
+    jax.config.update("jax_enable_compilation_cache", False)
     backend = jax.default_backend()
     cases = [("size", n) for n in sorted(cfg.sizes)]
     if cfg.scenarios:
@@ -532,7 +571,13 @@ def main(argv: list[str] | None = None) -> int:
         results.append(r)
         print(f"[bench planner] {r['map']}: done in {r['case_wall_s']:.1f} s", flush=True)
         del case
-    meta = {"calibration": calibration,
+    first_calls = []
+    if cfg.first_call:
+        from m4jax.bench import first_call
+
+        first_calls = first_call.measure(shapes, seed=cfg.seed)
+        print(f"[bench planner] first plans: {first_calls}", flush=True)
+    meta = {"calibration": calibration, "first_calls": first_calls,
             "loadavg": (load0, os.getloadavg()[0]) if load0 is not None else None}
     body = report(results, methods, cfg, backend, meta)
     print(body)
