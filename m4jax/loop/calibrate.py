@@ -74,6 +74,15 @@ def mjcf_sha256(path: Path = MODEL_XML) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+def controller_sha256() -> str:
+    """Digest of the loop's default controller settings (``FollowerConfig()``, its gains included): the rollouts
+    measure the robot as these controllers drive it, so a cached rollout or a fit made with other settings is
+    stale."""
+    from m4jax.loop.follow import FollowerConfig
+
+    return hashlib.sha256(repr(FollowerConfig()).encode()).hexdigest()
+
+
 # ---------------------------------------------------------------------------------------------------------------
 # Rollouts
 # ---------------------------------------------------------------------------------------------------------------
@@ -313,14 +322,15 @@ def run_rollouts(rollouts=ROLLOUTS, cache_dir: Path | None = None, workers: int 
         f = cache_dir / f"{r.key}.json" if cache_dir else None
         if f is not None and f.exists():
             rec = json.loads(f.read_text())
-            if rec.get("warm_s") == warm_s and rec.get("measure_s") == measure_s and rec.get("mjcf_sha256") == mjcf_sha256():
+            if (rec.get("warm_s") == warm_s and rec.get("measure_s") == measure_s and rec.get("mjcf_sha256") == mjcf_sha256()
+                    and rec.get("controller_sha256") == controller_sha256()):
                 out[r.key] = rec
                 continue
         todo.append(r)
     log(f"calibrate: {len(out)} rollouts cached, {len(todo)} to run ({workers} worker(s))")
 
     def keep(key, rec):
-        rec.update(warm_s=warm_s, measure_s=measure_s, mjcf_sha256=mjcf_sha256())
+        rec.update(warm_s=warm_s, measure_s=measure_s, mjcf_sha256=mjcf_sha256(), controller_sha256=controller_sha256())
         out[key] = rec
         if cache_dir:
             cache_dir.mkdir(parents=True, exist_ok=True)
@@ -576,6 +586,7 @@ def document(records: dict, command: str) -> dict:
         "format": FORMAT,
         "mjcf": "models/m4.xml",
         "mjcf_sha256": mjcf_sha256(),
+        "controller_sha256": controller_sha256(),
         "power_model": {"name": p.name, "avionics_W": p.avionics_W, "figure_of_merit": p.rotor.figure_of_merit,
                         "rotor_radius_m": p.rotor.radius_m},
         "command": command,

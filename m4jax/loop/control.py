@@ -59,11 +59,13 @@ class GroundGains:
     spin_below_mps: float = 0.1
     """A turn on the spot waits (wheels braked) until the robot is slower than this: spinning wheels leave little
     friction to stop a sliding robot, which then drifts on (over a plateau's edge, once)."""
-    stall_rad_s: float = 0.1
-    """A turn on the spot that turns slower than this (on a slope the skid-steer wheels may not turn the body at
-    all) falls back to turning while driving (``v = speed cos e``) until the heading error is below
-    ``turn_done_rad``."""
-    stall_s: float = 2.0
+    stall_rad_s: float = 0.3
+    """A turn on the spot that turns slower than this for ``stall_s`` falls back to turning while driving
+    (``v = speed cos e``) until the heading error is below ``turn_done_rad``. On a slope, or where the ground under
+    the footprint is twisted, the rigid chassis rests on two diagonal wheels: the loaded pair stalls at its torque
+    limit, the other pair spins, and the body turns at a tenth of the command (0.1-0.25 rad/s instead of about
+    0.6) for seconds, at stall power; moving off the spot unloads it."""
+    stall_s: float = 0.5
     corner_mps: float = 0.3
     """Speed when reaching a vertex where the robot will stop to turn (``v <= corner + k_stop (d - switch)``)."""
     heading_switch_m: float = 0.08
@@ -89,16 +91,21 @@ def closest_on_path(path_xy: np.ndarray, p: np.ndarray) -> tuple[int, float, np.
     return i, float(t[i]), q[i]
 
 
-def next_vertex(path_xy: np.ndarray, p: np.ndarray, switch_m: float) -> tuple[int, float]:
+def next_vertex(path_xy: np.ndarray, p: np.ndarray, switch_m: float, passed_m: float = 0.0) -> tuple[int, float]:
     """Index of the polyline vertex to aim at (the end of the segment closest to ``p``, or a later one while that
-    is within ``switch_m``), and the path length left from the closest point to the end."""
+    is within ``switch_m``, or within ``passed_m`` and already behind ``p`` along the segment that ends there),
+    and the path length left from the closest point to the end."""
     i, t, _ = closest_on_path(path_xy, p)
     if len(path_xy) == 1:
         return 0, float(np.linalg.norm(path_xy[0] - p))
     seg = np.linalg.norm(np.diff(path_xy, axis=0), axis=1)
     left = float((1 - t) * seg[i] + seg[i + 1:].sum())
     j = i + 1
-    while j < len(path_xy) - 1 and np.linalg.norm(path_xy[j] - p) < switch_m:
+    while j < len(path_xy) - 1:
+        gap = float(np.linalg.norm(path_xy[j] - p))
+        passed = gap < passed_m and float(np.dot(p - path_xy[j], path_xy[j] - path_xy[j - 1])) > 0.0
+        if not (gap < switch_m or passed):
+            break
         j += 1
     return j, left
 
@@ -171,7 +178,7 @@ def heading_command(path_xy: np.ndarray, headings: np.ndarray, xy: np.ndarray, y
 
     ``headings[i]`` is the yaw the plan holds leaving waypoint ``i`` toward ``i + 1`` (a leg whose heading points
     away from its direction is driven backward). A leg starts once the robot is within ``heading_switch_m`` of its
-    first vertex; if its heading differs from the robot's yaw by more than ``heading_turn_rad``, the robot brakes
+    first vertex, or has passed it (within ``heading_realign_m``: braking from ``corner_mps`` may overshoot); if its heading differs from the robot's yaw by more than ``heading_turn_rad``, the robot brakes
     until slower than ``spin_below_mps`` and turns in place at the constant command ``min_turn_rad_s`` (the rate
     the energy calibration measures, so a planned turn costs what the plan charged) until within
     ``turn_done_rad``. While driving, the robot aims its front (or its back, on a backward leg) at the leg's end
@@ -179,7 +186,7 @@ def heading_command(path_xy: np.ndarray, headings: np.ndarray, xy: np.ndarray, y
     leg's end stops it for a turn in place again. A turn
     that stalls (as in :func:`ground_command`) falls back to turning while driving. ``state`` is
     ``(mode, stall_s, leg)``, mode ``"drive"``, ``"turn"`` (planned), ``"align"`` (after a drift) or ``"arc"``."""
-    j, left = next_vertex(path_xy, xy, g.heading_switch_m)
+    j, left = next_vertex(path_xy, xy, g.heading_switch_m, passed_m=g.heading_realign_m)
     j = min(max(j, state[2] + 1), len(path_xy) - 1)  # legs only advance (near a corner the closest leg may flip)
     end_dist = float(np.linalg.norm(path_xy[-1] - xy))
     left = max(left, end_dist if left < 1e-6 else left)

@@ -241,11 +241,14 @@ class Follower:
         return self.task.kind if self.task else "idle"
 
     @property
-    def turning_in_place(self) -> bool:
-        """Whether a drive task is turning on the spot now (a planned turn, or one that realigns after a drift)."""
+    def turning(self) -> bool:
+        """Whether a drive task is turning now: on the spot (a planned turn, or one that realigns after a drift), or
+        finishing a stalled turn while driving (between two of the lattice's headings until it ends)."""
         if self.kind != "drive":
             return False
-        return self._hturn[0] in ("turn", "align") if self.task.headings is not None else self._turn[0] == "spin"
+        if self.task.headings is not None:
+            return self._hturn[0] in ("turn", "align", "arc")
+        return self._turn[0] in ("spin", "arc")
 
     # -- control -----------------------------------------------------------------------------------------------
     def _wheels(self, v: float, om: float, dt: float) -> None:

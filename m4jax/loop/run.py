@@ -311,8 +311,8 @@ def _sense(r: _Run, s: LoopState) -> LoopState:
 
 
 def _replan_due(r: _Run, s: LoopState) -> bool:
-    """Whether to plan now: one is due (flagged, or the period passed while driving, and not while the robot turns
-    on the spot) and the robot is where a plan may start (on the ground; the drone only before its one plan), and
+    """Whether to plan now: one is due (flagged, or the period passed while driving, and not while the robot turns,
+    on the spot or finishing a stalled turn while driving) and the robot is where a plan may start (on the ground; the drone only before its one plan), and
     the last plan is not finished.
 
     A periodic replan waits for a turn on the spot to end: planned from a yaw between two of the lattice's headings,
@@ -320,7 +320,7 @@ def _replan_due(r: _Run, s: LoopState) -> bool:
     f = r.follower
     can_replan = (f.kind in ("drive", "idle") and (f.posture == "fly") == r.drone
                   and not (r.drone and s.plans > 0))
-    due = s.need_plan or (not r.drone and s.t >= s.next_plan and not f.turning_in_place)
+    due = s.need_plan or (not r.drone and s.t >= s.next_plan and not f.turning)
     return bool(can_replan and due and not (f.done and s.plans and not s.need_plan))
 
 
