@@ -261,7 +261,10 @@ def solve_tiles(move, switch, goal_value, *, tile: int | None = None, batch: int
             settled stays pending). Default 1, ``GPU_LOCAL_ROUNDS`` with the kernel on a GPU.
         max_iters: most tile batches.
         unroll: unroll the XLA path's line loops (default: on accelerators only; same values).
-        kernel: relax each batch in one Pallas kernel (:mod:`.tile_kernel`; default: on GPUs only). Elsewhere it
+        kernel: relax each batch in one Pallas kernel (:mod:`.tile_kernel`; default: on GPUs, for graphs without a
+            sparse ``lattice``). The kernel relaxes every move and switch pair densely: with the 9 layers of a heading
+            lattice (81 switch pairs a cell) its compile took over 2.5 minutes on an H200, while the XLA path, which
+            skips what the lattice rules out, compiles in about 16 s (BENCHMARKS.md, planner-gpu). Elsewhere it
             runs in Pallas' interpreter, for tests only (slow). It handles maps of at most
             ``tile_kernel.MAX_SELECT_TILES`` tiles (ValueError beyond).
         options: :class:`KernelOptions` (static).
@@ -271,7 +274,8 @@ def solve_tiles(move, switch, goal_value, *, tile: int | None = None, batch: int
         ``(value (M, H, W) float32, batches)``: the number of tile batches that relaxed a tile.
     """
     m, _, h, w = move.shape
-    kernel = jax.default_backend() == "gpu" if kernel is None else bool(kernel)
+    sparse = lattice is not None and not lattice.is_dense()
+    kernel = (jax.default_backend() == "gpu" and not sparse) if kernel is None else bool(kernel)
     on_gpu = kernel and jax.default_backend() == "gpu"
     tile = (GPU_TILE if on_gpu else 32) if tile is None else tile
     local_rounds = (GPU_LOCAL_ROUNDS if on_gpu else 1) if local_rounds is None else local_rounds
