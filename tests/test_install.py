@@ -72,3 +72,30 @@ def test_core_install_is_light():
     assert not core & {"orbax-checkpoint", "jaxtyping", "scikit-fmm", "flax"}
     sources = [p.read_text() for p in (ROOT / "m4jax").rglob("*.py")]
     assert not any("import orbax" in s or "from orbax" in s or "jaxtyping" in s for s in sources)
+
+
+def test_the_command_keeps_jax_compiles_in_its_cache_unless_told_otherwise(tmp_path):
+    """``m4jax._compile_cache.enable``: the user's own cache setting wins, ``M4JAX_COMPILE_CACHE=0`` turns it off, a
+    folder that cannot be written leaves JAX as it is (a plan must not fail for a cache), and the default lives under
+    ``$XDG_CACHE_HOME``. Each case in a fresh interpreter, since JAX reads its cache setting once."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import jax; from m4jax import _compile_cache as c; r = c.enable(); "
+            "print(r, jax.config.jax_compilation_cache_dir)")
+
+    def run(**env):
+        base = {k: v for k, v in os.environ.items() if k not in ("JAX_COMPILATION_CACHE_DIR", "M4JAX_COMPILE_CACHE")}
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                             env={**base, "XDG_CACHE_HOME": str(tmp_path / "xdg"), **env})
+        assert out.returncode == 0, out.stderr
+        return out.stdout.split()
+
+    default = str(tmp_path / "xdg" / "m4jax" / "jax")
+    assert run() == [default, default] and os.path.isdir(default)
+    assert run(M4JAX_COMPILE_CACHE="0") == ["None", "None"]
+    assert run(JAX_COMPILATION_CACHE_DIR=str(tmp_path / "users")) == ["None", str(tmp_path / "users")]
+    blocked = tmp_path / "file"
+    blocked.write_text("not a folder")
+    assert run(M4JAX_COMPILE_CACHE=str(blocked / "sub")) == ["None", "None"]

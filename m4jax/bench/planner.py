@@ -63,7 +63,7 @@ class Config:
     scenarios: bool = True
     """Also run the four thesis scenarios."""
     quick: bool = False
-    """Smoke run: sizes 256 and 512 only, 10 s limits, one repeat."""
+    """Smoke run: sizes 256 and 512 only, 10 s limits, one repeat, no first-plan rows."""
     methods: tuple[str, ...] = ()
     """Solver schedules to time (``lines``, ``scan``, ``tiles``); empty = ``lines tiles`` on the CPU, the default
     (``tiles``) on a GPU."""
@@ -81,7 +81,7 @@ class Config:
     heading_sizes: tuple[int, ...] = (256, 512, 1024, 2048)
     """Side lengths of the generated maps timed again with 8 drive headings (the calibrated model: drive with
     turns in place, fly), solver and scipy only; empty: none."""
-    first_call: tuple[str, ...] = ("1024x1024", "1000x1040")
+    first_call: tuple[str, ...] = ("1024x1024", "1000x1000", "1024x1024")
     """Map shapes (``HxW``) of the first-plan rows: each a fresh process timing its first ``plan()`` (8 drive
     headings, compile included), in order, sharing one new persistent compilation cache (:mod:`.first_call`);
     empty: none."""
@@ -523,7 +523,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = dataclasses.replace(cfg, sizes=tuple(s for s in cfg.sizes if s <= 512) or (256,),
                                   heading_sizes=tuple(s for s in cfg.heading_sizes if s <= 256),
                                   wavefront_limit_s=min(cfg.wavefront_limit_s, 10.0),
-                                  python_limit_s=min(cfg.python_limit_s, 10.0), repeat=1, fill_s=0.0)
+                                  python_limit_s=min(cfg.python_limit_s, 10.0), repeat=1, fill_s=0.0, first_call=())
     methods = tuple(cfg.methods) or (("lines", "tiles") if default_method() == "lines" else (default_method(),))
     known = ("scipy", "wavefront", "python", "astar", "pyastar2d")
     bad = [m for m in methods if m not in ("lines", "scan", "tiles")] + [b for b in cfg.baselines if b not in known]
