@@ -148,20 +148,30 @@ def test_ground_command_drives_straight_and_turns_on_the_spot():
 
 
 def test_next_vertex_matches_a_brute_force_walk():
+    """The vertex to aim at: the end of the nearest piece, then on past every vertex within ``switch_m``, or within
+    ``passed_m`` and behind the robot along the piece that ends there (the angle at that vertex, seen from the
+    robot, is obtuse: checked by the law of cosines, not the dot product the code uses)."""
     rng = np.random.default_rng(1)
     path = np.cumsum(rng.uniform(-1, 1, (8, 2)), axis=0)
-    for p in rng.uniform(-2, 4, (50, 2)):
-        j, left = C.next_vertex(path, p, 0.3)
-        # Reference: densely sampled polyline, nearest sample, then the first later vertex >= 0.3 m away.
-        seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
-        samples = [(i, t) for i in range(len(seg)) for t in np.linspace(0, 1, 2001)]
-        pts = np.array([path[i] + t * (path[i + 1] - path[i]) for i, t in samples])
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    samples = [(i, t) for i in range(len(seg)) for t in np.linspace(0, 1, 2001)]
+    pts = np.array([path[i] + t * (path[i + 1] - path[i]) for i, t in samples])
+    advanced = 0
+    for p in rng.uniform(-2, 4, (80, 2)):
         i, t = samples[int(np.argmin(np.linalg.norm(pts - p, axis=1)))]
-        ref = i + 1
-        while ref < len(path) - 1 and np.linalg.norm(path[ref] - p) < 0.3:
-            ref += 1
-        assert j == ref
-        assert left == pytest.approx((1 - t) * seg[i] + seg[i + 1:].sum(), abs=2e-3 * seg.max())
+        for passed_m in (0.0, 0.8):
+            j, left = C.next_vertex(path, p, 0.3, passed_m=passed_m)
+            ref = i + 1
+            while ref < len(path) - 1:
+                a, b, c = (np.linalg.norm(x) for x in (path[ref] - p, path[ref] - path[ref - 1], path[ref - 1] - p))
+                behind = c**2 > a**2 + b**2  # the robot lies beyond the vertex, seen from the piece's start
+                if not (a < 0.3 or (a < passed_m and behind)):
+                    break
+                ref += 1
+            assert j == ref
+            advanced += passed_m > 0 and j > C.next_vertex(path, p, 0.3)[0]
+            assert left == pytest.approx((1 - t) * seg[i] + seg[i + 1:].sum(), abs=2e-3 * seg.max())
+    assert advanced > 0  # the passed-vertex rule was exercised
 
 
 def _flat_world(**cfg):

@@ -50,24 +50,20 @@ def world(i: int, seed0: int = 0) -> Terrain:
     return Terrain(f"gen{i:02d}-{mix}-{int(sx)}x{int(sy)}", h, grid, start, goal)
 
 
-WHERE = """Where it misses (predicted below measured):
+WHERE = """Where it misses (predicted below measured; the mechanisms, measured in docs/energy.md):
 
 * **Turning** is in the graph: the calibrated drive mode has 8 heading states and prices each 45 deg turn in
-  place by the ground of its cell (the corner rollouts on an ideal plane, on tilted planes and on rough ground:
-  a turn on a 10 deg slope or on ground with relief costs 2-3x one on an ideal plane), and the follower turns in
-  place where the plan turns. Runs where the robot drove straight (under 0.5 rad turned) are within 4 %. What
-  the column (measured - predicted) / turned still shows is turning the plan did not ask for: re-alignments after
-  a drift above the follower's threshold (on cross slopes and bumps the robot stops for an extra turn: gen05 plans
-  a straight line and misses by 19 % with 1 rad of such turns), and the direction
-  of a slope, which the isotropic price cannot see (a turn that starts facing up or down the fall line costs
-  1.5-2x one that starts across it).
+  place by the ground of its cell (the corner rollouts on an ideal plane, on tilted planes and on rough ground),
+  and the follower turns in place where the plan turns. The column (measured - predicted) / turned shows the
+  turning the price does not capture: re-alignments after a drift above the follower's threshold, turns that
+  stall on twisted ground (two diagonal wheels carry the chassis; the follower then finishes the turn while
+  driving), and the direction of a slope, which the isotropic price cannot see.
 * **Step edges and rails** (steps and all mixes): the graph prices a step as the slope between two cell centres,
   while the wheels climb a vertical edge (wheel slip, stalls, the blocked-while-driving back-off and replans, each
-  new plan starting with a turn: the worlds that miss most took 7-14 plans on the true map); these worlds miss by
-  5-48 %.
+  new plan starting with a turn).
 * **Flight near obstacles**: the follower keeps its altitude for 2 m past terrain it has just cleared (look-ahead,
   raise-only), lags on steep climbs and lands from there, which the planner's flight-altitude layer does not
-  model; flights that cross walls (enclosure, some generated steps worlds) cost 5-20 % more than planned.
+  model.
 * A run that does not reach its goal is reported but left out of the statistics."""
 
 
