@@ -23,6 +23,7 @@ VARIANTS = {
     "tiles_xla": {"method": "tiles", "kernel": False},
     "tiles_kernel_lean": {"method": "tiles", "options": {"depth": 1, "inner": 1, "steps": 1}},
     "tiles_kernel": {"method": "tiles"},
+    **{f"tiles_xla_t{t}": {"method": "tiles", "kernel": False, "tile": t} for t in (16, 24, 48, 64)},
 }
 
 
@@ -50,7 +51,8 @@ def _solve(case, variant):
     args = [jax.device_put(np.asarray(x)) for x in (case.move, case.switch, case.goal_value)]
     if variant["method"] == "tiles" and ("kernel" in variant or "options" in variant):
         opts = KernelOptions(**variant.get("options", {}))
-        fn = jax.jit(lambda m, s, g: solve_tiles(m, s, g, kernel=variant.get("kernel"), options=opts, lattice=lat))
+        fn = jax.jit(lambda m, s, g: solve_tiles(m, s, g, kernel=variant.get("kernel"), options=opts, lattice=lat,
+                                                 tile=variant.get("tile")))
     else:
         fn = jax.jit(lambda m, s, g: solve_value(m, s, g, method=variant["method"], lattice=lat))
     return jax.block_until_ready(fn(*args)), fn, args
