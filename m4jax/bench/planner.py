@@ -476,10 +476,11 @@ def report(results: list[dict], methods, cfg: Config, backend: str, meta: dict |
                   "", markdown_table(["map", "solver shape", "cache at start", "first plan s", "warm plan ms",
                                       "backend start s", "plan J"], rows), ""]
         if backend != "cpu":
-            for r in fc[1:]:
-                if "error" not in r:
+            for i, r in enumerate(fc):
+                if i and "error" not in r:
+                    cached = r["solver_shape"] in [q.get("solver_shape") for q in fc[:i]]
                     arows.append([f"target: first call ≤ 10 s on a new shape vs first plan {r['shape'][0]}×"
-                                  f"{r['shape'][1]} (cache holds its bucket: {r['solver_shape'] in [q.get('solver_shape') for q in fc[:fc.index(r)]]})",
+                                  f"{r['shape'][1]} (cache holds its bucket: {cached})",
                                   _ms(ANCHORS["gpu_first_call_target_s"]), _ms(r["first_s"]),
                                   f"{r['first_s'] / ANCHORS['gpu_first_call_target_s']:.2f}×"])
     if arows:

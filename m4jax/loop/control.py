@@ -178,7 +178,8 @@ def heading_command(path_xy: np.ndarray, headings: np.ndarray, xy: np.ndarray, y
 
     ``headings[i]`` is the yaw the plan holds leaving waypoint ``i`` toward ``i + 1`` (a leg whose heading points
     away from its direction is driven backward). A leg starts once the robot is within ``heading_switch_m`` of its
-    first vertex, or has passed it (within ``heading_realign_m``: braking from ``corner_mps`` may overshoot); if its heading differs from the robot's yaw by more than ``heading_turn_rad``, the robot brakes
+    first vertex, or has passed it (within ``heading_realign_m``: braking from ``corner_mps`` may overshoot); if
+    its heading differs from the robot's yaw by more than ``heading_turn_rad``, the robot brakes
     until slower than ``spin_below_mps`` and turns in place at the constant command ``min_turn_rad_s`` (the rate
     the energy calibration measures, so a planned turn costs what the plan charged) until within
     ``turn_done_rad``. While driving, the robot aims its front (or its back, on a backward leg) at the leg's end

@@ -312,8 +312,8 @@ def _sense(r: _Run, s: LoopState) -> LoopState:
 
 def _replan_due(r: _Run, s: LoopState) -> bool:
     """Whether to plan now: one is due (flagged, or the period passed while driving, and not while the robot turns,
-    on the spot or finishing a stalled turn while driving) and the robot is where a plan may start (on the ground; the drone only before its one plan), and
-    the last plan is not finished.
+    on the spot or finishing a stalled turn while driving) and the robot is where a plan may start (on the ground;
+    the drone only before its one plan), and the last plan is not finished.
 
     A periodic replan waits for a turn on the spot to end: planned from a yaw between two of the lattice's headings,
     the next plan may turn the robot back, and a replan every period then holds it turning to and fro."""
