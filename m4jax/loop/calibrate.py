@@ -318,19 +318,20 @@ def run_rollouts(rollouts=ROLLOUTS, cache_dir: Path | None = None, workers: int 
     """``{key: {"rollout", "result"}}`` for every rollout; with ``cache_dir`` each result is a JSON file there
     and a rollout whose file exists is not run again (resumable)."""
     out, todo = {}, []
+    stamp = {"warm_s": warm_s, "measure_s": measure_s, "mjcf_sha256": mjcf_sha256(),
+             "controller_sha256": controller_sha256()}
     for r in rollouts:
         f = cache_dir / f"{r.key}.json" if cache_dir else None
         if f is not None and f.exists():
             rec = json.loads(f.read_text())
-            if (rec.get("warm_s") == warm_s and rec.get("measure_s") == measure_s and rec.get("mjcf_sha256") == mjcf_sha256()
-                    and rec.get("controller_sha256") == controller_sha256()):
+            if all(rec.get(k) == v for k, v in stamp.items()):
                 out[r.key] = rec
                 continue
         todo.append(r)
     log(f"calibrate: {len(out)} rollouts cached, {len(todo)} to run ({workers} worker(s))")
 
     def keep(key, rec):
-        rec.update(warm_s=warm_s, measure_s=measure_s, mjcf_sha256=mjcf_sha256(), controller_sha256=controller_sha256())
+        rec.update(stamp)
         out[key] = rec
         if cache_dir:
             cache_dir.mkdir(parents=True, exist_ok=True)

@@ -65,6 +65,10 @@ class Graph:
     """``(L,)`` int32: the mode (index into ``EnergyModel.modes``) of each layer."""
     layer_heading: jax.Array
     """``(L,)`` int32: the heading of each layer (index into ``DIRS``, yaw ``k * pi / 4``), -1 where heading-free."""
+    turn_ground: jax.Array
+    """``(M, 2, H, W)`` per mode, the ground its turns in place were priced on: grade and relief share
+    (:func:`~m4jax.planning.lattice.turn_terrain` of the mode's height map; 0 for modes without headings). The path
+    prices its turns from the same arrays."""
 
 
 def ground_forbidden(score, threshold, radius_cells: float, *, edge: bool = True) -> jax.Array:
@@ -206,18 +210,16 @@ def _build(height, trav: dict, num: dict, st: _Structure) -> Graph:
         rows.append(jnp.stack(row))
     switch = jnp.stack(rows)
     lat = st.lattice
-    turns = []
-    for g in range(len(st.ground)):  # turns in place: only modes with heading layers
-        if any(lat.layer_heading[a] >= 0 for a in lat.layers_of(g)):
-            grade, rough = turn_terrain(z[g], st.resolution)
-            turns.append(num["turn_J"][g] + num["turn_J_grade"][g] * grade + num["turn_J_rough"][g] * rough)
-        else:
-            turns.append(jnp.broadcast_to(num["turn_J"][g], z.shape[1:]))
-    turn = jnp.stack(turns)
+    flat = jnp.zeros((2, *z.shape[1:]), jnp.float32)
+    ground = jnp.stack([jnp.stack(turn_terrain(z[g], st.resolution))  # turns in place: modes with heading layers
+                        if any(lat.layer_heading[a] >= 0 for a in lat.layers_of(g)) else flat
+                        for g in range(len(st.ground))])
+    turn = num["turn_J"][:, None, None] + num["turn_J_grade"][:, None, None] * ground[:, 0] \
+        + num["turn_J_rough"][:, None, None] * ground[:, 1]
     move, switch = expand(move, switch, allowed, lat, turn, num["reverse_factor"])
     lm = np.asarray(lat.layer_mode)
     return Graph(move=move, switch=switch, z=z[lm], allowed=allowed[lm], layer_mode=jnp.asarray(lm, jnp.int32),
-                 layer_heading=jnp.asarray(lat.layer_heading, jnp.int32))
+                 layer_heading=jnp.asarray(lat.layer_heading, jnp.int32), turn_ground=ground)
 
 
 def build_graph(

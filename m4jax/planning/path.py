@@ -282,7 +282,7 @@ def _headings(pts: np.ndarray, back: np.ndarray, h_last: float, ground: bool) ->
 
 def build_segments(states, grid: GridSpec, energy: EnergyModel, z: np.ndarray, allowed: np.ndarray,
                    switch: np.ndarray, prune: bool = True, move: np.ndarray | None = None,
-                   layer_mode=None, layer_heading=None, start_yaw: float | None = None):
+                   layer_mode=None, layer_heading=None, start_yaw: float | None = None, turn_ground=None):
     """Split extracted states into per-mode segments (pruned), and the switch costs between them.
 
     States are ``(layer, row, col)``; ``layer_mode`` / ``layer_heading`` (``Graph``'s, default: layer = mode, no
@@ -290,6 +290,8 @@ def build_segments(states, grid: GridSpec, energy: EnergyModel, z: np.ndarray, a
     heading layer) stays inside it and is counted in its ``turn_J`` / ``turns_rad`` / ``turn_s``.
     With ``move`` (the graph's move array) a segment's energy, time and length are the graph's (the module
     docstring); without it, the pruned polyline's under the straight-segment model (``path_energy_J``).
+    ``turn_ground`` (``Graph.turn_ground``, ``(M, 2, H, W)``): the ground the graph priced its turns on; without it
+    it is computed again from ``z`` (:func:`~m4jax.planning.lattice.turn_terrain`), once per mode.
     Returns ``(segments, switch_events)``; a switch event is ``(src, dst, energy_J, time_s, vertical_m)``.
     """
     n_layers = z.shape[0]
@@ -297,6 +299,8 @@ def build_segments(states, grid: GridSpec, energy: EnergyModel, z: np.ndarray, a
     layer_heading = np.full(n_layers, -1) if layer_heading is None else np.asarray(layer_heading)
     segments, events = [], []
     grades: dict = {}  # mode -> turn_terrain of its height map (its heading layers share it)
+    if turn_ground is not None:
+        grades = {g: (a[0], a[1]) for g, a in enumerate(np.asarray(turn_ground))}
     run = [states[0]]
     h_first = np.nan if start_yaw is None else float(start_yaw)
 
@@ -314,7 +318,7 @@ def build_segments(states, grid: GridSpec, energy: EnergyModel, z: np.ndarray, a
             g_mode = int(layer_mode[layer0])
             if g_mode not in grades:
                 grades[g_mode] = tuple(np.asarray(a, np.float64) for a in turn_terrain(z[layer0], grid.resolution))
-            g, r = (a[rc[:, 0], rc[:, 1]] for a in grades[g_mode])
+            g, r = (np.asarray(a[rc[:, 0], rc[:, 1]], np.float64) for a in grades[g_mode])
             price_J, price_s = mode.turn_prices(g, r)
         keep = _prune(pts, geo, info if heads else None, h0, price_J) if prune else np.arange(len(pts))
         pts, back = pts[keep], info.back[keep]

@@ -147,7 +147,8 @@ def _assemble(value, graph, energy, grid, states, graph_cost, prune, start_yaw=N
     z, allowed = np.asarray(graph.z), np.asarray(graph.allowed)
     segments, events = build_segments(states, grid, energy, z, allowed, np.asarray(graph.switch), prune=prune,
                                       move=np.asarray(graph.move), layer_mode=np.asarray(graph.layer_mode),
-                                      layer_heading=np.asarray(graph.layer_heading), start_yaw=start_yaw)
+                                      layer_heading=np.asarray(graph.layer_heading), start_yaw=start_yaw,
+                                      turn_ground=graph.turn_ground)
     energy_J = sum(s.energy_J for s in segments) + sum(e[2] for e in events)
     path_energy = sum(s.path_energy_J for s in segments) + sum(e[2] for e in events)
     time_s = sum(s.time_s for s in segments) + sum(e[3] for e in events)
