@@ -201,11 +201,12 @@ def test_bench_loop_resumes_from_its_results_and_counts_causes(tmp_path, capsys)
     assert (tmp_path / "s.png").stat().st_size > 1000
 
 
-def _unicycle(path, headings, yaw0=0.0, seconds=30.0, dt=0.02):
-    """Integrate heading_command on an ideal unicycle (no slip, speed = command): ``(xy, yaw, log)``."""
+def _unicycle(path, headings, yaw0=0.0, seconds=30.0, dt=0.02, drift=(0.0, 0.0), g=None):
+    """Integrate heading_command on an ideal unicycle (no slip, speed = command; ``drift``: a constant world-frame
+    velocity added, m/s, as ground that pushes the robot sideways): ``(xy, yaw, log)``."""
     from m4jax.loop import control as C
 
-    g = C.GroundGains()
+    g = g or C.GroundGains()
     xy, yaw, err, st, v_prev, w_prev = np.array(path[0], float), yaw0, 0.0, ("drive", 0.0, -1), 0.0, 0.0
     log = []
     for _ in range(int(seconds / dt)):
@@ -214,7 +215,7 @@ def _unicycle(path, headings, yaw0=0.0, seconds=30.0, dt=0.02):
         log.append((xy.copy(), yaw, v, w, st[0]))
         if end < 0.05:
             break
-        xy = xy + dt * v * np.array([np.cos(yaw), np.sin(yaw)])
+        xy = xy + dt * (v * np.array([np.cos(yaw), np.sin(yaw)]) + np.asarray(drift))
         yaw = float(C.wrap(yaw + dt * w))
         v_prev, w_prev = v, w
     return xy, yaw, log
@@ -231,8 +232,12 @@ def test_heading_command_turns_in_place_at_the_planned_headings():
     xy, yaw, log = _unicycle(path, [0.0, np.pi / 2, np.pi / 2])
     assert np.linalg.norm(xy - path[-1]) < g.heading_switch_m + 0.02
     assert abs(C.wrap(yaw - np.pi / 2)) < g.turn_done_rad + 1e-9
-    turning = [(p, v, w) for p, _, v, w, mode in log if abs(w) > 0]
-    assert turning and all(v == 0.0 and abs(w) == g.min_turn_rad_s for _, v, w in turning)
+    stopped = [(p, v, w) for p, _, v, w, mode in log if mode in ("turn", "align")]  # braking, then turning
+    assert all(v == 0.0 for _, v, _ in stopped)
+    turning = [(p, v, w) for p, v, w in stopped if w != 0.0]
+    assert turning and all(abs(w) == g.min_turn_rad_s for _, v, w in turning)
+    # While driving, only the line-tracking trim steers (the yaw left within turn_done of the leg's heading).
+    assert all(abs(w) <= g.track_trim_rad_s for _, _, v, w, mode in log if mode == "drive")
     # Every turn happens at the corner (within the leg switch distance + one step of travel).
     assert max(np.linalg.norm(p - np.array(path[1])) for p, _, _ in turning) < g.heading_switch_m + 0.03
     turned = sum(abs(w) * 0.02 for _, _, w in turning)
@@ -241,6 +246,28 @@ def test_heading_command_turns_in_place_at_the_planned_headings():
     xy, yaw, log = _unicycle([(0.0, 0.0), (1.5, 0.0)], [np.pi, np.pi], yaw0=np.pi)
     assert np.linalg.norm(xy - [1.5, 0.0]) < 0.06 and abs(C.wrap(yaw - np.pi)) < 0.06
     assert all(v <= 0.0 for _, _, v, _, _ in log) and min(v for _, _, v, _, _ in log) < -0.5
+
+
+def test_heading_command_tracks_the_leg_against_a_sideways_drift():
+    """A straight 12 m leg with ground pushing the robot sideways at 0.05 m/s. Without line tracking the offset grows
+    as drift x time until an unplanned turn in place; with it, the robot settles where its heading cancels the drift,
+    ``v sin(theta) = drift`` with the lookahead geometry ``tan(theta) = offset / L``: offset
+    ``L tan(asin(drift / v))``, and never stops to turn."""
+    import dataclasses
+
+    from m4jax.loop import control as C
+
+    g = C.GroundGains()
+    drift, path = 0.05, [(0.0, 0.0), (12.0, 0.0)]
+    _, _, log = _unicycle(path, [0.0, 0.0], seconds=14.0, drift=(0.0, drift))
+    assert max(p[0] for p, *_ in log) > 11.5
+    assert not any(mode in ("turn", "align", "arc") for *_, mode in log)
+    mid = [p[1] for p, _, v, _, _ in log if 5.0 < p[0] < 9.0]  # steady cruise, before the end's braking
+    want = g.track_lookahead_m * np.tan(np.arcsin(drift / g.speed_mps))
+    assert np.mean(mid) == pytest.approx(want, rel=0.1) and np.ptp(mid) < 0.2 * want
+    off = dataclasses.replace(g, track_trim_rad_s=0.0)
+    _, _, log = _unicycle(path, [0.0, 0.0], seconds=14.0, drift=(0.0, drift), g=off)
+    assert any(mode == "align" for *_, mode in log)  # the offset grew into a turn in place
 
 
 def test_follower_executes_headings_in_mujoco():

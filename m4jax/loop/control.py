@@ -76,6 +76,13 @@ class GroundGains:
     heading_turn_rad: float = 0.1
     """Plans with headings: a leg whose planned heading differs from the robot's yaw by more than this starts with a
     turn in place, at ``min_turn_rad_s`` (the on-the-spot command the energy calibration measures)."""
+    track_lookahead_m: float = 1.0
+    """Plans with headings: while driving a leg, aim at the point this far ahead of the robot's projection on the
+    leg's line (the leg's end once closer) instead of at the leg's end (0: the leg's end)..."""
+    track_trim_rad_s: float = 0.3
+    """...steering toward it at ``kp_heading e`` clipped to this while driving. Without it the robot drives
+    straight at the leg's end and ground that pushes it sideways builds an offset that ends in an unplanned turn in
+    place near the vertex."""
 
 
 def closest_on_path(path_xy: np.ndarray, p: np.ndarray) -> tuple[int, float, np.ndarray]:
@@ -230,7 +237,22 @@ def heading_command(path_xy: np.ndarray, headings: np.ndarray, xy: np.ndarray, y
     v = min(g.speed_mps * max(np.cos(err), 0.0), g.k_stop * left)
     if j + 1 < len(path_xy) and abs(float(wrap(float(headings[j]) - h))) > g.heading_turn_rad:
         v = min(v, g.corner_mps + g.k_stop * max(float(np.linalg.norm(vec)) - g.heading_switch_m, 0.0))
-    return sign * v, 0.0, err, end_dist, ("drive", 0.0, leg)
+    w = 0.0
+    if g.track_trim_rad_s > 0.0:
+        track = _track_point(path_xy[leg], path_xy[j], xy, g.track_lookahead_m) - xy
+        e = float(wrap(np.arctan2(track[1], track[0]) + (np.pi if backward else 0.0) - yaw))
+        w = float(np.clip(g.kp_heading * e, -g.track_trim_rad_s, g.track_trim_rad_s))
+    return sign * v, w, err, end_dist, ("drive", 0.0, leg)
+
+
+def _track_point(a: np.ndarray, b: np.ndarray, p: np.ndarray, ahead_m: float) -> np.ndarray:
+    """The point ``ahead_m`` along segment ``a -> b`` past the projection of ``p`` on it, ``b`` at most."""
+    ab = b - a
+    length = float(np.linalg.norm(ab))
+    if length < 1e-9:
+        return b
+    s = float(np.dot(p - a, ab)) / length + ahead_m
+    return a + ab * min(max(s, 0.0) / length, 1.0)
 
 
 def wheel_speeds(v: float, w: float, radius_m: float, g: GroundGains) -> np.ndarray:
