@@ -2,7 +2,7 @@
 (a measuring harness, not part of the package).
 
 ``build N OUT.npz``: the graph of the planner benchmark's generated ``N x N`` map with 8 drive headings (built with the
-``"scan"`` schedule), saved with its ``"scan"`` value array. ``time CASE.npz NAME`` (NAME in :data:`VARIANTS`) loads
+``"scan"`` schedule), saved with its ``"scan"`` value array. ``time CASE.npz NAME`` (NAME: :func:`variant`) loads
 it, solves once (compile included) and then repeatedly, compares the values with the saved ones, and prints one JSON
 line. Each variant runs in its own process so that a variant whose compile takes too long can be stopped alone.
 """
@@ -25,6 +25,21 @@ VARIANTS = {
     "tiles_kernel": {"method": "tiles"},
     **{f"tiles_xla_t{t}": {"method": "tiles", "kernel": False, "tile": t} for t in (16, 24, 48, 64)},
 }
+
+
+def variant(name: str) -> dict:
+    """A name of :data:`VARIANTS`, or ``xla:t32:b256:lr2:s4`` (the XLA path of ``tiles`` with tile side, batch, local
+    rounds and batches per loop trip; each field optional)."""
+    if not name.startswith("xla:"):
+        return VARIANTS[name]
+    keys = {"t": "tile", "b": "batch", "lr": "local_rounds", "s": "steps"}
+    out: dict = {"method": "tiles", "kernel": False}
+    for part in name.split(":")[1:]:
+        key = next(k for k in sorted(keys, key=len, reverse=True) if part.startswith(k))
+        out[keys[key]] = int(part[len(key):])
+    if "steps" in out:
+        out["options"] = {"steps": out.pop("steps")}
+    return out
 
 
 def build(n: int, out: str) -> None:
@@ -52,7 +67,8 @@ def _solve(case, variant):
     if variant["method"] == "tiles" and ("kernel" in variant or "options" in variant):
         opts = KernelOptions(**variant.get("options", {}))
         fn = jax.jit(lambda m, s, g: solve_tiles(m, s, g, kernel=variant.get("kernel"), options=opts, lattice=lat,
-                                                 tile=variant.get("tile")))
+                                                 tile=variant.get("tile"), batch=variant.get("batch"),
+                                                 local_rounds=variant.get("local_rounds")))
     else:
         fn = jax.jit(lambda m, s, g: solve_value(m, s, g, method=variant["method"], lattice=lat))
     return jax.block_until_ready(fn(*args)), fn, args
@@ -67,7 +83,7 @@ def time_variant(path: str, name: str) -> None:
         move, switch, goal_value = d["move"], d["switch"], d["goal_value"]
 
     t0 = time.perf_counter()
-    (v, rounds), fn, args = _solve(Case, VARIANTS[name])
+    (v, rounds), fn, args = _solve(Case, variant(name))
     first = time.perf_counter() - t0
     times = []
     for _ in range(10):
