@@ -201,9 +201,10 @@ def test_bench_loop_resumes_from_its_results_and_counts_causes(tmp_path, capsys)
     assert (tmp_path / "s.png").stat().st_size > 1000
 
 
-def _unicycle(path, headings, yaw0=0.0, seconds=30.0, dt=0.02, drift=(0.0, 0.0), g=None):
+def _unicycle(path, headings, yaw0=0.0, seconds=30.0, dt=0.02, drift=(0.0, 0.0), g=None, stall=False):
     """Integrate heading_command on an ideal unicycle (no slip, speed = command; ``drift``: a constant world-frame
-    velocity added, m/s, as ground that pushes the robot sideways): ``(xy, yaw, log)``."""
+    velocity added, m/s, as ground that pushes the robot sideways; ``stall``: a turn on the spot does not turn the
+    body, as on twisted ground): ``(xy, yaw, log)``."""
     from m4jax.loop import control as C
 
     g = g or C.GroundGains()
@@ -216,8 +217,9 @@ def _unicycle(path, headings, yaw0=0.0, seconds=30.0, dt=0.02, drift=(0.0, 0.0),
         if end < 0.05:
             break
         xy = xy + dt * (v * np.array([np.cos(yaw), np.sin(yaw)]) + np.asarray(drift))
-        yaw = float(C.wrap(yaw + dt * w))
-        v_prev, w_prev = v, w
+        w_body = 0.0 if stall and v == 0.0 else w
+        yaw = float(C.wrap(yaw + dt * w_body))
+        v_prev, w_prev = v, w_body
     return xy, yaw, log
 
 
@@ -268,6 +270,33 @@ def test_heading_command_tracks_the_leg_against_a_sideways_drift():
     off = dataclasses.replace(g, track_trim_rad_s=0.0)
     _, _, log = _unicycle(path, [0.0, 0.0], seconds=14.0, drift=(0.0, drift), g=off)
     assert any(mode == "align" for *_, mode in log)  # the offset grew into a turn in place
+
+
+def test_a_stalled_turn_is_finished_slowly_close_to_the_corner():
+    """A 90 deg corner whose turn on the spot stalls (the body does not turn): after ``stall_s`` below
+    ``stall_rad_s`` the follower finishes it while driving, at most ``arc_mps`` forward, so the footprint stays near
+    the corner (a cruise-speed arc swings out by about a metre) and the robot still ends at the goal."""
+    from m4jax.loop import control as C
+
+    g = C.GroundGains()
+    path = [(0.0, 0.0), (2.0, 0.0), (2.0, 3.0)]
+    xy, _, log = _unicycle(path, [0.0, np.pi / 2, np.pi / 2], stall=True)
+    assert np.linalg.norm(xy - path[-1]) < 0.1
+    arc = [(p, v) for p, _, v, _, mode in log if mode == "arc"]
+    assert arc and max(v for _, v in arc) <= g.arc_mps + 1e-9
+    off = max(float(np.linalg.norm(p - C.closest_on_path(np.asarray(path), p)[2])) for p, _ in arc)
+    assert off < 0.15
+    # On a slope (the chassis tilted by arc_level_rad or more) the arc keeps cruise speed.
+    args = (np.asarray(path), np.array([0.0, np.pi / 2, np.pi / 2]), np.array([0.5, 0.0]), 0.3, -0.3, 0.02, g,
+            ("arc", 0.0, 0), 0.5, 0.0)
+    level, slope = (C.heading_command(*args, tilt_rad=t)[0] for t in (0.0, g.arc_level_rad))
+    assert level == pytest.approx(g.arc_mps * np.cos(0.3)) and slope == pytest.approx(g.speed_mps * np.cos(0.3))
+    # An arc that itself turns slower than stall_rad_s for arc_stall_s goes on at cruise speed; a turning one does not.
+    for rate, cruise in ((0.0, True), (2 * g.stall_rad_s, False)):
+        st = ("arc", 0.0, 0)
+        for _ in range(int(g.arc_stall_s / 0.02) + 2):
+            v, *_, st = C.heading_command(*args[:7], st, 0.5, rate)
+        assert v == pytest.approx((g.speed_mps if cruise else g.arc_mps) * np.cos(0.3))
 
 
 def test_follower_executes_headings_in_mujoco():

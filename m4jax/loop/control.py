@@ -61,11 +61,23 @@ class GroundGains:
     friction to stop a sliding robot, which then drifts on (over a plateau's edge, once)."""
     stall_rad_s: float = 0.3
     """A turn on the spot that turns slower than this for ``stall_s`` falls back to turning while driving
-    (``v = speed cos e``) until the heading error is below ``turn_done_rad``. On a slope, or where the ground under
+    (``v = arc_mps cos e``) until the heading error is below ``turn_done_rad``. On a slope, or where the ground under
     the footprint is twisted, the rigid chassis rests on two diagonal wheels: the loaded pair stalls at its torque
     limit, the other pair spins, and the body turns at a tenth of the command (0.1-0.25 rad/s instead of about
     0.6) for seconds, at stall power; moving off the spot unloads it."""
     stall_s: float = 0.5
+    arc_mps: float = 0.3
+    """Most forward speed, on level ground, while a stalled turn is finished by turning while driving
+    (``v = arc cos e``). At cruise speed the arc swept the footprint up to a metre off the leg before the heading
+    came right, into what the plan kept clear of (in the loop benchmark a rail beside the path, climbed at an angle:
+    the robot tipped over)..."""
+    arc_level_rad: float = 0.07
+    """...where the chassis is tilted less than this. On a slope the arc keeps cruise speed: a slow arc there stalls
+    like the turn on the spot it replaces (on a 10 deg plane a 45 deg corner then took 28 s and 783 J, against 10 s
+    and 346 J at cruise speed)."""
+    arc_stall_s: float = 0.5
+    """An arc that itself turns slower than ``stall_rad_s`` for this long (rough ground that holds the slow arc as it
+    held the turn on the spot) goes on at cruise speed too."""
     corner_mps: float = 0.3
     """Speed when reaching a vertex where the robot will stop to turn (``v <= corner + k_stop (d - switch)``)."""
     heading_switch_m: float = 0.08
@@ -119,7 +131,7 @@ def next_vertex(path_xy: np.ndarray, p: np.ndarray, switch_m: float, passed_m: f
 
 def ground_command(path_xy: np.ndarray, xy: np.ndarray, yaw: float, prev_err: float, dt: float,
                    g: GroundGains, state: tuple[str, float] = ("drive", 0.0), speed_mps: float = 0.0,
-                   yaw_rate: float | None = None) -> tuple[float, float, float, float, tuple[str, float]]:
+                   yaw_rate: float | None = None, tilt_rad: float = 0.0) -> tuple[float, float, float, float, tuple[str, float]]:
     """Drive-straight / turn-on-the-spot command ``(v, w, heading_error, distance_left, state)`` along ``path_xy``.
 
     The robot aims at the next vertex of the polyline and drives straight at it (``w`` only the trim); a heading
@@ -131,8 +143,8 @@ def ground_command(path_xy: np.ndarray, xy: np.ndarray, yaw: float, prev_err: fl
     ``state`` is ``(mode, stall_s)`` of the previous tick, mode ``"drive"``, ``"spin"`` or ``"arc"``. A spin waits,
     wheels braked, until the ground speed ``speed_mps`` is below ``spin_below_mps``. A spin that is still moving
     or turns slower than ``stall_rad_s`` (measured ``yaw_rate``) for ``stall_s`` (on a slope the braked robot may
-    slide and the wheels may not turn the body) becomes an ``"arc"``: turn while driving, the pure-pursuit law ``v = speed cos e``, until the error is below
-    ``turn_done_rad``."""
+    slide and the wheels may not turn the body) becomes an ``"arc"``: turn while driving, the pure-pursuit law ``v = arc_mps cos e``, until the error is below
+    ``turn_done_rad``; on a slope (``tilt_rad``, the chassis' tilt, at least ``arc_level_rad``) at cruise speed."""
     j, left = next_vertex(path_xy, xy, g.switch_m)
     target = path_xy[j]
     end_dist = float(np.linalg.norm(path_xy[-1] - xy))
@@ -149,9 +161,10 @@ def ground_command(path_xy: np.ndarray, xy: np.ndarray, yaw: float, prev_err: fl
         mode, stall = "spin", 0.0
     pd = g.kp_heading * err + g.kd_heading * float(wrap(err - prev_err)) / dt
     if mode == "arc":
+        stall = _arc_stall(g, stall, dt, yaw_rate)
         w = float(np.clip(pd, -g.max_turn_rad_s, g.max_turn_rad_s))
-        v = min(g.speed_mps * max(np.cos(err), 0.0), g.k_stop * left)
-        return v, w, err, end_dist, ("arc", 0.0)
+        v = min(_arc_speed(g, tilt_rad, stall) * max(np.cos(err), 0.0), g.k_stop * left)
+        return v, w, err, end_dist, ("arc", stall)
     if mode == "spin":
         # Braking (still moving) and turning slower than stall_rad_s both count toward the stall time: on a slope
         # the braked robot may keep sliding, and the spinning wheels may not turn the body.
@@ -179,7 +192,7 @@ def ground_command(path_xy: np.ndarray, xy: np.ndarray, yaw: float, prev_err: fl
 
 def heading_command(path_xy: np.ndarray, headings: np.ndarray, xy: np.ndarray, yaw: float, prev_err: float, dt: float,
                     g: GroundGains, state: tuple[str, float, int] = ("drive", 0.0, -1), speed_mps: float = 0.0,
-                    yaw_rate: float | None = None) -> tuple[float, float, float, float, tuple[str, float, int]]:
+                    yaw_rate: float | None = None, tilt_rad: float = 0.0) -> tuple[float, float, float, float, tuple[str, float, int]]:
     """Command ``(v, w, heading_error, distance_left, state)`` that executes a plan with headings: at each waypoint
     where the planned heading changes, stop and turn in place to it, then drive straight along the leg.
 
@@ -192,7 +205,7 @@ def heading_command(path_xy: np.ndarray, headings: np.ndarray, xy: np.ndarray, y
     ``turn_done_rad``. While driving, the robot aims its front (or its back, on a backward leg) at the leg's end
     and drives straight (``w = 0``); a drift above ``turn_start_rad`` farther than ``heading_realign_m`` from the
     leg's end stops it for a turn in place again. A turn
-    that stalls (as in :func:`ground_command`) falls back to turning while driving. ``state`` is
+    that stalls (as in :func:`ground_command`, ``tilt_rad`` the same) falls back to turning while driving. ``state`` is
     ``(mode, stall_s, leg)``, mode ``"drive"``, ``"turn"`` (planned), ``"align"`` (after a drift) or ``"arc"``."""
     j, left = next_vertex(path_xy, xy, g.heading_switch_m, passed_m=g.heading_realign_m)
     j = min(max(j, state[2] + 1), len(path_xy) - 1)  # legs only advance (near a corner the closest leg may flip)
@@ -231,9 +244,10 @@ def heading_command(path_xy: np.ndarray, headings: np.ndarray, xy: np.ndarray, y
         else:
             return 0.0, float(np.sign(turn_err) * g.min_turn_rad_s), err, end_dist, (mode, stall, leg)
     if mode == "arc":
+        stall = _arc_stall(g, stall, dt, yaw_rate)
         w = float(np.clip(pd, -g.max_turn_rad_s, g.max_turn_rad_s))
-        v = min(g.speed_mps * max(np.cos(err), 0.0), g.k_stop * left)
-        return sign * v, w, err, end_dist, ("arc", 0.0, leg)
+        v = min(_arc_speed(g, tilt_rad, stall) * max(np.cos(err), 0.0), g.k_stop * left)
+        return sign * v, w, err, end_dist, ("arc", stall, leg)
     v = min(g.speed_mps * max(np.cos(err), 0.0), g.k_stop * left)
     if j + 1 < len(path_xy) and abs(float(wrap(float(headings[j]) - h))) > g.heading_turn_rad:
         v = min(v, g.corner_mps + g.k_stop * max(float(np.linalg.norm(vec)) - g.heading_switch_m, 0.0))
@@ -253,6 +267,20 @@ def _track_point(a: np.ndarray, b: np.ndarray, p: np.ndarray, ahead_m: float) ->
         return b
     s = float(np.dot(p - a, ab)) / length + ahead_m
     return a + ab * min(max(s, 0.0) / length, 1.0)
+
+
+def _arc_stall(g: GroundGains, stall: float, dt: float, yaw_rate: float | None) -> float:
+    """Time an arc has turned slower than ``stall_rad_s``; it stops counting (the arc stays at cruise speed) once
+    past ``arc_stall_s``."""
+    if stall > g.arc_stall_s:
+        return stall
+    return stall + dt if yaw_rate is not None and abs(yaw_rate) < g.stall_rad_s else 0.0
+
+
+def _arc_speed(g: GroundGains, tilt_rad: float, stall: float) -> float:
+    """Most forward speed of an arc where the chassis is tilted by ``tilt_rad`` and the arc has turned slowly for
+    ``stall`` seconds."""
+    return g.arc_mps if tilt_rad < g.arc_level_rad and stall <= g.arc_stall_s else g.speed_mps
 
 
 def wheel_speeds(v: float, w: float, radius_m: float, g: GroundGains) -> np.ndarray:

@@ -281,13 +281,14 @@ class Follower:
         xy = w.data.qpos[:2].copy()
         path = task.waypoints[:, :2]
         speed = float(np.hypot(*w.data.qvel[:2]))
+        tilt = float(np.arccos(np.clip(w.rotation()[2, 2], -1.0, 1.0)))
         if task.headings is not None:
             v, om, err, end, self._hturn = C.heading_command(path, task.headings, xy, w.yaw(), self._err,
                                                              dt * cfg.ground_every, cfg.ground, self._hturn, speed,
-                                                             float(w.data.qvel[5]))
+                                                             float(w.data.qvel[5]), tilt)
         else:
             v, om, err, end, self._turn = C.ground_command(path, xy, w.yaw(), self._err, dt * cfg.ground_every,
-                                                           cfg.ground, self._turn, speed, float(w.data.qvel[5]))
+                                                           cfg.ground, self._turn, speed, float(w.data.qvel[5]), tilt)
         self._err = err
         if end < cfg.reach_m or (end < 2 * cfg.reach_m and _short_of_finish(path, xy) < cfg.reach_m / 2):
             w.data.ctrl[w.wheel] = 0.0
