@@ -65,7 +65,7 @@ def _solve(case, variant):
     lat = lattice(calibrated_modes(headings=True))
     args = [jax.device_put(np.asarray(x)) for x in (case.move, case.switch, case.goal_value)]
     if variant["method"] == "tiles" and ("kernel" in variant or "options" in variant):
-        opts = KernelOptions(**variant.get("options", {}))
+        opts = KernelOptions(**variant["options"]) if "options" in variant else None  # None: the defaults
         fn = jax.jit(lambda m, s, g: solve_tiles(m, s, g, kernel=variant.get("kernel"), options=opts, lattice=lat,
                                                  tile=variant.get("tile"), batch=variant.get("batch"),
                                                  local_rounds=variant.get("local_rounds")))

@@ -41,7 +41,7 @@ __all__ = [
 
 @partial(jax.jit, static_argnames=("method", "max_rounds", "tile", "batch", "options", "lattice"))
 def solve_value(move, switch, goal_value, *, method: str = "lines", max_rounds: int = 100_000,
-                tile: int | None = None, batch: int | None = None, options: KernelOptions = KERNEL_DEFAULT,
+                tile: int | None = None, batch: int | None = None, options: KernelOptions | None = None,
                 lattice: Lattice | None = None):
     """Cost-to-go from an initial value array (0 at goal states, inf elsewhere).
 
@@ -52,9 +52,11 @@ def solve_value(move, switch, goal_value, *, method: str = "lines", max_rounds: 
             values act as exit costs).
         method: ``"lines"``, ``"scan"`` or ``"tiles"`` (see module docstring).
         max_rounds: most rounds (``"tiles"``: tile batches) before it stops unconverged.
-        tile, batch: ``"tiles"`` only: tile side in cells (default 32, ``tiles.GPU_TILE`` with the GPU kernel) and
-            tiles relaxed at once (default :func:`.tiles.auto_batch`).
-        options: ``"tiles"`` only: the loop and kernel options (:class:`KernelOptions`, static).
+        tile, batch: ``"tiles"`` only: tile side in cells (default 32, ``tiles.GPU_TILE`` with the GPU kernel,
+            ``tiles.GPU_XLA_TILE`` on the XLA path on a GPU) and tiles relaxed at once (default
+            :func:`.tiles.auto_batch`).
+        options: ``"tiles"`` only: the loop and kernel options (:class:`KernelOptions`, static; default
+            :func:`.tiles.solve_tiles`'s).
         lattice: which moves and switches can be finite (:class:`~m4jax.planning.lattice.Lattice`, static;
             ``Graph`` layers: ``lattice(energy)``); the solvers skip the rest, which must be inf. ``None``: all may be.
     Returns:

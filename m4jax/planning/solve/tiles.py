@@ -238,6 +238,17 @@ GPU_LOCAL_ROUNDS = 1
 """Rounds of sweeps per batch with the GPU kernel (see :func:`solve_tiles`)."""
 
 
+GPU_XLA_TILE = 48
+"""Tile side, cells, of the XLA path on a GPU (heading lattices). On an H100, 1024² with 9 layers, warm / first call
+in a fresh process: 16: 58 ms / 8.1 s, 24: 46 ms / 11.6 s, 32: 44 ms / 10.3 s, 48: 38 ms / 7.7 s (one batch per
+loop trip; BENCHMARKS.md, planner-gpu)."""
+
+
+GPU_XLA_OPTIONS = KernelOptions(steps=1)
+"""Loop options of the XLA path on a GPU: one tile batch per trip of the while loop. On an H100 (1024², 9 layers,
+32-cell tiles) 4 batches a trip gave 47 ms warm and 28 s to compile, 2 gave 45 ms / 16 s, 1 gave 44 ms / 10 s."""
+
+
 def auto_batch(n_tiles: int, backend: str = "cpu") -> int:
     """Tiles relaxed at once (an int) for a map of ``n_tiles`` tiles of ``(tile, tile)`` cells. CPU: ~sqrt(tiles) / 2, 4..64 (bigger batches relax
     tiles before their inputs settle, smaller ones pay the per-batch cost more often). Other backends: ~4
@@ -249,13 +260,14 @@ def auto_batch(n_tiles: int, backend: str = "cpu") -> int:
 
 def solve_tiles(move, switch, goal_value, *, tile: int | None = None, batch: int | None = None,
                 local_rounds: int | None = None, max_iters: int = 1_000_000, unroll: bool | None = None,
-                kernel: bool | None = None, options: KernelOptions = KERNEL_DEFAULT, lattice=None):
+                kernel: bool | None = None, options: KernelOptions | None = None, lattice=None):
     """Cost-to-go by tile-ordered relaxation (see module docstring).
 
     Args:
         move: ``(M, 8, H, W)`` move costs; switch: ``(M, M, H, W)`` switch costs (inf = forbidden).
         goal_value: ``(M, H, W)`` initial values (0 at the goal states, inf elsewhere).
-        tile: side of the tiles, cells; default 32, or ``GPU_TILE`` with the kernel on a GPU.
+        tile: side of the tiles, cells; default 32, ``GPU_TILE`` with the kernel on a GPU, ``GPU_XLA_TILE`` on the
+            XLA path on a GPU.
         batch: tiles relaxed together, default :func:`auto_batch`.
         local_rounds: rounds of the four sweeps per batch before the exact local fixed-point test (a tile not yet
             settled stays pending). Default 1, ``GPU_LOCAL_ROUNDS`` with the kernel on a GPU.
@@ -267,7 +279,8 @@ def solve_tiles(move, switch, goal_value, *, tile: int | None = None, batch: int
             skips what the lattice rules out, compiles in about 16 s (BENCHMARKS.md, planner-gpu). Elsewhere it
             runs in Pallas' interpreter, for tests only (slow). It handles maps of at most
             ``tile_kernel.MAX_SELECT_TILES`` tiles (ValueError beyond).
-        options: :class:`KernelOptions` (static).
+        options: :class:`KernelOptions` (static); default ``KERNEL_DEFAULT``, ``GPU_XLA_OPTIONS`` on the XLA path on
+            a GPU.
         lattice: optional static :class:`~m4jax.planning.lattice.Lattice`: the XLA path skips the switches it rules
             out (the kernel reads the dense arrays; the same values).
     Returns:
@@ -277,7 +290,10 @@ def solve_tiles(move, switch, goal_value, *, tile: int | None = None, batch: int
     sparse = lattice is not None and not lattice.is_dense()
     kernel = (jax.default_backend() == "gpu" and not sparse) if kernel is None else bool(kernel)
     on_gpu = kernel and jax.default_backend() == "gpu"
-    tile = (GPU_TILE if on_gpu else 32) if tile is None else tile
+    xla_gpu = not kernel and jax.default_backend() == "gpu"
+    tile = (GPU_TILE if on_gpu else GPU_XLA_TILE if xla_gpu else 32) if tile is None else tile
+    if options is None:
+        options = GPU_XLA_OPTIONS if xla_gpu else KERNEL_DEFAULT
     local_rounds = (GPU_LOCAL_ROUNDS if on_gpu else 1) if local_rounds is None else local_rounds
     if tile < 1 or (batch is not None and batch < 1) or local_rounds < 1:
         raise ValueError(f"tile, batch and local_rounds must be >= 1, got {tile}, {batch}, {local_rounds}")
