@@ -129,7 +129,8 @@ def test_ground_command_drives_straight_and_turns_on_the_spot():
     v, w, err, end, st = C.ground_command(path, np.array([4.9, 0.0]), 0.0, 0.0, 0.02, g, speed_mps=0.0,
                                           yaw_rate=0.0)
     assert v == 0.0 and w >= g.min_turn_rad_s and st[0] == "spin" and err == pytest.approx(np.arctan2(3.0, 0.1))
-    # ... but brake first while still moving, and fall back to turning while driving after a stall.
+    # ... but brake first while still moving, and fall back to turning while driving after a stall (on level
+    # ground at most arc_mps forward).
     v, w, _, _, st = C.ground_command(path, np.array([4.9, 0.0]), 0.0, 0.0, 0.02, g, speed_mps=0.5)
     assert v == 0.0 and w == 0.0 and st == ("spin", 0.02)
     st = ("spin", g.stall_s)
@@ -137,7 +138,7 @@ def test_ground_command_drives_straight_and_turns_on_the_spot():
     assert st[0] == "arc"
     e = np.arctan2(3.0, 0.1) - 1.0
     v, w, _, _, st = C.ground_command(path, np.array([4.9, 0.0]), 1.0, e, 0.02, g, st, 0.0, 0.0)
-    assert st[0] == "arc" and w == pytest.approx(g.kp_heading * e) and v == pytest.approx(np.cos(e))
+    assert st[0] == "arc" and w == pytest.approx(g.kp_heading * e) and v == pytest.approx(g.arc_mps * np.cos(e))
     # The spin ends below turn_done_rad; at the end of the path the speed limit stops the robot.
     *_, st = C.ground_command(path, np.array([5.0, 0.5]), np.pi / 2 - 0.01, 0.0, 0.02, g, ("spin", 0.0))
     assert st[0] == "drive"
