@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -170,6 +171,7 @@ def test_outcome_causes_in_order_of_precedence():
     assert outcome.cause({**base, "success": True}) == "success"
     assert outcome.cause({**base, "status": "crashed: RuntimeError: x"}) == "crash"
     assert outcome.cause({**base, "status": "failed: fell off the terrain at t = 3 s"}) == "fell"
+    assert outcome.cause({**base, "status": "failed: tipped over at t = 3.00 s near (1, 2) m"}) == "fell"
     assert outcome.cause({**base, "tipped": True, "status": "failed: time limit"}) == "fell"
     assert outcome.cause({**base, "status": "failed: stuck (no 0.5 m closer ...)"}) == "stuck"
     assert outcome.cause({**base, "status": "failed: time limit"}) == "timeout"
@@ -177,6 +179,38 @@ def test_outcome_causes_in_order_of_precedence():
     assert outcome.cause({**base, "last_plan_failed": True}) == "plan failure"
     assert outcome.cause(base) == "short"
     assert set(outcome.CAUSES) >= {"crash", "fell", "stuck", "timeout", "plan failure"}
+
+
+def test_a_chassis_tilted_past_tipped_rad_for_tipped_s_ends_the_run_as_fallen():
+    """``_check_fall`` on a chassis rolled about x by an angle a (quaternion (cos a/2, sin a/2, 0, 0), so the body's
+    z axis has world z component cos a): past ``tipped_rad`` for ``tipped_s`` it stops the run; a shorter tilt, or
+    one below ``tipped_rad``, does not, and righting the chassis restarts the clock."""
+    from types import SimpleNamespace
+
+    from m4jax.loop.run import LoopConfig, LoopState, _check_fall
+
+    cfg, dt = LoopConfig(), 0.005
+
+    def roll(deg, seconds, s):
+        a = np.radians(deg)
+        data = SimpleNamespace(qpos=np.array([0.0, 0.0, 0.2, np.cos(a / 2), np.sin(a / 2), 0.0, 0.0]))
+        r = SimpleNamespace(world=SimpleNamespace(data=data), cfg=cfg, z_floor=-1.0)
+        for _ in range(int(round(seconds / dt))):
+            s = _check_fall(r, dataclasses.replace(s, t=s.t + dt))
+            if s.fell:
+                break
+        return s
+
+    edge = np.degrees(cfg.tipped_rad)
+    s = roll(edge - 3, 3 * cfg.tipped_s, LoopState())
+    assert not s.fell and s.tipped_since is None
+    s = roll(edge + 3, cfg.tipped_s - 0.1, s)
+    assert not s.fell and s.tipped_since is not None
+    s = roll(0.0, 0.01, s)  # righted: the clock restarts
+    assert s.tipped_since is None
+    s = roll(180.0, cfg.tipped_s + 0.1, s)
+    assert s.fell.startswith("tipped over") and outcome.cause({"status": f"failed: {s.fell}"}) == "fell"
+    assert s.t == pytest.approx(3 * cfg.tipped_s + cfg.tipped_s - 0.1 + 0.01 + cfg.tipped_s, abs=2 * dt)
 
 
 def test_bench_loop_resumes_from_its_results_and_counts_causes(tmp_path, capsys):

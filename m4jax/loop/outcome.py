@@ -20,7 +20,7 @@ def cause(summary: dict) -> str:
         return "crash"
     if summary.get("success"):
         return "success"
-    if "fell off" in status or summary.get("tipped"):
+    if "fell off" in status or "tipped over" in status or summary.get("tipped"):
         return "fell"
     if "stuck" in status:
         return "stuck"

@@ -96,6 +96,12 @@ class LoopConfig:
     """Stop the run as stuck once the robot has not come ``stuck_progress_m`` closer to the goal (its best distance
     so far) for this long (simulated s); None: run to the time limit."""
     stuck_progress_m: float = 0.5
+    tipped_rad: float = 1.3
+    """A chassis tilted more than this (rad; 1.3 is about 75 deg) lies on its side or upside down: the M4 cannot
+    right itself, in any mode."""
+    tipped_s: float | None = 2.0
+    """Stop the run as fallen once the chassis has been tilted past ``tipped_rad`` for this long (simulated s), rather
+    than waiting for the stuck watchdog; None: never."""
     edge_margin_m: float = 0.3
     """The loop's planner treats this band along the map's edge as forbidden ground (the costmap already keeps the
     robot radius from the edge): beyond the height field there is nothing, and a robot that overshoots a corner
@@ -181,7 +187,9 @@ class LoopState:
     stuck: bool = False
     timed_out: bool = False
     fell: str = ""
-    """Why the run stopped off the terrain ("" while it has not)."""
+    """Why the run stopped off the terrain or tipped over ("" while it has not)."""
+    tipped_since: float | None = None
+    """Since when the chassis has been tilted past ``LoopConfig.tipped_rad`` (None while it is not)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -442,13 +450,24 @@ def _physics_step(r: _Run, s: LoopState, dt: float) -> LoopState:
 
 def _check_fall(r: _Run, s: LoopState) -> LoopState:
     """Sets ``fell`` once the chassis is below the terrain's lowest point (off the height field's edge, nothing
-    below but a fall for the rest of the run). Raises ``FloatingPointError`` if the simulation diverged."""
-    d = r.world.data
+    below but a fall for the rest of the run), or has been tilted past ``LoopConfig.tipped_rad`` for
+    ``LoopConfig.tipped_s``. Raises ``FloatingPointError`` if the simulation diverged."""
+    d, cfg = r.world.data, r.cfg
     if not np.isfinite(d.qpos).all():
         raise FloatingPointError(f"simulation diverged at t = {s.t:.2f} s")
     if d.qpos[2] < r.z_floor:
         return dataclasses.replace(s, fell=f"fell off the terrain at t = {s.t:.2f} s near ({d.qpos[0]:.2f}, "
                                            f"{d.qpos[1]:.2f}) m")
+    q = np.asarray(d.qpos[3:7], float)
+    up_z = 1.0 - 2.0 * float(q[1] ** 2 + q[2] ** 2) / max(float(q @ q), 1e-12)  # body z axis, world z component
+    if cfg.tipped_s is None or up_z >= np.cos(cfg.tipped_rad):
+        return s if s.tipped_since is None else dataclasses.replace(s, tipped_since=None)
+    if s.tipped_since is None:
+        return dataclasses.replace(s, tipped_since=s.t)
+    if s.t - s.tipped_since >= cfg.tipped_s:
+        return dataclasses.replace(s, fell=f"tipped over at t = {s.tipped_since:.2f} s near ({d.qpos[0]:.2f}, "
+                                           f"{d.qpos[1]:.2f}) m (tilted past {np.degrees(cfg.tipped_rad):.0f} deg "
+                                           f"for {cfg.tipped_s:g} s)")
     return s
 
 
