@@ -182,9 +182,9 @@ def test_outcome_causes_in_order_of_precedence():
 
 
 def test_a_chassis_tilted_past_tipped_rad_for_tipped_s_ends_the_run_as_fallen():
-    """``_check_fall`` on a chassis rolled about x by an angle a (quaternion (cos a/2, sin a/2, 0, 0), so the body's
-    z axis has world z component cos a): past ``tipped_rad`` for ``tipped_s`` it stops the run; a shorter tilt, or
-    one below ``tipped_rad``, does not, and righting the chassis restarts the clock."""
+    """``_check_fall`` on a chassis rolled about x by an angle a (the rotation matrix built from a): past
+    ``tipped_rad`` for ``tipped_s`` it stops the run; a shorter tilt, or one below ``tipped_rad``, does not, and
+    righting the chassis restarts the clock."""
     from types import SimpleNamespace
 
     from m4jax.loop.run import LoopConfig, LoopState, _check_fall
@@ -193,8 +193,9 @@ def test_a_chassis_tilted_past_tipped_rad_for_tipped_s_ends_the_run_as_fallen():
 
     def roll(deg, seconds, s):
         a = np.radians(deg)
+        rot = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(a), -np.sin(a)], [0.0, np.sin(a), np.cos(a)]])
         data = SimpleNamespace(qpos=np.array([0.0, 0.0, 0.2, np.cos(a / 2), np.sin(a / 2), 0.0, 0.0]))
-        r = SimpleNamespace(world=SimpleNamespace(data=data), cfg=cfg, z_floor=-1.0)
+        r = SimpleNamespace(world=SimpleNamespace(data=data, rotation=lambda: rot), cfg=cfg, z_floor=-1.0)
         for _ in range(int(round(seconds / dt))):
             s = _check_fall(r, dataclasses.replace(s, t=s.t + dt))
             if s.fell:
@@ -289,8 +290,6 @@ def test_heading_command_tracks_the_leg_against_a_sideways_drift():
     as drift x time until an unplanned turn in place; with it, the robot settles where its heading cancels the drift,
     ``v sin(theta) = drift`` with the lookahead geometry ``tan(theta) = offset / L``: offset
     ``L tan(asin(drift / v))``, and never stops to turn."""
-    import dataclasses
-
     from m4jax.loop import control as C
 
     g = C.GroundGains()

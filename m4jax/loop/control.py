@@ -143,8 +143,9 @@ def ground_command(path_xy: np.ndarray, xy: np.ndarray, yaw: float, prev_err: fl
     ``state`` is ``(mode, stall_s)`` of the previous tick, mode ``"drive"``, ``"spin"`` or ``"arc"``. A spin waits,
     wheels braked, until the ground speed ``speed_mps`` is below ``spin_below_mps``. A spin that is still moving
     or turns slower than ``stall_rad_s`` (measured ``yaw_rate``) for ``stall_s`` (on a slope the braked robot may
-    slide and the wheels may not turn the body) becomes an ``"arc"``: turn while driving, the pure-pursuit law ``v = arc_mps cos e``, until the error is below
-    ``turn_done_rad``; on a slope (``tilt_rad``, the chassis' tilt, at least ``arc_level_rad``) at cruise speed."""
+    slide and the wheels may not turn the body) becomes an ``"arc"``: turn while driving, the pure-pursuit law
+    ``v = arc_mps cos e``, until the error is below ``turn_done_rad``; at cruise speed on a slope (``tilt_rad``, the
+    chassis' tilt, at least ``arc_level_rad``) or once the arc itself stalls (:func:`_arc`)."""
     j, left = next_vertex(path_xy, xy, g.switch_m)
     target = path_xy[j]
     end_dist = float(np.linalg.norm(path_xy[-1] - xy))
@@ -161,9 +162,7 @@ def ground_command(path_xy: np.ndarray, xy: np.ndarray, yaw: float, prev_err: fl
         mode, stall = "spin", 0.0
     pd = g.kp_heading * err + g.kd_heading * float(wrap(err - prev_err)) / dt
     if mode == "arc":
-        stall = _arc_stall(g, stall, dt, yaw_rate)
-        w = float(np.clip(pd, -g.max_turn_rad_s, g.max_turn_rad_s))
-        v = min(_arc_speed(g, tilt_rad, stall) * max(np.cos(err), 0.0), g.k_stop * left)
+        v, w, stall = _arc(g, pd, err, left, stall, dt, yaw_rate, tilt_rad)
         return v, w, err, end_dist, ("arc", stall)
     if mode == "spin":
         # Braking (still moving) and turning slower than stall_rad_s both count toward the stall time: on a slope
@@ -202,10 +201,11 @@ def heading_command(path_xy: np.ndarray, headings: np.ndarray, xy: np.ndarray, y
     its heading differs from the robot's yaw by more than ``heading_turn_rad``, the robot brakes
     until slower than ``spin_below_mps`` and turns in place at the constant command ``min_turn_rad_s`` (the rate
     the energy calibration measures, so a planned turn costs what the plan charged) until within
-    ``turn_done_rad``. While driving, the robot aims its front (or its back, on a backward leg) at the leg's end
-    and drives straight (``w = 0``); a drift above ``turn_start_rad`` farther than ``heading_realign_m`` from the
-    leg's end stops it for a turn in place again. A turn
-    that stalls (as in :func:`ground_command`, ``tilt_rad`` the same) falls back to turning while driving. ``state`` is
+    ``turn_done_rad``. While driving, the robot keeps its front (or its back, on a backward leg) toward the leg and
+    steers only to track the leg's line (toward the point ``track_lookahead_m`` ahead of its projection on it, at
+    most ``track_trim_rad_s``); a bearing error to the leg's end above ``turn_start_rad`` farther than
+    ``heading_realign_m`` from it stops the robot for a turn in place again. A turn that stalls (as in
+    :func:`ground_command`, ``tilt_rad`` the same) falls back to turning while driving. ``state`` is
     ``(mode, stall_s, leg)``, mode ``"drive"``, ``"turn"`` (planned), ``"align"`` (after a drift) or ``"arc"``."""
     j, left = next_vertex(path_xy, xy, g.heading_switch_m, passed_m=g.heading_realign_m)
     j = min(max(j, state[2] + 1), len(path_xy) - 1)  # legs only advance (near a corner the closest leg may flip)
@@ -244,9 +244,7 @@ def heading_command(path_xy: np.ndarray, headings: np.ndarray, xy: np.ndarray, y
         else:
             return 0.0, float(np.sign(turn_err) * g.min_turn_rad_s), err, end_dist, (mode, stall, leg)
     if mode == "arc":
-        stall = _arc_stall(g, stall, dt, yaw_rate)
-        w = float(np.clip(pd, -g.max_turn_rad_s, g.max_turn_rad_s))
-        v = min(_arc_speed(g, tilt_rad, stall) * max(np.cos(err), 0.0), g.k_stop * left)
+        v, w, stall = _arc(g, pd, err, left, stall, dt, yaw_rate, tilt_rad)
         return sign * v, w, err, end_dist, ("arc", stall, leg)
     v = min(g.speed_mps * max(np.cos(err), 0.0), g.k_stop * left)
     if j + 1 < len(path_xy) and abs(float(wrap(float(headings[j]) - h))) > g.heading_turn_rad:
@@ -269,18 +267,17 @@ def _track_point(a: np.ndarray, b: np.ndarray, p: np.ndarray, ahead_m: float) ->
     return a + ab * min(max(s, 0.0) / length, 1.0)
 
 
-def _arc_stall(g: GroundGains, stall: float, dt: float, yaw_rate: float | None) -> float:
-    """Time an arc has turned slower than ``stall_rad_s``; it stops counting (the arc stays at cruise speed) once
-    past ``arc_stall_s``."""
-    if stall > g.arc_stall_s:
-        return stall
-    return stall + dt if yaw_rate is not None and abs(yaw_rate) < g.stall_rad_s else 0.0
-
-
-def _arc_speed(g: GroundGains, tilt_rad: float, stall: float) -> float:
-    """Most forward speed of an arc where the chassis is tilted by ``tilt_rad`` and the arc has turned slowly for
-    ``stall`` seconds."""
-    return g.arc_mps if tilt_rad < g.arc_level_rad and stall <= g.arc_stall_s else g.speed_mps
+def _arc(g: GroundGains, pd: float, err: float, left: float, stall: float, dt: float, yaw_rate: float | None,
+         tilt_rad: float) -> tuple[float, float, float]:
+    """One tick of finishing a stalled turn while driving: ``(v, w, stall)``. ``w`` is the heading law ``pd``
+    (clipped); ``v = v_arc cos e`` (braked ``left`` from the vertex), ``v_arc`` = ``arc_mps`` on level ground
+    (chassis tilt ``tilt_rad`` below ``arc_level_rad``) until the arc itself has turned slower than ``stall_rad_s``
+    for ``arc_stall_s`` (``stall``, the time so far; it stops counting once past), else ``speed_mps``."""
+    if stall <= g.arc_stall_s:
+        stall = stall + dt if yaw_rate is not None and abs(yaw_rate) < g.stall_rad_s else 0.0
+    v_arc = g.arc_mps if tilt_rad < g.arc_level_rad and stall <= g.arc_stall_s else g.speed_mps
+    w = float(np.clip(pd, -g.max_turn_rad_s, g.max_turn_rad_s))
+    return min(v_arc * max(np.cos(err), 0.0), g.k_stop * left), w, stall
 
 
 def wheel_speeds(v: float, w: float, radius_m: float, g: GroundGains) -> np.ndarray:

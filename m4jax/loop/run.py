@@ -458,9 +458,7 @@ def _check_fall(r: _Run, s: LoopState) -> LoopState:
     if d.qpos[2] < r.z_floor:
         return dataclasses.replace(s, fell=f"fell off the terrain at t = {s.t:.2f} s near ({d.qpos[0]:.2f}, "
                                            f"{d.qpos[1]:.2f}) m")
-    q = np.asarray(d.qpos[3:7], float)
-    up_z = 1.0 - 2.0 * float(q[1] ** 2 + q[2] ** 2) / max(float(q @ q), 1e-12)  # body z axis, world z component
-    if cfg.tipped_s is None or up_z >= np.cos(cfg.tipped_rad):
+    if cfg.tipped_s is None or r.world.rotation()[2, 2] >= np.cos(cfg.tipped_rad):  # the chassis' z axis, up
         return s if s.tipped_since is None else dataclasses.replace(s, tipped_since=None)
     if s.tipped_since is None:
         return dataclasses.replace(s, tipped_since=s.t)
