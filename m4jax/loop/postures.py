@@ -2,10 +2,10 @@
 
 The loop scores the ground with the classical geometric score (deterministic, independent of installed net
 weights; :mod:`m4jax.loop.queries`), with each posture's own limits. Drive keeps the default
-:class:`~m4jax.traversability.ClassicalParams` (25 deg, 0.12 m steps). Crouch (legs splayed 45 deg, body
+:class:`~m4jax.traversability.ClassicalParams` (25 deg, 0.08 m steps). Crouch (legs splayed 45 deg, body
 0.04 m lower, track 0.42 m instead of 0.22 m) passes 35 deg: in C MuJoCo label rollouts (0.4 m/s) it climbs a
 35 deg ramp (0.24 m advance in the 1 s window against the rover's 0.17 m) and holds a 35 deg side slope the
-rover tips on from 20 deg (docs/sim.md); its lower belly mounts less: 0.10 m steps.
+rover tips on from 20 deg (docs/sim.md); its lower belly mounts less: 0.06 m steps.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from m4jax.traversability import ClassicalParams, classical_traversability
 
 CLASSICAL: dict[str, ClassicalParams] = {
     "drive": ClassicalParams(),
-    "crouch": ClassicalParams(max_slope_deg=35.0, max_step_m=0.10),
+    "crouch": ClassicalParams(max_slope_deg=35.0, max_step_m=0.06),
 }
 """Classical score limits per ground mode name; a ground mode not listed uses the drive limits."""
 

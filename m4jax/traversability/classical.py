@@ -24,12 +24,28 @@ class ClassicalParams:
 
     max_slope_deg: float = 25.0
     """Steepest slope the wheels climb."""
-    max_step_m: float = 0.12
-    """Tallest step the wheels mount (about a wheel radius)."""
+    max_step_m: float = 0.08
+    """Tallest step the wheels mount: just under the wheel radius (the MJCF's sphere wheels are 0.09 m). Rails
+    and kerbs of 0.13-0.15 m, which a 0.12 m limit let pass, high-centred the robot or tipped it over when it
+    crossed them at a shallow angle (docs/loop.md)."""
     max_roughness_m: float = 0.05
     """Largest RMS deviation from the local mean surface."""
     window_m: float = 0.15
     """Half-width of the square window the criteria look at."""
+
+
+def plane_grade(height: jax.Array, k: int, resolution: float) -> jax.Array:
+    """``(H, W)`` grade (rise over run) of the least-squares plane through the ``(2k+1, 2k+1)`` window of heights
+    around each cell, the map's edge cells repeated outward."""
+    h, w = height.shape
+    pad = jnp.pad(height, k, mode="edge")
+    offs = range(-k, k + 1)
+    cols = sum(pad[k + dy : k + dy + h, :] for dy in offs)  # (H, W + 2k): window sums down each column
+    rows = sum(pad[:, k + dx : k + dx + w] for dx in offs)  # (H + 2k, W)
+    norm = (2 * k + 1) * sum(i * i for i in offs) * resolution
+    gx = sum(i * cols[:, k + i : k + i + w] for i in offs) / norm
+    gy = sum(i * rows[k + i : k + i + h, :] for i in offs) / norm
+    return jnp.sqrt(gx**2 + gy**2)
 
 
 @partial(jax.jit, static_argnames=("resolution", "params"))
@@ -42,10 +58,11 @@ def _classical(height: jax.Array, resolution: float, params: ClassicalParams) ->
     gy = (pad[2:, 1:-1] - pad[:-2, 1:-1]) / (2 * resolution)
     slope = jnp.arctan(jnp.sqrt(gx**2 + gy**2))
     slope = max_filter(slope, k)
-    # Step: the largest height difference inside the window (a sharp edge shows up here, a ramp in slope).
+    # Step: the largest height difference inside the window (a sharp edge shows up here, a ramp in slope), less
+    # what the window's least-squares plane explains across it, so a ramp is not called a step while a rail or a
+    # kerb, which barely tilts that plane, keeps its full height.
     step = max_filter(height, k) - min_filter(height, k)
-    # Subtract what the slope alone explains across the window so a smooth ramp is not called a step.
-    step = jnp.maximum(step - jnp.tan(slope) * (2 * k) * resolution, 0.0)
+    step = jnp.maximum(step - plane_grade(height, k, resolution) * (2 * k) * resolution, 0.0)
     rough = jnp.sqrt(jnp.maximum(box_mean((height - box_mean(height, k)) ** 2, k), 0.0))
     ratio = jnp.maximum(
         jnp.maximum(slope / np.deg2rad(params.max_slope_deg), step / params.max_step_m),
