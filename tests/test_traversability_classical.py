@@ -18,7 +18,10 @@ def _oracle(h, res, p=ClassicalParams()):
     roughness about the window mean; ``clip(1 - 0.5 max_i(x_i / L_i), 0, 1)``."""
     k = max(1, int(round(p.window_m / res)))
     H, W = h.shape
-    box = lambda a, r: np.array([[_window(a, i, j, r).mean() for j in range(W)] for i in range(H)])
+
+    def box(a, r):
+        return np.array([[_window(a, i, j, r).mean() for j in range(W)] for i in range(H)])
+
     s = np.pad(box(h, 1), 1, mode="edge")
     slope = np.arctan(np.hypot((s[1:-1, 2:] - s[1:-1, :-2]) / (2 * res), (s[2:, 1:-1] - s[:-2, 1:-1]) / (2 * res)))
     hp = np.pad(h, k, mode="edge")

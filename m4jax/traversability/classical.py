@@ -40,11 +40,11 @@ def plane_grade(height: jax.Array, k: int, resolution: float) -> jax.Array:
     h, w = height.shape
     pad = jnp.pad(height, k, mode="edge")
     offs = range(-k, k + 1)
-    cols = sum(pad[k + dy : k + dy + h, :] for dy in offs)  # (H, W + 2k): window sums down each column
-    rows = sum(pad[:, k + dx : k + dx + w] for dx in offs)  # (H + 2k, W)
+    cols = jnp.stack([pad[k + dy : k + dy + h, :] for dy in offs]).sum(0)  # (H, W + 2k): window sums down columns
+    rows = jnp.stack([pad[:, k + dx : k + dx + w] for dx in offs]).sum(0)  # (H + 2k, W)
     norm = (2 * k + 1) * sum(i * i for i in offs) * resolution
-    gx = sum(i * cols[:, k + i : k + i + w] for i in offs) / norm
-    gy = sum(i * rows[k + i : k + i + h, :] for i in offs) / norm
+    gx = jnp.stack([i * cols[:, k + i : k + i + w] for i in offs]).sum(0) / norm
+    gy = jnp.stack([i * rows[k + i : k + i + h, :] for i in offs]).sum(0) / norm
     return jnp.sqrt(gx**2 + gy**2)
 
 
