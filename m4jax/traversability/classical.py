@@ -25,9 +25,8 @@ class ClassicalParams:
     max_slope_deg: float = 25.0
     """Steepest slope the wheels climb."""
     max_step_m: float = 0.08
-    """Tallest step the wheels mount: just under the wheel radius (the MJCF's sphere wheels are 0.09 m). Rails
-    and kerbs of 0.13-0.15 m, which a 0.12 m limit let pass, high-centred the robot or tipped it over when it
-    crossed them at a shallow angle (docs/loop.md)."""
+    """Tallest step the wheels mount: just under the wheel radius (the MJCF's sphere wheels are 0.09 m; a wheel
+    mounts a kerb only below about its radius)."""
     max_roughness_m: float = 0.05
     """Largest RMS deviation from the local mean surface."""
     window_m: float = 0.15
@@ -59,8 +58,9 @@ def _classical(height: jax.Array, resolution: float, params: ClassicalParams) ->
     slope = jnp.arctan(jnp.sqrt(gx**2 + gy**2))
     slope = max_filter(slope, k)
     # Step: the largest height difference inside the window (a sharp edge shows up here, a ramp in slope), less
-    # what the window's least-squares plane explains across it, so a ramp is not called a step while a rail or a
-    # kerb, which barely tilts that plane, keeps its full height.
+    # what the window's least-squares plane explains across it, so a ramp is not called a step. A one-cell rail
+    # tilts that plane less than the steepest smoothed slope, so more of its height counts; a kerb or a wider rail
+    # tilts it like a ramp does, and the slope criterion decides there.
     step = max_filter(height, k) - min_filter(height, k)
     step = jnp.maximum(step - plane_grade(height, k, resolution) * (2 * k) * resolution, 0.0)
     rough = jnp.sqrt(jnp.maximum(box_mean((height - box_mean(height, k)) ** 2, k), 0.0))
