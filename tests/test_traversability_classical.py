@@ -12,6 +12,16 @@ def _window(h, i, j, k):
     return h[max(i - k, 0): i + k + 1, max(j - k, 0): j + k + 1]  # in-map cells only
 
 
+def _lstsq_grades(h, k, res):
+    """``(H, W)`` grade of the least-squares plane ``z = a + b x + c y`` fitted by ``numpy.linalg.lstsq`` to each
+    ``(2k+1)^2`` window of ``h`` (edge cells repeated outward)."""
+    hp = np.pad(h, k, mode="edge")
+    dy, dx = np.mgrid[-k:k + 1, -k:k + 1]
+    A = np.column_stack([np.ones(dx.size), dx.ravel() * res, dy.ravel() * res])
+    return np.array([[np.hypot(*np.linalg.lstsq(A, hp[i:i + 2 * k + 1, j:j + 2 * k + 1].ravel(), rcond=None)[0][1:])
+                      for j in range(h.shape[1])] for i in range(h.shape[0])])
+
+
 def _oracle(h, res, p=ClassicalParams()):
     """The module docstring's score, cell by cell: slope of the 3x3 mean surface (edge-padded central differences)
     max over the window; step = window max - min less the window's least-squares plane's rise across it; RMS
@@ -24,9 +34,7 @@ def _oracle(h, res, p=ClassicalParams()):
 
     s = np.pad(box(h, 1), 1, mode="edge")
     slope = np.arctan(np.hypot((s[1:-1, 2:] - s[1:-1, :-2]) / (2 * res), (s[2:, 1:-1] - s[:-2, 1:-1]) / (2 * res)))
-    hp = np.pad(h, k, mode="edge")
-    dy, dx = np.mgrid[-k:k + 1, -k:k + 1]
-    A = np.column_stack([np.ones(dx.size), dx.ravel() * res, dy.ravel() * res])
+    grade = _lstsq_grades(h, k, res)
     mean_k = box(h, k)
     dev2 = (h - mean_k) ** 2
     out = np.zeros_like(h)
@@ -34,8 +42,7 @@ def _oracle(h, res, p=ClassicalParams()):
         for j in range(W):
             sl = _window(slope, i, j, k).max()
             win = _window(h, i, j, k)
-            c = np.linalg.lstsq(A, hp[i:i + 2 * k + 1, j:j + 2 * k + 1].ravel(), rcond=None)[0]
-            step = max(win.max() - win.min() - np.hypot(c[1], c[2]) * 2 * k * res, 0.0)
+            step = max(win.max() - win.min() - grade[i, j] * 2 * k * res, 0.0)
             rough = np.sqrt(_window(dev2, i, j, k).mean())
             ratio = max(sl / np.deg2rad(p.max_slope_deg), step / p.max_step_m, rough / p.max_roughness_m)
             out[i, j] = np.clip(1 - 0.5 * ratio, 0, 1)
@@ -45,13 +52,7 @@ def _oracle(h, res, p=ClassicalParams()):
 def test_plane_grade_is_the_least_squares_plane():
     rng = np.random.default_rng(3)
     h = rng.normal(0.0, 0.1, (9, 11)).astype(np.float32)
-    k = 2
-    hp = np.pad(h, k, mode="edge")
-    dy, dx = np.mgrid[-k:k + 1, -k:k + 1]
-    A = np.column_stack([np.ones(dx.size), dx.ravel() * RES, dy.ravel() * RES])
-    want = np.array([[np.hypot(*np.linalg.lstsq(A, hp[i:i + 2 * k + 1, j:j + 2 * k + 1].ravel(), rcond=None)[0][1:])
-                      for j in range(h.shape[1])] for i in range(h.shape[0])])
-    np.testing.assert_allclose(np.asarray(plane_grade(h, k, RES)), want, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(plane_grade(h, 2, RES)), _lstsq_grades(h, 2, RES), rtol=1e-4, atol=1e-5)
 
 
 def test_score_matches_brute_force_on_rough_ground_with_a_rail_and_a_ramp():
@@ -67,7 +68,10 @@ def test_score_matches_brute_force_on_rough_ground_with_a_rail_and_a_ramp():
 def test_a_rail_above_the_step_limit_is_not_drivable_and_a_ramp_is_no_step():
     y, x = np.mgrid[0:20, 0:24] * RES
     rail = np.where(np.abs(x - 1.2) < 0.01, 0.15, 0.0).astype(np.float32)  # one cell wide, 0.15 m
-    assert float(np.asarray(classical_traversability(rail, RES))[10, 12]) < 0.5
+    # on the rail the window is symmetric about it, so its plane is level and the whole 0.15 m is a step (the
+    # smoothed-slope detrend took most of it away: 0.29)
+    want = 1.0 - 0.5 * 0.15 / ClassicalParams().max_step_m
+    assert float(np.asarray(classical_traversability(rail, RES))[10, 12]) == pytest.approx(want, abs=1e-4) and want < 0.5
     ramp = (np.tan(np.deg2rad(20.0)) * x).astype(np.float32)
     # a plane: the step criterion is 0, so the score is the slope's, 1 - 0.5 * 20 / 25
     assert float(np.asarray(classical_traversability(ramp, RES))[10, 12]) == pytest.approx(0.6, abs=1e-3)
