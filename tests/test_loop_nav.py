@@ -307,8 +307,9 @@ def test_heading_command_tracks_the_leg_against_a_sideways_drift():
 
 def test_a_stalled_turn_is_finished_slowly_close_to_the_corner():
     """A 90 deg corner whose turn on the spot stalls (the body does not turn): after ``stall_s`` below
-    ``stall_rad_s`` the follower finishes it while driving, at most ``arc_mps`` forward, so the footprint stays near
-    the corner (a cruise-speed arc swings out by about a metre) and the robot still ends at the goal."""
+    ``stall_rad_s`` the follower finishes it while driving, backing up at most ``arc_mps`` (over the ground it came
+    along, never past the corner), so the footprint stays near the corner (a cruise-speed arc swings out by about a
+    metre) and the robot still ends at the goal."""
     from m4jax.loop import control as C
 
     g = C.GroundGains()
@@ -316,20 +317,21 @@ def test_a_stalled_turn_is_finished_slowly_close_to_the_corner():
     xy, _, log = _unicycle(path, [0.0, np.pi / 2, np.pi / 2], stall=True)
     assert np.linalg.norm(xy - path[-1]) < 0.1
     arc = [(p, v) for p, _, v, _, mode in log if mode == "arc"]
-    assert arc and max(v for _, v in arc) <= g.arc_mps + 1e-9
+    assert arc and max(abs(v) for _, v in arc) <= g.arc_mps + 1e-9 and max(v for _, v in arc) <= 0.0
     off = max(float(np.linalg.norm(p - C.closest_on_path(np.asarray(path), p)[2])) for p, _ in arc)
-    assert off < 0.15
-    # On a slope (the chassis tilted by arc_level_rad or more) the arc keeps cruise speed.
+    assert off < 0.15 and max(p[0] for p, _ in arc) <= path[1][0] + 0.05
+    # On a slope (the chassis tilted by arc_level_rad or more) the arc keeps cruise speed; backing up, its speed is
+    # v_arc |sin e| (it stops as the heading comes right).
     args = (np.asarray(path), np.array([0.0, np.pi / 2, np.pi / 2]), np.array([0.5, 0.0]), 0.3, -0.3, 0.02, g,
             ("arc", 0.0, 0), 0.5, 0.0)
     level, slope = (C.heading_command(*args, tilt_rad=t)[0] for t in (0.0, g.arc_level_rad))
-    assert level == pytest.approx(g.arc_mps * np.cos(0.3)) and slope == pytest.approx(g.speed_mps * np.cos(0.3))
+    assert level == pytest.approx(-g.arc_mps * np.sin(0.3)) and slope == pytest.approx(-g.speed_mps * np.sin(0.3))
     # An arc that itself turns slower than stall_rad_s for arc_stall_s goes on at cruise speed; a turning one does not.
     for rate, cruise in ((0.0, True), (2 * g.stall_rad_s, False)):
         st = ("arc", 0.0, 0)
         for _ in range(int(g.arc_stall_s / 0.02) + 2):
             v, *_, st = C.heading_command(*args[:7], st, 0.5, rate)
-        assert v == pytest.approx((g.speed_mps if cruise else g.arc_mps) * np.cos(0.3))
+        assert v == pytest.approx(-(g.speed_mps if cruise else g.arc_mps) * np.sin(0.3))
 
 
 def test_follower_executes_headings_in_mujoco():

@@ -343,3 +343,42 @@ def test_inpaint_ground_scores_sources_against_robot_level_unknowns():
     for r, c in zip(*np.nonzero(~known)):
         i = int(np.argmin((fr - r) ** 2 + (fc - c) ** 2))
         assert out[r, c] == pytest.approx(h[fr[i], fc[i]], abs=1e-6)
+
+
+def _brute_landing(h, res, xy, radius_m, search_m, step_m=0.15):
+    """Landing spot by brute force: per cell, the disc of ``radius_m`` (on the map) against the 3x3 around it."""
+    H, W = h.shape
+    k = int(np.ceil(radius_m / res))
+    r0, c0 = int(np.floor(xy[1] / res)), int(np.floor(xy[0] / res))
+    s = int(np.ceil(search_m / res))
+    best = None
+    for r in range(k, H - k):
+        for c in range(k, W - k):
+            d = np.hypot(r - r0, c - c0)
+            if d > s:
+                continue
+            disc = [h[r + a, c + b] for a in range(-k, k + 1) for b in range(-k, k + 1) if a * a + b * b <= k * k]
+            near = h[max(r - 1, 0):r + 2, max(c - 1, 0):c + 2]
+            excess = max(max(disc) - near.min(), near.max() - min(disc))
+            key = (excess > step_m, excess if excess > step_m else 0.0, d)
+            if best is None or key < best[0]:
+                best = (key, ((c + 0.5) * res, (r + 0.5) * res))
+    return best[1]
+
+
+def test_landing_spot_is_the_nearest_clear_one_else_the_flattest():
+    """The follower's landing spot (``landing_spot_fn``) against a brute-force search: the nearest cell whose footprint
+    disc is clear of steps, searched up to ``search_m`` (a planned spot on a block's edge moves off it); where nothing
+    in reach is clear, the flattest cell, never the planned spot for want of a clear one."""
+    from types import SimpleNamespace
+
+    from m4jax.loop.queries import landing_spot_fn
+
+    res = 0.1
+    y, x = np.mgrid[0:40, 0:50] * res
+    h = np.where((x > 1.0) & (x < 3.2) & (y > 0.8) & (y < 3.2), 0.7, 0.0).astype(np.float32)  # a 0.7 m block
+    h += np.where(x > 4.4, 0.3, 0.0).astype(np.float32)  # and a 0.3 m ledge
+    mapper = SimpleNamespace(grid=GridSpec(res, h.shape, (0.0, 0.0)), height=lambda: h)
+    for xy, search in (((3.2, 2.0), 3.0), ((2.1, 2.0), 3.0), ((4.4, 0.6), 0.3), ((3.2, 2.0), 0.2)):
+        got = landing_spot_fn(mapper, 0.55, search_m=search)(np.array(xy))
+        np.testing.assert_allclose(got, _brute_landing(h.astype(np.float64), res, xy, 0.55, search), atol=1e-9)

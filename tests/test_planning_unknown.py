@@ -27,10 +27,10 @@ ENERGY = thesis_modes(robot_radius_m=0.25)
 
 
 def _world():
-    """Flat known ground with a 0.8 m pillar far from the path (bottom-left), a gentle 0.1 m rise on the right;
-    the band is unknown (stored as 0 m, like an unobserved cell of a saved map)."""
+    """Flat known ground with a 0.8 m pillar far from the path (bottom-left), a gentle 0.1 m rise on the right (2 cm
+    a cell: a ramp, not a kerb); the band is unknown (stored as 0 m, like an unobserved cell of a saved map)."""
     h = np.zeros(GRID.shape, np.float32)
-    h[:, 27:] = 0.1
+    h[:, 27:] = np.minimum(0.02 * np.arange(1, GRID.shape[1] - 26), 0.1)
     h[0:3, 0:3] = 0.8
     known = np.ones(GRID.shape, bool)
     known[:, BAND] = False
@@ -115,11 +115,13 @@ def test_fly_policies_never_drive_in_or_near_unknown_cells(plans):
 
 def test_flight_altitude_over_the_unknown(plans):
     """Flight altitude = max filled height over the footprint disc + clearance (numpy disc), so over the band's
-    middle: the nearest side's height for ``fly``, the pillar's 0.8 m for ``fly-high``."""
+    middle: the nearest side's height for ``fly`` (at column 26, the rising side: the highest known cell the disc
+    reaches, ``k`` columns on), the pillar's 0.8 m for ``fly-high``."""
     fly_i = ENERGY.index("fly")
     r = ENERGY.robot_radius_m / GRID.resolution
     k = int(np.floor(r))
-    for name, expect in (("fly", (0.0, 0.1)), ("fly-high", (0.8, 0.8))):
+    h0, _ = _world()
+    for name, expect in (("fly", (0.0, float(h0[12, 26 + k]))), ("fly-high", (0.8, 0.8))):
         hp, _, p = plans[name]
         z = np.asarray(p.graph.z)[fly_i]
         for c, e in ((18, expect[0]), (26, expect[1])):

@@ -24,8 +24,9 @@ def _lstsq_grades(h, k, res):
 
 def _oracle(h, res, p=ClassicalParams()):
     """The module docstring's score, cell by cell: slope of the 3x3 mean surface (edge-padded central differences)
-    max over the window; step = window max - min less the window's least-squares plane's rise across it; RMS
-    roughness about the window mean; ``clip(1 - 0.5 max_i(x_i / L_i), 0, 1)``."""
+    max over the window; step = the larger of the window max - min less the window's least-squares plane's rise
+    across it and the largest height difference from a window cell to one of its 4 neighbours (in the map) less the
+    plane's rise over one cell; RMS roughness about the window mean; ``clip(1 - 0.5 max_i(x_i / L_i), 0, 1)``."""
     k = max(1, int(round(p.window_m / res)))
     H, W = h.shape
 
@@ -37,12 +38,19 @@ def _oracle(h, res, p=ClassicalParams()):
     grade = _lstsq_grades(h, k, res)
     mean_k = box(h, k)
     dev2 = (h - mean_k) ** 2
+    jump = np.zeros_like(h)
+    for i in range(H):
+        for j in range(W):
+            for a, b in ((i - 1, j), (i + 1, j), (i, j - 1), (i, j + 1)):
+                if 0 <= a < H and 0 <= b < W:
+                    jump[i, j] = max(jump[i, j], abs(h[a, b] - h[i, j]))
     out = np.zeros_like(h)
     for i in range(H):
         for j in range(W):
             sl = _window(slope, i, j, k).max()
             win = _window(h, i, j, k)
             step = max(win.max() - win.min() - grade[i, j] * 2 * k * res, 0.0)
+            step = max(step, _window(jump, i, j, k).max() - grade[i, j] * res)
             rough = np.sqrt(_window(dev2, i, j, k).mean())
             ratio = max(sl / np.deg2rad(p.max_slope_deg), step / p.max_step_m, rough / p.max_roughness_m)
             out[i, j] = np.clip(1 - 0.5 * ratio, 0, 1)
@@ -75,3 +83,19 @@ def test_a_rail_above_the_step_limit_is_not_drivable_and_a_ramp_is_no_step():
     ramp = (np.tan(np.deg2rad(20.0)) * x).astype(np.float32)
     # a plane: the step criterion is 0, so the score is the slope's, 1 - 0.5 * 20 / 25
     assert float(np.asarray(classical_traversability(ramp, RES))[10, 12]) == pytest.approx(0.6, abs=1e-3)
+
+
+@pytest.mark.parametrize("res", [0.05, 0.1, 0.2])
+def test_a_kerb_is_a_step_and_a_ramp_at_any_resolution_is_not(res):
+    """A kerb tilts the window's plane like a ramp, so the window's max - min less the plane's rise calls it no step;
+    the rise between neighbouring cells does: a kerb of the step limit scores 0.5, a taller one less (at most that
+    where the smoothed slope across it scores lower). A ramp rises evenly and scores its slope's score, at any cell size."""
+    y, x = np.mgrid[0:24, 0:28] * res
+    lim = ClassicalParams().max_step_m
+    for h in (0.06, 0.08, 0.12):
+        kerb = np.where(x > 14 * res, h, 0.0).astype(np.float32)
+        got = float(np.asarray(classical_traversability(kerb, res)).min())
+        # on 5 cm cells the smoothed slope across the kerb is steeper still (0.06 m: 22 deg) and scores lower
+        assert got == pytest.approx(1 - 0.5 * h / lim, abs=1e-4) if res >= 0.1 else got < 1 - 0.5 * h / lim
+    ramp = (np.tan(np.deg2rad(20.0)) * (x + y) / np.sqrt(2)).astype(np.float32)  # diagonal: rises in both axes
+    assert float(np.asarray(classical_traversability(ramp, res))[12, 14]) == pytest.approx(0.6, abs=2e-3)

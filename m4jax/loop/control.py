@@ -78,6 +78,12 @@ class GroundGains:
     arc_stall_s: float = 0.5
     """An arc that itself turns slower than ``stall_rad_s`` for this long (rough ground that holds the slow arc as it
     held the turn on the spot) goes on at cruise speed too."""
+    arc_back: bool = True
+    """Plans with headings: the arc that finishes a stalled turn backs up (against the leg's direction of travel)
+    where the robot has just driven forward (``FollowerConfig.arc_back_after_m``): behind it lies ground it drove;
+    ahead of a planned turn lies what the plan turned away from (in the loop benchmark a cruise-speed arc ahead
+    swept the footprint into a hole and the robot rolled over). After a landing or a back-off nothing is known
+    behind it (backing down a side slope rolled it over), and the arc goes ahead."""
     corner_mps: float = 0.3
     """Speed when reaching a vertex where the robot will stop to turn (``v <= corner + k_stop (d - switch)``)."""
     heading_switch_m: float = 0.08
@@ -191,7 +197,8 @@ def ground_command(path_xy: np.ndarray, xy: np.ndarray, yaw: float, prev_err: fl
 
 def heading_command(path_xy: np.ndarray, headings: np.ndarray, xy: np.ndarray, yaw: float, prev_err: float, dt: float,
                     g: GroundGains, state: tuple[str, float, int] = ("drive", 0.0, -1), speed_mps: float = 0.0,
-                    yaw_rate: float | None = None, tilt_rad: float = 0.0) -> tuple[float, float, float, float, tuple[str, float, int]]:
+                    yaw_rate: float | None = None, tilt_rad: float = 0.0,
+                    back_ok: bool = True) -> tuple[float, float, float, float, tuple[str, float, int]]:
     """Command ``(v, w, heading_error, distance_left, state)`` that executes a plan with headings: at each waypoint
     where the planned heading changes, stop and turn in place to it, then drive straight along the leg.
 
@@ -205,7 +212,8 @@ def heading_command(path_xy: np.ndarray, headings: np.ndarray, xy: np.ndarray, y
     steers only to track the leg's line (toward the point ``track_lookahead_m`` ahead of its projection on it, at
     most ``track_trim_rad_s``); a bearing error to the leg's end above ``turn_start_rad`` farther than
     ``heading_realign_m`` from it stops the robot for a turn in place again. A turn that stalls (as in
-    :func:`ground_command`, ``tilt_rad`` the same) falls back to turning while driving. ``state`` is
+    :func:`ground_command`, ``tilt_rad`` the same) falls back to turning while driving, backward with
+    ``arc_back`` where ``back_ok`` (the caller knows the ground behind: the robot just drove it). ``state`` is
     ``(mode, stall_s, leg)``, mode ``"drive"``, ``"turn"`` (planned), ``"align"`` (after a drift) or ``"arc"``."""
     j, left = next_vertex(path_xy, xy, g.heading_switch_m, passed_m=g.heading_realign_m)
     j = min(max(j, state[2] + 1), len(path_xy) - 1)  # legs only advance (near a corner the closest leg may flip)
@@ -244,8 +252,9 @@ def heading_command(path_xy: np.ndarray, headings: np.ndarray, xy: np.ndarray, y
         else:
             return 0.0, float(np.sign(turn_err) * g.min_turn_rad_s), err, end_dist, (mode, stall, leg)
     if mode == "arc":
-        v, w, stall = _arc(g, pd, err, left, stall, dt, yaw_rate, tilt_rad)
-        return sign * v, w, err, end_dist, ("arc", stall, leg)
+        back = g.arc_back and back_ok
+        v, w, stall = _arc(g, pd, err, left, stall, dt, yaw_rate, tilt_rad, back=back)
+        return (-sign if back else sign) * v, w, err, end_dist, ("arc", stall, leg)
     v = min(g.speed_mps * max(np.cos(err), 0.0), g.k_stop * left)
     if j + 1 < len(path_xy) and abs(float(wrap(float(headings[j]) - h))) > g.heading_turn_rad:
         v = min(v, g.corner_mps + g.k_stop * max(float(np.linalg.norm(vec)) - g.heading_switch_m, 0.0))
@@ -268,15 +277,20 @@ def _track_point(a: np.ndarray, b: np.ndarray, p: np.ndarray, ahead_m: float) ->
 
 
 def _arc(g: GroundGains, pd: float, err: float, left: float, stall: float, dt: float, yaw_rate: float | None,
-         tilt_rad: float) -> tuple[float, float, float]:
-    """One tick of finishing a stalled turn while driving: ``(v, w, stall)``. ``w`` is the heading law ``pd``
-    (clipped); ``v = v_arc cos e`` (braked ``left`` from the vertex), ``v_arc`` = ``arc_mps`` on level ground
-    (chassis tilt ``tilt_rad`` below ``arc_level_rad``) until the arc itself has turned slower than ``stall_rad_s``
-    for ``arc_stall_s`` (``stall``, the time so far; it stops counting once past), else ``speed_mps``."""
+         tilt_rad: float, back: bool = False) -> tuple[float, float, float]:
+    """One tick of finishing a stalled turn while driving: ``(v, w, stall)``, ``v >= 0`` the speed along the
+    direction the caller picks. ``w`` is the heading law ``pd`` (clipped). Ahead: ``v = v_arc cos e`` (braked
+    ``left`` from the vertex: pursuit, fastest once aligned). ``back``: ``v = v_arc |sin e|`` (``v_arc`` beyond 90
+    deg): backing up unloads the stalled wheels while the error is large and stops as the heading comes right, so
+    the footprint does not run on backward along the new heading. ``v_arc`` = ``arc_mps`` on level ground (chassis
+    tilt ``tilt_rad`` below ``arc_level_rad``) until the arc itself has turned slower than ``stall_rad_s`` for
+    ``arc_stall_s`` (``stall``, the time so far; it stops counting once past), else ``speed_mps``."""
     if stall <= g.arc_stall_s:
         stall = stall + dt if yaw_rate is not None and abs(yaw_rate) < g.stall_rad_s else 0.0
     v_arc = g.arc_mps if tilt_rad < g.arc_level_rad and stall <= g.arc_stall_s else g.speed_mps
     w = float(np.clip(pd, -g.max_turn_rad_s, g.max_turn_rad_s))
+    if back:
+        return v_arc * (1.0 if abs(err) >= np.pi / 2 else abs(float(np.sin(err)))), w, stall
     return min(v_arc * max(np.cos(err), 0.0), g.k_stop * left), w, stall
 
 

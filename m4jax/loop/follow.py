@@ -121,6 +121,11 @@ class FollowerConfig:
     """Landing descent rate while the underside is more than ``land_slow_m`` above the highest mapped terrain
     under the footprint."""
     land_slow_m: float = 0.4
+    arc_back_after_m: float = 1.0
+    """A stalled turn's arc backs up (``GroundGains.arc_back``) only once the robot has driven at least this far
+    forward since it last landed, morphed or backed off (the ground behind it is then ground it drove)."""
+    respot_s: float = 0.5
+    """While more than ``land_slow_m`` above the mapped spot, a landing looks for its spot again this often (s)."""
     lag_m: float = 0.35
     clearance_m: float = 0.5
     """Flight clearance above the mapped terrain (the energy model's)."""
@@ -165,6 +170,9 @@ class Follower:
         self._touch = 0.0
         self._yaw_hold = world.yaw()
         self._z_ref = None
+        self._land_at = np.zeros(3)
+        self._forward_m = 0.0
+        self._respot_t = 0.0
         self.height_map = None  # callable xy -> footprint max (sensed map) for the fly clearance rule
         self.landing_spot = None  # callable xy -> nearest xy whose footprint is clear of higher terrain (or None)
         m = world.model
@@ -194,6 +202,9 @@ class Follower:
         self.t_task = 0.0
         self._s = self._sv = self._touch = 0.0
         self._z_ref = None
+        self._respot_t = 0.0
+        if self.task is not None and self.task.kind != "drive":
+            self._forward_m = 0.0
         self._hturn = ("drive", 0.0, -1)
         self._wheel_i[:] = 0.0
         if self.task is None:
@@ -205,10 +216,17 @@ class Follower:
             self._z_ref = float(self.w.data.qpos[2])
         if self.task.kind == "land":
             self._z_ref = float(self.w.data.qpos[2])
-            if self.landing_spot is not None:
-                spot = self.landing_spot(self.task.waypoints[0, :2])
-                if spot is not None:
-                    self.task = Task("land", np.array([[spot[0], spot[1], self.task.waypoints[0, 2]]]))
+            self._land_at = self.task.waypoints[0].copy()
+            self._respot()
+
+    def _respot(self) -> None:
+        """Move the land task's spot (in place: the task stays the same object) to the landing spot nearest the
+        planned one on the map as it is now."""
+        if self.landing_spot is None or self.task is None:
+            return
+        spot = self.landing_spot(self._land_at[:2])
+        if spot is not None:
+            self.task.waypoints = np.array([[spot[0], spot[1], self._land_at[2]]])
 
     def back_off(self) -> None:
         """Interrupt a drive task with a ``back`` task (reverse against the last direction of travel for
@@ -219,6 +237,7 @@ class Follower:
             self._back_dir = 1.0 if self._v > 0 else -1.0
         self.tasks.insert(0, self.task)
         self.task, self.t_task, self._v = Task("back", duration_s=self.cfg.backoff_s), 0.0, 0.0
+        self._forward_m = 0.0
         self._turn = ("drive", 0.0)
         self._wheel_i[:] = 0.0
         self.w.data.ctrl[self.w.wheel] = 0.0
@@ -285,7 +304,8 @@ class Follower:
         if task.headings is not None:
             v, om, err, end, self._hturn = C.heading_command(path, task.headings, xy, w.yaw(), self._err,
                                                              dt * cfg.ground_every, cfg.ground, self._hturn, speed,
-                                                             float(w.data.qvel[5]), tilt)
+                                                             float(w.data.qvel[5]), tilt,
+                                                             back_ok=self._forward_m >= cfg.arc_back_after_m)
         else:
             v, om, err, end, self._turn = C.ground_command(path, xy, w.yaw(), self._err, dt * cfg.ground_every,
                                                            cfg.ground, self._turn, speed, float(w.data.qvel[5]), tilt)
@@ -300,6 +320,8 @@ class Follower:
         step = cfg.accel_mps2 * dt * cfg.ground_every
         v = min(v, max(self._v, 0.0) + step) if v >= 0 else max(v, min(self._v, 0.0) - step)
         self._v = v
+        if v > 0.0:
+            self._forward_m += speed * dt * cfg.ground_every
         # Blocked: commanded forward for blocked_s and the chassis moved less than blocked_m (it may vibrate in
         # place at a few cm/s, high-centred on a rail or pressed against a step).
         pushing = abs(v) >= cfg.blocked_cmd_mps
@@ -421,6 +443,13 @@ class Follower:
                 d.ctrl[w.thrust] = 0.0
                 self._next()
             return
+        # The map fills in while the robot comes down (the belly camera sees the spot closer): the spot is checked
+        # again every respot_s until the last land_slow_m.
+        high = self.height_map is None or self._z_ref - (self.height_map(xy) + UNDERSIDE_M) > cfg.land_slow_m
+        if high and self.t_task - self._respot_t >= cfg.respot_s:
+            self._respot_t = self.t_task
+            self._respot()
+            xy = task.waypoints[0, :2]
         # Move over the landing spot at altitude, then descend until touchdown, whatever the map said the ground
         # height was (a sensed map may be wrong).
         over = np.linalg.norm(d.qpos[:2] - xy) < 0.15

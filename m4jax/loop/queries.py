@@ -168,11 +168,13 @@ def footprint_max_fn(mapper, radius_m: float, ahead_m: float = 1.5):
     return fn
 
 
-def landing_spot_fn(mapper, radius_m: float, search_m: float = 1.0, step_m: float = 0.15):
+def landing_spot_fn(mapper, radius_m: float, search_m: float = 3.0, step_m: float = 0.15):
     """``fn(xy) -> (2,) xy or None``: the nearest cell centre within ``search_m`` of ``xy`` whose disc of
     ``radius_m`` lies on the map and holds no mapped terrain more than ``step_m`` above the lowest terrain at that
     cell (so the rotors clear the walls while landing) nor more than ``step_m`` below the highest (so the robot does
-    not land at a cliff's edge, where the first turn on the spot slides it over); None if there is none."""
+    not land at a cliff's edge, where the first turn on the spot slides it over). Where no cell within ``search_m``
+    is clear, the one whose disc holds the least height difference (the flattest there is); None only where the
+    search square holds no cell whose disc lies on the map."""
     from scipy import ndimage
 
     grid = mapper.grid
@@ -182,20 +184,26 @@ def landing_spot_fn(mapper, radius_m: float, search_m: float = 1.0, step_m: floa
 
     def fn(xy):
         h = mapper.height()
-        clear = ndimage.maximum_filter(h, footprint=disc, mode="nearest") - ndimage.minimum_filter(h, size=3) <= step_m
-        clear &= ndimage.maximum_filter(h, size=3) - ndimage.minimum_filter(h, footprint=disc, mode="nearest") <= step_m
-        clear[:k], clear[-k:], clear[:, :k], clear[:, -k:] = False, False, False, False  # the disc on the map
+        hi, lo = ndimage.maximum_filter(h, footprint=disc, mode="nearest"), ndimage.minimum_filter(h, size=3)
+        hi3, lo_disc = ndimage.maximum_filter(h, size=3), ndimage.minimum_filter(h, footprint=disc, mode="nearest")
+        excess = np.maximum(hi - lo, hi3 - lo_disc)  # the worse of the two height differences
+        excess[:k], excess[-k:], excess[:, :k], excess[:, -k:] = np.inf, np.inf, np.inf, np.inf  # the disc on the map
         r, c = grid.world_to_cell(np.asarray(xy, float))
         s = int(np.ceil(search_m / grid.resolution))
         r0, r1 = max(r - s, 0), min(r + s + 1, grid.shape[0])
         c0, c1 = max(c - s, 0), min(c + s + 1, grid.shape[1])
-        rr, cc = np.nonzero(clear[r0:r1, c0:c1])
-        if len(rr) == 0:
+        win = excess[r0:r1, c0:c1]
+        rr, cc = np.mgrid[r0:r1, c0:c1]
+        dist = np.hypot(rr - r, cc - c)
+        inside = (dist <= s) & np.isfinite(win)
+        if not inside.any():
             return None
-        dist = np.hypot(rr + r0 - r, cc + c0 - c)
-        i = int(np.argmin(dist))
-        if dist[i] > s:
-            return None
-        return np.asarray(grid.cell_to_world(np.array([rr[i] + r0, cc[i] + c0])), float)
+        clear = inside & (win <= step_m)
+        if clear.any():
+            i = np.unravel_index(np.argmin(np.where(clear, dist, np.inf)), win.shape)
+        else:  # the flattest, nearest first among equals
+            i = np.unravel_index(np.lexsort((np.where(inside, dist, np.inf).ravel(),
+                                             np.where(inside, win, np.inf).ravel()))[0], win.shape)
+        return np.asarray(grid.cell_to_world(np.array([rr[i], cc[i]])), float)
 
     return fn

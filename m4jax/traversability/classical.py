@@ -62,7 +62,17 @@ def _classical(height: jax.Array, resolution: float, params: ClassicalParams) ->
     # tilts that plane less than the steepest smoothed slope, so more of its height counts; a kerb or a wider rail
     # tilts it like a ramp does, and the slope criterion decides there.
     step = max_filter(height, k) - min_filter(height, k)
-    step = jnp.maximum(step - plane_grade(height, k, resolution) * (2 * k) * resolution, 0.0)
+    grade = plane_grade(height, k, resolution)
+    step = jnp.maximum(step - grade * (2 * k) * resolution, 0.0)
+    # Kerb: the largest rise between edge-adjacent cells in the window, less the plane's rise over one cell. A ramp
+    # rises evenly and has none; a kerb rises in one cell and tilts the plane by only a part of its height, which
+    # the step above then calls a ramp.
+    pad = jnp.pad(height, 1, mode="edge")
+    mid = pad[1:-1, 1:-1]
+    jump = jnp.stack([jnp.abs(pad[1 + dr : pad.shape[0] - 1 + dr, 1 + dc : pad.shape[1] - 1 + dc] - mid)
+                      for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1))]).max(0)  # to the steepest 4-neighbour
+    kerb = jnp.maximum(max_filter(jump, k) - grade * resolution, 0.0)
+    step = jnp.maximum(step, kerb)
     rough = jnp.sqrt(jnp.maximum(box_mean((height - box_mean(height, k)) ** 2, k), 0.0))
     ratio = jnp.maximum(
         jnp.maximum(slope / np.deg2rad(params.max_slope_deg), step / params.max_step_m),
