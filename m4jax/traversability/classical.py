@@ -1,6 +1,8 @@
 """Geometric traversability: slope, step height and roughness around each cell.
 
-Each criterion x_i is compared to the physical limit L_i of the robot and the score is
+Criteria: slope, step (a rise the window's least-squares plane does not explain, or a kerb: a rise between
+neighbouring cells beyond the plane's) and roughness. Each criterion x_i is compared to the physical limit L_i of
+the robot and the score is
 ``clip(1 - 0.5 * max_i(x_i / L_i), 0, 1)``: flat ground scores 1, a cell exactly at a limit scores 0.5 (the
 planner's default threshold), twice a limit scores 0. The robot's body is accounted for by the costmap's
 inflation, so the window here is small (the wheel contact patch), not the whole footprint.
@@ -60,17 +62,16 @@ def _classical(height: jax.Array, resolution: float, params: ClassicalParams) ->
     # Step: the largest height difference inside the window (a sharp edge shows up here, a ramp in slope), less
     # what the window's least-squares plane explains across it, so a ramp is not called a step. A one-cell rail
     # tilts that plane less than the steepest smoothed slope, so more of its height counts; a kerb or a wider rail
-    # tilts it like a ramp does, and the slope criterion decides there.
+    # tilts it like a ramp does, so this part calls it no step...
     step = max_filter(height, k) - min_filter(height, k)
     grade = plane_grade(height, k, resolution)
     step = jnp.maximum(step - grade * (2 * k) * resolution, 0.0)
-    # Kerb: the largest rise between edge-adjacent cells in the window, less the plane's rise over one cell. A ramp
-    # rises evenly and has none; a kerb rises in one cell and tilts the plane by only a part of its height, which
-    # the step above then calls a ramp.
-    pad = jnp.pad(height, 1, mode="edge")
-    mid = pad[1:-1, 1:-1]
-    jump = jnp.stack([jnp.abs(pad[1 + dr : pad.shape[0] - 1 + dr, 1 + dc : pad.shape[1] - 1 + dc] - mid)
-                      for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1))]).max(0)  # to the steepest 4-neighbour
+    # ...and the kerb part does: the largest rise from a window cell to one of its 4 neighbours, less the plane's
+    # rise over one cell. A ramp rises evenly and has none; a kerb rises in one cell.
+    hp = jnp.pad(height, 1, mode="edge")
+    h, w = height.shape
+    jump = jnp.stack([jnp.abs(hp[1 + dr : 1 + dr + h, 1 + dc : 1 + dc + w] - height)
+                      for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1))]).max(0)
     kerb = jnp.maximum(max_filter(jump, k) - grade * resolution, 0.0)
     step = jnp.maximum(step, kerb)
     rough = jnp.sqrt(jnp.maximum(box_mean((height - box_mean(height, k)) ** 2, k), 0.0))
