@@ -34,15 +34,18 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def _stale(lock: Path) -> bool:
+def _stale(lock: Path) -> bool | None:
+    """Whether the lock file's owner is gone; None when the file itself is gone (released meanwhile)."""
     try:
         info = json.loads(lock.read_text())
         pid, host = int(info["pid"]), str(info["host"])
+    except FileNotFoundError:
+        return None
     except (OSError, ValueError, KeyError, TypeError):  # torn or foreign: stale once it is old
         try:
             return time.time() - lock.stat().st_mtime > 60
         except FileNotFoundError:
-            return True
+            return None
     return host == socket.gethostname() and not _alive(pid)
 
 
@@ -66,7 +69,10 @@ def folder_lock(folder: str | os.PathLike, command: str) -> Iterator[Path]:
         try:
             fd = os.open(lock, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
         except FileExistsError:
-            if _stale(lock):
+            stale = _stale(lock)
+            if stale is None:  # released between the two calls: try again (never unlink: it may be a new owner's)
+                continue
+            if stale:
                 with contextlib.suppress(FileNotFoundError):
                     lock.unlink()
                 continue
