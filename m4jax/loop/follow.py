@@ -443,21 +443,21 @@ class Follower:
                 d.ctrl[w.thrust] = 0.0
                 self._next()
             return
+        floor = None if self.height_map is None else self.height_map(xy) + UNDERSIDE_M
         # The map fills in while the robot comes down (the belly camera sees the spot closer): the spot is checked
         # again every respot_s until the last land_slow_m.
-        high = self.height_map is None or self._z_ref - (self.height_map(xy) + UNDERSIDE_M) > cfg.land_slow_m
-        if high and self.t_task - self._respot_t >= cfg.respot_s:
+        if (floor is None or self._z_ref - floor > cfg.land_slow_m) and self.t_task - self._respot_t >= cfg.respot_s:
             self._respot_t = self.t_task
             self._respot()
-            xy = task.waypoints[0, :2]
+            if not np.array_equal(task.waypoints[0, :2], xy):
+                xy = task.waypoints[0, :2]
+                floor = None if self.height_map is None else self.height_map(xy) + UNDERSIDE_M
         # Move over the landing spot at altitude, then descend until touchdown, whatever the map said the ground
         # height was (a sensed map may be wrong).
         over = np.linalg.norm(d.qpos[:2] - xy) < 0.15
         rate = cfg.descent_mps
-        if self.height_map is not None:
-            floor = self.height_map(xy) + UNDERSIDE_M
-            if self._z_ref - floor > cfg.land_slow_m:
-                rate = cfg.fast_descent_mps
+        if floor is not None and self._z_ref - floor > cfg.land_slow_m:
+            rate = cfg.fast_descent_mps
         if over:
             self._z_ref = max(self._z_ref - rate * dt, float(d.qpos[2]) - 0.3)
         elif self.height_map is not None:
